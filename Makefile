@@ -1,0 +1,45 @@
+# SPDX-License-Identifier: BSD-3-Clause
+# `make demo` and `make test` each set themselves up on a fresh machine: they create .venv
+# if it is missing, install shearcast (a non-editable wheel build) with what it needs, then run.
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.shearcast-installed
+SOURCES := $(shell find pyproject.toml CMakeLists.txt native src io viewer -type f \
+             -not -name '*.pyc' -not -path '*/__pycache__/*' 2>/dev/null)
+
+.PHONY: demo test install native-tests sanitize lint bench clean
+
+$(PY):
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+
+$(STAMP): $(PY) $(SOURCES)
+	$(PY) -m pip install --quiet ".[all]"
+	touch $(STAMP)
+
+install: $(STAMP)
+
+demo: $(STAMP)
+	$(VENV)/bin/shearcast info sample_data/ct_head_phantom_philips/dicom
+
+test: $(STAMP)
+	QT_QPA_PLATFORM=offscreen $(VENV)/bin/pytest $(PYTEST_ARGS)
+
+# The C++ core and its unit tests under AddressSanitizer + UndefinedBehaviorSanitizer.
+sanitize: $(PY)
+	$(PY) -m pip install --quiet cmake ninja
+	$(VENV)/bin/cmake -S . -B build/sanitize -G Ninja -DCMAKE_BUILD_TYPE=Debug \
+	    -DSHEARCAST_SANITIZE=ON -DSHEARCAST_PYTHON=OFF -DSHEARCAST_NATIVE_TESTS=ON
+	$(VENV)/bin/cmake --build build/sanitize
+	cd build/sanitize && ../../$(VENV)/bin/ctest --output-on-failure
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check src io viewer tests bench
+	$(VENV)/bin/mypy
+
+bench: $(STAMP)
+	$(PY) bench/run_all.py
+
+clean:
+	rm -rf build dist $(VENV) demo.png
