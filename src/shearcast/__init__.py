@@ -38,6 +38,7 @@ __all__ = [
     "SeriesNotFoundError",
     "ShearcastError",
     "Volume",
+    "VolumeError",
     "__version__",
     "load",
 ]

@@ -139,8 +139,10 @@ class Volume:
         """
         arr = np.asarray(array)
         sp = np.asarray(spacing, dtype=np.float64)
-        if sp.shape != (3,) or not np.all(np.isfinite(sp)) or np.any(sp <= 0):
-            raise VolumeError(f"spacing must be three finite positive numbers (dz, dy, dx), got {spacing!r}")
+        if sp.shape != (3,) or not np.all(np.isfinite(sp)) or bool(np.any(sp <= 0.0)):
+            raise VolumeError(
+                f"spacing must be three finite positive numbers (dz, dy, dx), got {spacing!r}"
+            )
         org = np.asarray(origin, dtype=np.float64)
         if org.shape != (3,) or not np.all(np.isfinite(org)):
             raise VolumeError(f"origin must be three finite numbers (x, y, z), got {origin!r}")
@@ -241,9 +243,10 @@ class Volume:
     def __repr__(self) -> str:
         dz, dy, dx = self.spacing
         desc = self.meta.get("description") or ""
+        origin = ", ".join(f"{v:.4g}" for v in self.origin)
         return (
             f"Volume(shape={self.shape}, dtype={self.dtype}, modality={self.modality!r}, "
-            f"spacing=({dz:.4g}, {dy:.4g}, {dx:.4g}) mm, origin=({', '.join(f'{v:.4g}' for v in self.origin)})"
+            f"spacing=({dz:.4g}, {dy:.4g}, {dx:.4g}) mm, origin=({origin})"
             + (f", description={desc!r}" if desc else "")
             + ")"
         )
