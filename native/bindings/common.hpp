@@ -6,6 +6,7 @@
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 
+#include <initializer_list>
 #include <string>
 
 #include "shearcast/error.hpp"
@@ -48,6 +49,45 @@ inline void require_c_contiguous(const py::array& a, const char* name) {
     if (!(a.flags() & py::array::c_style)) {
         throw VolumeError(std::string(name) + " must be C-contiguous (use numpy.ascontiguousarray)");
     }
+}
+
+
+// Check an array argument (taken with py::arg(...).noconvert()) for the exact dtype T, C
+// order and a shape (-1 matches any extent), and return it as a typed view (no copy). Throws
+// ParameterError (or E) naming the argument, so a wrong dtype is never silently converted.
+template <typename T, typename E = ParameterError>
+CArray<T> require_array(const py::array& a, const char* name,
+                        std::initializer_list<py::ssize_t> shape) {
+    const py::dtype want = py::dtype::of<T>();
+    auto shape_str = [&]() {
+        std::string s = "(";
+        std::size_t n = 0;
+        for (py::ssize_t e : shape) {
+            s += (n++ ? ", " : "") + (e < 0 ? std::string("n") : std::to_string(e));
+        }
+        return s + (n == 1 ? ",)" : ")");
+    };
+    if (!a.dtype().equal(want)) {
+        throw E(std::string(name) + " must have dtype " + std::string(py::str(want)) + ", got " +
+                std::string(py::str(a.dtype())) + " (convert it explicitly with astype)");
+    }
+    bool ok = a.ndim() == static_cast<py::ssize_t>(shape.size());
+    py::ssize_t d = 0;
+    for (py::ssize_t e : shape) {
+        if (!ok) break;
+        ok = e < 0 || a.shape(d) == e;
+        ++d;
+    }
+    if (!ok) {
+        std::string got = "(";
+        for (py::ssize_t i = 0; i < a.ndim(); ++i) got += (i ? ", " : "") + std::to_string(a.shape(i));
+        got += a.ndim() == 1 ? ",)" : ")";
+        throw E(std::string(name) + " must have shape " + shape_str() + ", got " + got);
+    }
+    if (!(a.flags() & py::array::c_style)) {
+        throw E(std::string(name) + " must be C-contiguous (use numpy.ascontiguousarray)");
+    }
+    return CArray<T>::ensure(a);
 }
 
 }  // namespace shearcast::bindings

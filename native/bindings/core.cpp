@@ -1,0 +1,249 @@
+// SPDX-License-Identifier: BSD-3-Clause
+// Bindings of the types every renderer shares (docs/architecture.md, "Python <-> native
+// interface"): TransferTable, Lighting, ViewSpec, RenderParams and compose_rgba8. Names are
+// the C++ names. Arrays are exact-dtype and C-contiguous; enums travel as strings.
+#include <pybind11/stl.h>
+
+#include <array>
+#include <cmath>
+#include <sstream>
+#include <string>
+
+#include "common.hpp"
+#include "shearcast/classify.hpp"
+#include "shearcast/compose.hpp"
+#include "shearcast/render_params.hpp"
+#include "shearcast/shading.hpp"
+#include "shearcast/view.hpp"
+
+namespace py = pybind11;
+using namespace shearcast;
+using namespace shearcast::bindings;
+
+namespace {
+
+py::tuple vec_tuple(const Vec3& v) { return py::make_tuple(v.x, v.y, v.z); }
+
+Vec3 tuple_vec(const std::array<double, 3>& t) { return {t[0], t[1], t[2]}; }
+
+const char* projection_name(Projection p) {
+    return p == Projection::parallel ? "parallel" : "perspective";
+}
+
+Projection parse_projection(const std::string& s) {
+    if (s == "parallel") return Projection::parallel;
+    if (s == "perspective") return Projection::perspective;
+    throw ParameterError("projection must be one of parallel, perspective; got '" + s + "'");
+}
+
+// A 4x4 float64 array as a row-major affine; the last row must be (0, 0, 0, 1).
+Affine3 affine_from_array(const py::array& a, const char* name) {
+    const CArray<double> m = require_array<double>(a, name, {4, 4});
+    const double* d = m.data();
+    for (int n = 0; n < 16; ++n) {
+        if (!std::isfinite(d[n])) throw ParameterError(std::string(name) + " must be finite");
+    }
+    if (d[12] != 0.0 || d[13] != 0.0 || d[14] != 0.0 || d[15] != 1.0) {
+        throw ParameterError(std::string(name) + " must be affine (last row 0, 0, 0, 1)");
+    }
+    return Affine3::from_rows(d);
+}
+
+py::array_t<double> affine_to_array(const Affine3& a) {
+    py::array_t<double> out({4, 4});
+    double* d = out.mutable_data();
+    for (int r = 0; r < 3; ++r) {
+        for (int c = 0; c < 3; ++c) d[r * 4 + c] = a.linear.m[r][c];
+        d[r * 4 + 3] = a.offset[r];
+    }
+    d[12] = d[13] = d[14] = 0.0;
+    d[15] = 1.0;
+    return out;
+}
+
+std::string lighting_repr(const Lighting& l) {
+    std::ostringstream s;
+    s << "Lighting(enabled=" << (l.enabled ? "True" : "False") << ", ambient=" << l.ambient
+      << ", diffuse=" << l.diffuse << ", specular=" << l.specular
+      << ", shininess=" << l.shininess << ", to_light=(" << l.to_light.x << ", "
+      << l.to_light.y << ", " << l.to_light.z << "), to_viewer=(" << l.to_viewer.x << ", "
+      << l.to_viewer.y << ", " << l.to_viewer.z << "))";
+    return s.str();
+}
+
+}  // namespace
+
+void bind_core(py::module_& m) {
+    // Transfer tables (classify.hpp): rgba (N, 4) over q in [0, q_max], alpha per reference
+    // length. Copies its inputs.
+    py::class_<TransferTable>(m, "TransferTable",
+                              "A transfer function sampled over the quantized value range.")
+        .def(py::init([](const py::array& rgba, double q_max, double reference_length) {
+                 const CArray<float> t = require_array<float>(rgba, "rgba", {-1, 4});
+                 if (t.shape(0) > (1 << 16)) {
+                     throw ParameterError("rgba must have 2..65536 rows, got " +
+                                          std::to_string(t.shape(0)));
+                 }
+                 return TransferTable(t.data(), static_cast<int>(t.shape(0)), q_max,
+                                      reference_length);
+             }),
+             py::arg("rgba").noconvert(), py::arg("q_max"), py::arg("reference_length"))
+        .def(
+            "set_gradient_opacity",
+            [](TransferTable& self, const py::array& factors, double max_magnitude) {
+                const CArray<float> f = require_array<float>(factors, "factors", {-1});
+                if (f.shape(0) > (1 << 16)) {
+                    throw ParameterError("factors must have 2..65536 entries");
+                }
+                self.set_gradient_opacity(f.data(), static_cast<int>(f.shape(0)), max_magnitude);
+            },
+            py::arg("factors").noconvert(), py::arg("max_magnitude"),
+            "Multiply alpha by factors sampled over |gradient| in [0, max_magnitude] "
+            "(value units per mm).")
+        .def("corrected", &TransferTable::corrected, py::arg("step_mm"),
+             "A copy with alpha corrected for sample distance step_mm.")
+        .def("any_visible", &TransferTable::any_visible, py::arg("lo"), py::arg("hi"))
+        .def_property_readonly("entries", &TransferTable::entries)
+        .def_property_readonly("q_max", &TransferTable::q_max)
+        .def_property_readonly("reference_length", &TransferTable::reference_length)
+        .def_property_readonly("has_gradient_opacity", &TransferTable::has_gradient_opacity)
+        .def_property_readonly("rgba",
+                               [](const TransferTable& t) {
+                                   py::array_t<float> out({t.entries(), 4});
+                                   std::copy(t.rgba(), t.rgba() + 4 * t.entries(),
+                                             out.mutable_data());
+                                   return out;
+                               })
+        .def("__repr__", [](const TransferTable& t) {
+            std::ostringstream s;
+            s << "TransferTable(entries=" << t.entries() << ", q_max=" << t.q_max()
+              << ", reference_length=" << t.reference_length()
+              << (t.has_gradient_opacity() ? ", gradient_opacity" : "") << ")";
+            return s.str();
+        });
+
+    // Phong lighting (shading.hpp); directions in patient space.
+    py::class_<Lighting>(m, "Lighting", "Phong lighting coefficients and directions.")
+        .def(py::init<>())
+        .def_readwrite("enabled", &Lighting::enabled)
+        .def_readwrite("ambient", &Lighting::ambient)
+        .def_readwrite("diffuse", &Lighting::diffuse)
+        .def_readwrite("specular", &Lighting::specular)
+        .def_readwrite("shininess", &Lighting::shininess)
+        .def_property(
+            "to_light", [](const Lighting& l) { return vec_tuple(l.to_light); },
+            [](Lighting& l, const std::array<double, 3>& v) { l.to_light = tuple_vec(v); })
+        .def_property(
+            "to_viewer", [](const Lighting& l) { return vec_tuple(l.to_viewer); },
+            [](Lighting& l, const std::array<double, 3>& v) { l.to_viewer = tuple_vec(v); })
+        .def("validate", &Lighting::validate)
+        .def("__repr__", &lighting_repr);
+
+    // The camera as the core sees it (view.hpp).
+    py::class_<ViewSpec>(m, "ViewSpec", "Projection, image size and the index -> eye matrix.")
+        .def(py::init<>())
+        .def_property(
+            "projection", [](const ViewSpec& v) { return projection_name(v.projection); },
+            [](ViewSpec& v, const std::string& s) { v.projection = parse_projection(s); })
+        .def_readwrite("pixel_size", &ViewSpec::pixel_size)
+        .def_readwrite("focal", &ViewSpec::focal)
+        .def_readwrite("width", &ViewSpec::width)
+        .def_readwrite("height", &ViewSpec::height)
+        .def_property(
+            "index_to_eye", [](const ViewSpec& v) { return affine_to_array(v.index_to_eye); },
+            [](ViewSpec& v, const py::array& a) {
+                v.index_to_eye = affine_from_array(a, "index_to_eye");
+            },
+            "float64 (4, 4): voxel index (i, j, k, 1) -> eye space, mm.")
+        .def("validate", &ViewSpec::validate)
+        .def("__repr__", [](const ViewSpec& v) {
+            std::ostringstream s;
+            s << "ViewSpec(projection='" << projection_name(v.projection)
+              << "', width=" << v.width << ", height=" << v.height
+              << ", pixel_size=" << v.pixel_size << ", focal=" << v.focal << ")";
+            return s.str();
+        });
+
+    // Per-frame options (render_params.hpp).
+    py::class_<RenderParams>(m, "RenderParams", "Per-frame rendering options.")
+        .def(py::init<>())
+        .def_property(
+            "mode", [](const RenderParams& p) { return mode_name(p.mode); },
+            [](RenderParams& p, const std::string& s) { p.mode = parse_mode(s); })
+        .def_readwrite("step", &RenderParams::step)
+        .def_readwrite("max_ray_opacity", &RenderParams::max_ray_opacity)
+        .def_readwrite("lighting", &RenderParams::lighting)
+        .def_property(
+            "background",
+            [](const RenderParams& p) {
+                return py::make_tuple(p.background[0], p.background[1], p.background[2],
+                                      p.background[3]);
+            },
+            [](RenderParams& p, const std::array<float, 4>& b) { p.background = b; })
+        .def_readwrite("iso_value", &RenderParams::iso_value)
+        .def_property(
+            "crop",
+            [](const RenderParams& p) {
+                const auto& c = p.crop;
+                return py::make_tuple(c[0], c[1], c[2], c[3], c[4], c[5]);
+            },
+            [](RenderParams& p, const std::array<double, 6>& c) { p.crop = c; },
+            "(i0, i1, j0, j1, k0, k1) in voxel index space, inclusive voxel centres.")
+        .def_property(
+            "clip_planes",
+            [](const RenderParams& p) {
+                const auto n = static_cast<py::ssize_t>(p.clip_planes.size());
+                py::array_t<double> out({n, py::ssize_t{4}});
+                double* d = out.mutable_data();
+                for (const ClipPlane& c : p.clip_planes) {
+                    *d++ = c.a;
+                    *d++ = c.b;
+                    *d++ = c.c;
+                    *d++ = c.d;
+                }
+                return out;
+            },
+            [](RenderParams& p, const py::array& a) {
+                const CArray<double> planes = require_array<double>(a, "clip_planes", {-1, 4});
+                std::vector<ClipPlane> v(static_cast<std::size_t>(planes.shape(0)));
+                const double* d = planes.data();
+                for (ClipPlane& c : v) {
+                    c = {d[0], d[1], d[2], d[3]};
+                    d += 4;
+                }
+                p.clip_planes = std::move(v);
+            },
+            "float64 (n, 4) rows (a, b, c, d) in index space; a*i + b*j + c*k + d < 0 is "
+            "removed.")
+        .def_readwrite("empty_space_skipping", &RenderParams::empty_space_skipping)
+        .def_readwrite("threads", &RenderParams::threads)
+        .def("validate", &RenderParams::validate)
+        .def("__repr__", [](const RenderParams& p) {
+            std::ostringstream s;
+            s << "RenderParams(mode='" << mode_name(p.mode) << "', step=" << p.step
+              << ", max_ray_opacity=" << p.max_ray_opacity << ", iso_value=" << p.iso_value
+              << ", clip_planes=" << p.clip_planes.size()
+              << ", empty_space_skipping=" << (p.empty_space_skipping ? "True" : "False")
+              << ", threads=" << p.threads << ")";
+            return s.str();
+        });
+
+    m.def(
+        "compose_rgba8",
+        [](const py::array& premultiplied, const std::array<float, 4>& background) {
+            const CArray<float> img =
+                require_array<float>(premultiplied, "premultiplied", {-1, -1, 4});
+            const auto h = img.shape(0), w = img.shape(1);
+            py::array_t<std::uint8_t> out({h, w, py::ssize_t{4}});
+            const float* src = img.data();
+            std::uint8_t* dst = out.mutable_data();
+            {
+                py::gil_scoped_release release;
+                compose_rgba8(src, static_cast<int>(w), static_cast<int>(h), background, dst);
+            }
+            return out;
+        },
+        py::arg("premultiplied").noconvert(), py::arg("background"),
+        "Composite a premultiplied float32 (h, w, 4) image over a straight RGBA background "
+        "and return straight uint8 RGBA (h, w, 4), rounded to nearest.");
+}
