@@ -36,7 +36,7 @@ sanitize: $(PY)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check src io viewer tests bench
-	$(VENV)/bin/mypy
+	$(VENV)/bin/mypy -p shearcast
 
 bench: $(STAMP)
 	$(PY) bench/run_all.py

@@ -138,8 +138,8 @@ class Volume:
         Volume
         """
         arr = np.asarray(array)
-        sp = np.asarray(spacing, dtype=np.float64)
-        if sp.shape != (3,) or not np.all(np.isfinite(sp)) or bool(np.any(sp <= 0.0)):
+        sp: npt.NDArray[np.float64] = np.asarray(spacing, dtype=np.float64)
+        if sp.shape != (3,) or not np.all(np.isfinite(sp)) or float(sp.min()) <= 0.0:
             raise VolumeError(
                 f"spacing must be three finite positive numbers (dz, dy, dx), got {spacing!r}"
             )
