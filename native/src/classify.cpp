@@ -22,6 +22,7 @@ TransferTable::TransferTable(const float* rgba, int entries, double q_max,
     if (!(reference_length_mm > 0.0) || !std::isfinite(reference_length_mm)) {
         throw ParameterError("reference length must be finite and positive");
     }
+    index_scale_ = static_cast<float>((entries - 1) / q_max);
     rgba_.assign(rgba, rgba + 4 * static_cast<std::size_t>(entries));
     for (std::size_t n = 0; n < rgba_.size(); ++n) {
         const float v = rgba_[n];

@@ -44,7 +44,7 @@ class TransferTable {
     double gradient_max() const { return gradient_max_; }
 
     // Scale from quantized value to fractional table index.
-    float index_scale() const { return static_cast<float>((entries_ - 1) / q_max_); }
+    float index_scale() const { return index_scale_; }
 
     // Classify a (fractional) quantized value: linear interpolation between entries.
     inline void lookup(float q, float out[4]) const {
@@ -92,6 +92,7 @@ class TransferTable {
     int entries_ = 0;
     double q_max_ = 1.0;
     double reference_length_ = 1.0;
+    float index_scale_ = 0.0f;  // (entries - 1) / q_max, cached: lookup() runs per sample
     std::vector<float> gradient_;
     double gradient_max_ = 0.0;
     float gradient_scale_ = 0.0f;

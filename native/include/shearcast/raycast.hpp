@@ -1,0 +1,126 @@
+// SPDX-License-Identifier: BSD-3-Clause
+// Ray casting (Levoy 1988, "Display of Surfaces from Volume Data" §2-4; Levoy 1990,
+// "Efficient Ray Tracing of Volume Data" for early ray termination and empty-space skipping).
+//
+// Frames. Rays are set up in voxel index space (i, j, k), where the volume is the box
+// [0, n - 1] per axis between voxel centres and lines stay lines under any affine (anisotropic
+// spacing, direction cosines, an uncorrected gantry tilt's shear). With E = index_to_eye^-1
+// (docs/architecture.md, "View"):
+//   parallel:    o = E (x_p, y_p, 0),  d ~ E_lin (0, 0, 1)
+//   perspective: o = E (0, 0, 0),      d ~ E_lin (px + .5 - w/2, py + .5 - h/2, focal)
+// and d is scaled so that the ray parameter t is patient-space millimetres:
+// |L d| = 1 with L the linear part of index_to_world. Samples sit on the lattice
+// t = m * step (m integer) measured from the eye plane (parallel) or the eye (perspective),
+// so clipping or skipping never moves a sample, only decides which samples are taken.
+//
+// Clipping. The ray interval is the intersection of the slabs [max(0, crop_lo),
+// min(n - 1, crop_hi)] per axis (Kay & Kajiya 1986) and the half-spaces
+// a i + b j + c k + d >= 0 of the clip planes; perspective rays also start at t >= 0.
+//
+// Sampling and classification. The quantized value q is interpolated trilinearly and then
+// classified (post-classification, Engel et al. 2001) with a transfer table whose opacity is
+// corrected once per frame for the sample distance: alpha' = 1 - (1 - alpha)^(step / ref)
+// (classify.hpp). Gradients (gradient.hpp, patient space) are interpolated trilinearly from
+// the per-voxel field, computed lazily the first time a frame needs them.
+//
+// Modes (one ray-march skeleton, templated on the mode; dispatched once per frame):
+//   composite   front-to-back "over" in premultiplied colour (Levoy 1988 §4; Porter & Duff
+//               1984): C += (1 - A) a c,  A += (1 - A) a; shaded with Phong (shading.hpp);
+//               early ray termination once A >= max_ray_opacity (default 0.95).
+//   mip, minip  the maximum (minimum) of the interpolated value along the ray, classified
+//               afterwards with the *uncorrected* table: colour and alpha of the transfer
+//               function at that value, unshaded; the per-reference-length opacity becomes
+//               the pixel's alpha. Rays that miss the volume are transparent.
+//   average     the mean interpolated value along the ray inside the clipped volume, classified
+//               like mip (a radiograph-like projection).
+//   isosurface  the first sample with q >= iso_value; the crossing is refined by linear
+//               interpolation between it and the previous sample, shaded with the gradient
+//               there, coloured by the transfer function at iso_value, alpha 1. A ray whose
+//               first sample is already >= iso_value hits at its entry (a cut face).
+//
+// Empty-space skipping (Levoy 1990 §3, with a flat grid of min-max blocks instead of an
+// octree). Blocks of kBlock^3 voxels carry the min and max of q over the block dilated by one
+// voxel (stats.hpp), so any trilinear sample at a position x with
+// block * kBlock - 1 <= x < (block + 1) * kBlock per axis only interpolates values in
+// [min, max]. Per frame each block is marked visible when the table can give that range a
+// non-zero alpha (composite) or when max >= iso_value (isosurface); the march jumps over
+// invisible blocks by whole steps of the sample lattice, so skipping changes speed, never the
+// picture. MIP (MinIP) skips blocks whose max (min) cannot beat the running extremum, which
+// again never changes the result; average never skips.
+//
+// Threads. The image is cut into kTile x kTile tiles handed out by parallel_for; each pixel
+// depends only on its own ray, so images are bit-identical for any thread count. Nothing is
+// allocated per ray or per sample.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <memory>
+#include <mutex>
+#include <vector>
+
+#include "shearcast/classify.hpp"
+#include "shearcast/gradient.hpp"
+#include "shearcast/math.hpp"
+#include "shearcast/render_params.hpp"
+#include "shearcast/view.hpp"
+#include "shearcast/volume.hpp"
+
+namespace shearcast {
+
+class RayCaster {
+  public:
+    static constexpr int kBlock = 8;  // min-max block edge, voxels
+    static constexpr int kTile = 16;  // image tile edge, pixels
+
+    // `grid` is not copied: its data must outlive the caster. Builds the min-max blocks
+    // (one pass over the volume). Throws VolumeError for an unusable grid or a singular
+    // affine, ParameterError for a non-positive value_scale.
+    RayCaster(VolumeGrid grid, Affine3 index_to_world, double value_scale, int threads = 0);
+    ~RayCaster();
+    RayCaster(const RayCaster&) = delete;
+    RayCaster& operator=(const RayCaster&) = delete;
+
+    // Copy the transfer table used by the next frames.
+    void set_transfer(const TransferTable& table);
+
+    // Render `view` into `out_premultiplied_rgba` (height x width x 4 floats, premultiplied
+    // RGBA, rows top to bottom). Throws ParameterError for bad parameters and RenderError
+    // when no transfer table is set. Calls on one caster are serialized; separate casters
+    // render concurrently.
+    void render(const ViewSpec& view, const RenderParams& params, float* out_premultiplied_rgba);
+
+    // Render the single pixel (px, py) of `view` into out[4], exactly as render() would
+    // (for debugging one ray).
+    void render_pixel(const ViewSpec& view, const RenderParams& params, int px, int py,
+                      float out[4]);
+
+    // Compute the gradient field now (otherwise done by the first frame that needs it).
+    void prepare_gradients(int threads = 0);
+
+    // Bytes of acceleration structures: min-max blocks, their visibility and the gradients.
+    std::size_t memory_bytes() const;
+    std::size_t gradient_bytes() const;
+
+    const VolumeGrid& grid() const { return grid_; }
+
+    // Everything one frame's rays read (an implementation detail of raycast.cpp).
+    struct Frame;
+
+  private:
+    void setup_frame(const ViewSpec& view, const RenderParams& params, Frame& f);
+    void ensure_gradients(int threads);
+
+    VolumeGrid grid_;
+    Affine3 index_to_world_;
+    double value_scale_ = 1.0;
+    TransferTable table_;
+    bool has_table_ = false;
+    int bx_ = 0, by_ = 0, bz_ = 0;               // block grid
+    std::vector<std::uint16_t> block_min_, block_max_;
+    std::vector<std::uint8_t> block_visible_;    // per-frame scratch
+    std::unique_ptr<GradientField> gradients_;   // lazily computed
+    std::mutex mutex_;                           // serializes frames and the lazy gradients
+};
+
+}  // namespace shearcast

@@ -1,0 +1,582 @@
+// SPDX-License-Identifier: BSD-3-Clause
+// The ray caster: see raycast.hpp for the frames, the sample lattice and the modes.
+#include "shearcast/raycast.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <string>
+
+#include "shearcast/error.hpp"
+#include "shearcast/parallel.hpp"
+#include "shearcast/shading.hpp"
+#include "shearcast/stats.hpp"
+
+namespace shearcast {
+
+namespace {
+
+constexpr float kInvBlock = 1.0f / RayCaster::kBlock;
+// Skipped samples stay this far (voxels) inside a block's safe region, which absorbs the
+// rounding of float sample positions (~1e-4 voxels for volumes of a few thousand voxels).
+constexpr float kSkipMargin = 1e-3f;
+// Samples within this fraction of a step outside the ray interval are still taken, so a
+// sample lying exactly on a face of the volume is never lost to rounding; the sampler clamps.
+constexpr double kLatticeSlack = 1e-6;
+
+// A trilinear interpolation cell: the index of its lowest corner and the fractions.
+struct Cell {
+    std::ptrdiff_t base;
+    float fx, fy, fz;
+};
+
+inline float lerp(float a, float b, float t) { return a + t * (b - a); }
+
+// Trilinear sampling of the uint16 volume and of the int16 x 3 gradient field. Base indices
+// are clamped to [0, n - 2] so a position rounded just past the last voxel centre stays in
+// bounds; along a one-voxel axis the neighbour offset is 0.
+struct Sampler {
+    const std::uint16_t* q = nullptr;
+    int hx = 0, hy = 0, hz = 0;
+    std::ptrdiff_t sy = 0, sz = 0;
+    std::ptrdiff_t ox = 0, oy = 0, oz = 0;
+
+    explicit Sampler(const VolumeGrid& g)
+        : q(g.data),
+          hx(std::max(g.nx - 2, 0)),
+          hy(std::max(g.ny - 2, 0)),
+          hz(std::max(g.nz - 2, 0)),
+          sy(static_cast<std::ptrdiff_t>(g.stride_y())),
+          sz(static_cast<std::ptrdiff_t>(g.stride_z())),
+          ox(g.nx > 1 ? 1 : 0),
+          oy(g.ny > 1 ? sy : 0),
+          oz(g.nz > 1 ? sz : 0) {}
+    Sampler() = default;
+
+    inline Cell cell(float x, float y, float z) const {
+        const int i = std::min(std::max(static_cast<int>(x), 0), hx);
+        const int j = std::min(std::max(static_cast<int>(y), 0), hy);
+        const int k = std::min(std::max(static_cast<int>(z), 0), hz);
+        return {i + j * sy + k * sz, x - static_cast<float>(i), y - static_cast<float>(j),
+                z - static_cast<float>(k)};
+    }
+
+    inline float value(const Cell& c) const {
+        const std::uint16_t* p = q + c.base;
+        const float c00 = lerp(p[0], p[ox], c.fx);
+        const float c10 = lerp(p[oy], p[oy + ox], c.fx);
+        const float c01 = lerp(p[oz], p[oz + ox], c.fx);
+        const float c11 = lerp(p[oz + oy], p[oz + oy + ox], c.fx);
+        return lerp(lerp(c00, c10, c.fy), lerp(c01, c11, c.fy), c.fz);
+    }
+
+    // Interpolated gradient (value units per mm) from the field g with scale `scale`.
+    inline void gradient(const Cell& c, const std::int16_t* g, float scale, float out[3]) const {
+        const std::int16_t* p = g + 3 * c.base;
+        const std::ptrdiff_t x = 3 * ox, y = 3 * oy, z = 3 * oz;
+        for (int r = 0; r < 3; ++r) {
+            const float c00 = lerp(p[r], p[x + r], c.fx);
+            const float c10 = lerp(p[y + r], p[y + x + r], c.fx);
+            const float c01 = lerp(p[z + r], p[z + x + r], c.fx);
+            const float c11 = lerp(p[z + y + r], p[z + y + x + r], c.fx);
+            out[r] = scale * lerp(lerp(c00, c10, c.fy), lerp(c01, c11, c.fy), c.fz);
+        }
+    }
+};
+
+// One ray on its sample lattice: sample m sits at o + m * d (index space), m in [0, n).
+struct Ray {
+    float o[3];
+    float d[3];
+    float inv_d[3];  // 1 / d per axis (infinite along an axis the ray does not move on)
+    int n = 0;
+};
+
+}  // namespace
+
+// Everything a frame's rays read, prepared once per frame.
+struct RayCaster::Frame {
+    // Geometry.
+    Projection projection = Projection::parallel;
+    int width = 0, height = 0;
+    double pixel_size = 1.0, focal = 1.0, step = 1.0;
+    Affine3 eye_to_index;
+    Mat3 eye_to_world;     // linear part: measures ray directions in patient mm
+    Vec3 parallel_dir;     // index-space direction of every parallel ray, 1 mm per unit t
+    double lo[3] = {0, 0, 0}, hi[3] = {0, 0, 0};  // crop box ∩ volume box, index space
+    bool empty = false;                            // the crop box is empty
+    std::vector<ClipPlane> planes;
+
+    // Sampling and classification.
+    Sampler sampler;
+    const std::int16_t* gradients = nullptr;
+    float gradient_scale = 0.0f;
+    TransferTable corrected;           // alpha per sample (composite)
+    const TransferTable* raw = nullptr;  // alpha per reference length (mip, minip, average)
+    ShadingSetup shading;
+    float max_ray_opacity = 0.95f;
+    float iso = 0.0f;
+
+    // Min-max blocks.
+    int bx = 0, by = 0, bz = 0;
+    const std::uint8_t* visible = nullptr;
+    const std::uint16_t* block_min = nullptr;
+    const std::uint16_t* block_max = nullptr;
+};
+
+namespace {
+
+using Frame = RayCaster::Frame;
+
+// Set up pixel (px, py)'s ray and clip it to the crop box, the volume and the clip planes.
+// Returns false when no sample of the lattice lies inside.
+bool setup_ray(const Frame& f, int px, int py, Ray& ray) {
+    const double ex = px + 0.5 - 0.5 * f.width, ey = py + 0.5 - 0.5 * f.height;
+    Vec3 o, d;
+    double t0, t1 = std::numeric_limits<double>::infinity();
+    if (f.projection == Projection::parallel) {
+        // Parallel: from the eye plane along eye +z.
+        o = f.eye_to_index.apply({ex * f.pixel_size, ey * f.pixel_size, 0.0});
+        d = f.parallel_dir;
+        t0 = -std::numeric_limits<double>::infinity();
+    } else {
+        // Perspective: from the eye through the pixel, in front of the eye only.
+        const Vec3 de{ex, ey, f.focal};
+        o = f.eye_to_index.offset;
+        d = (1.0 / length(f.eye_to_world * de)) * f.eye_to_index.apply_vector(de);
+        t0 = 0.0;
+    }
+    // Clip to the box, one slab per axis.
+    for (int a = 0; a < 3; ++a) {
+        if (d[a] == 0.0) {
+            if (o[a] < f.lo[a] || o[a] > f.hi[a]) return false;
+            continue;
+        }
+        double ta = (f.lo[a] - o[a]) / d[a], tb = (f.hi[a] - o[a]) / d[a];
+        if (ta > tb) std::swap(ta, tb);
+        t0 = std::max(t0, ta);
+        t1 = std::min(t1, tb);
+    }
+    // Clip to the half-spaces a i + b j + c k + dist >= 0.
+    for (const ClipPlane& p : f.planes) {
+        const double f0 = p.a * o.x + p.b * o.y + p.c * o.z + p.d;
+        const double fd = p.a * d.x + p.b * d.y + p.c * d.z;
+        if (fd == 0.0) {
+            if (f0 < 0.0) return false;
+        } else if (fd > 0.0) {
+            t0 = std::max(t0, -f0 / fd);
+        } else {
+            t1 = std::min(t1, -f0 / fd);
+        }
+    }
+    if (!(t0 <= t1)) return false;
+    // The lattice samples t = m * step inside [t0, t1].
+    const double m0 = std::ceil(t0 / f.step - kLatticeSlack);
+    const double m1 = std::floor(t1 / f.step + kLatticeSlack);
+    if (m0 > m1) return false;
+    ray.n = static_cast<int>(std::min(m1 - m0 + 1.0, 1e9));
+    const Vec3 start = o + (m0 * f.step) * d;
+    const Vec3 delta = f.step * d;
+    for (int a = 0; a < 3; ++a) {
+        ray.o[a] = static_cast<float>(start[a]);
+        ray.d[a] = static_cast<float>(delta[a]);
+        ray.inv_d[a] = ray.d[a] != 0.0f ? 1.0f / ray.d[a] : std::numeric_limits<float>::infinity();
+    }
+    return true;
+}
+
+// The block holding sample position p, and how many samples from p on (at least 1) stay in
+// that block's safe region [b * kBlock - 1, (b + 1) * kBlock) per axis (see raycast.hpp).
+inline int block_run(const Frame& f, const Ray& r, const float p[3], int limit, int& block) {
+    const int b[3] = {std::min(static_cast<int>(std::max(p[0], 0.0f) * kInvBlock), f.bx - 1),
+                      std::min(static_cast<int>(std::max(p[1], 0.0f) * kInvBlock), f.by - 1),
+                      std::min(static_cast<int>(std::max(p[2], 0.0f) * kInvBlock), f.bz - 1)};
+    block = (b[2] * f.by + b[1]) * f.bx + b[0];
+    float s = static_cast<float>(limit);
+    for (int a = 0; a < 3; ++a) {
+        if (r.d[a] > 0.0f) {
+            const float bound = static_cast<float>((b[a] + 1) * RayCaster::kBlock) - kSkipMargin;
+            s = std::min(s, (bound - p[a]) * r.inv_d[a]);
+        } else if (r.d[a] < 0.0f) {
+            const float bound = static_cast<float>(b[a] * RayCaster::kBlock - 1) + kSkipMargin;
+            s = std::min(s, (bound - p[a]) * r.inv_d[a]);
+        }
+    }
+    return std::max(1, static_cast<int>(std::ceil(s)));
+}
+
+// Per-mode ray state. Each provides: skip(f, block) (may this block be jumped over?),
+// add(f, cell, value, m) (take one sample; returns true to stop the ray) and finish(out).
+template <bool Shade, bool GradOpacity>
+struct CompositeRay {
+    float c[3] = {0.0f, 0.0f, 0.0f};
+    float a = 0.0f;
+
+    bool skip(const Frame& f, int block) const { return f.visible[block] == 0; }
+
+    bool add(const Frame& f, const Ray&, const Cell& cell, float v, int) {
+        // Classify the interpolated value (alpha first: most samples are transparent).
+        float alpha = f.corrected.alpha(v);
+        if (alpha <= 0.0f) return false;
+        float g[3];
+        if constexpr (Shade || GradOpacity) {
+            f.sampler.gradient(cell, f.gradients, f.gradient_scale, g);
+        }
+        if constexpr (GradOpacity) {
+            alpha *= f.corrected.gradient_factor(std::sqrt(g[0] * g[0] + g[1] * g[1] + g[2] * g[2]));
+            if (alpha <= 0.0f) return false;
+        }
+        float rgba[4], rgb[3];
+        f.corrected.lookup(v, rgba);
+        if constexpr (Shade) {
+            f.shading.shade(g, rgba, rgb);
+        } else {
+            rgb[0] = rgba[0], rgb[1] = rgba[1], rgb[2] = rgba[2];
+        }
+        // Front-to-back "over" in premultiplied colour; stop once nearly opaque.
+        const float w = (1.0f - a) * alpha;
+        c[0] += w * rgb[0];
+        c[1] += w * rgb[1];
+        c[2] += w * rgb[2];
+        a += w;
+        return a >= f.max_ray_opacity;
+    }
+
+    void finish(const Frame&, const Ray&, float out[4]) const {
+        out[0] = c[0], out[1] = c[1], out[2] = c[2], out[3] = a;
+    }
+};
+
+// Classify a projected value with the uncorrected table: premultiplied, unshaded.
+inline void classify_projection(const Frame& f, float v, float out[4]) {
+    float rgba[4];
+    f.raw->lookup(v, rgba);
+    out[0] = rgba[0] * rgba[3], out[1] = rgba[1] * rgba[3], out[2] = rgba[2] * rgba[3];
+    out[3] = rgba[3];
+}
+
+template <bool Max>
+struct ExtremumRay {
+    float best = Max ? -std::numeric_limits<float>::infinity()
+                     : std::numeric_limits<float>::infinity();
+
+    // Interpolated values inside a block lie in [min, max]: it cannot change the extremum.
+    bool skip(const Frame& f, int block) const {
+        return Max ? static_cast<float>(f.block_max[block]) <= best
+                   : static_cast<float>(f.block_min[block]) >= best;
+    }
+    bool add(const Frame&, const Ray&, const Cell&, float v, int) {
+        best = Max ? std::max(best, v) : std::min(best, v);
+        return false;
+    }
+    void finish(const Frame& f, const Ray&, float out[4]) const { classify_projection(f, best, out); }
+};
+
+struct AverageRay {
+    float sum = 0.0f;
+    bool skip(const Frame&, int) const { return false; }
+    bool add(const Frame&, const Ray&, const Cell&, float v, int) {
+        sum += v;
+        return false;
+    }
+    void finish(const Frame& f, const Ray& r, float out[4]) const {
+        classify_projection(f, sum / static_cast<float>(r.n), out);
+    }
+};
+
+template <bool Shade>
+struct IsoRay {
+    float out_rgba[4] = {0.0f, 0.0f, 0.0f, 0.0f};
+
+    bool skip(const Frame& f, int block) const { return f.visible[block] == 0; }
+
+    bool add(const Frame& f, const Ray& r, const Cell& cell, float v, int m) {
+        if (v < f.iso) return false;
+        // First sample at or above the threshold: refine the crossing between the previous
+        // sample (recomputed, so skipping cannot change it) and this one.
+        Cell hit = cell;
+        if (m > 0) {
+            const float pm = static_cast<float>(m - 1);
+            const Cell prev_cell = f.sampler.cell(r.o[0] + pm * r.d[0], r.o[1] + pm * r.d[1],
+                                                  r.o[2] + pm * r.d[2]);
+            const float prev = f.sampler.value(prev_cell);
+            const float frac = v > prev ? (f.iso - prev) / (v - prev) : 1.0f;
+            const float t = pm + std::min(std::max(frac, 0.0f), 1.0f);
+            hit = f.sampler.cell(r.o[0] + t * r.d[0], r.o[1] + t * r.d[1], r.o[2] + t * r.d[2]);
+        }
+        float rgba[4];
+        f.raw->lookup(f.iso, rgba);
+        if constexpr (Shade) {
+            float g[3];
+            f.sampler.gradient(hit, f.gradients, f.gradient_scale, g);
+            f.shading.shade(g, rgba, out_rgba);
+        } else {
+            (void)hit;
+            out_rgba[0] = rgba[0], out_rgba[1] = rgba[1], out_rgba[2] = rgba[2];
+        }
+        out_rgba[3] = 1.0f;
+        return true;
+    }
+    void finish(const Frame&, const Ray&, float out[4]) const {
+        for (int c = 0; c < 4; ++c) out[c] = out_rgba[c];
+    }
+};
+
+// The ray-march skeleton, shared by every mode: walk the lattice, in runs of samples that
+// share a min-max block when skipping; skip whole runs the mode says cannot matter.
+template <typename State, bool Skip>
+void march(const Frame& f, const Ray& r, float out[4]) {
+    State state;
+    int m = 0;
+    while (m < r.n) {
+        int end = r.n;
+        if constexpr (Skip) {
+            const float pm = static_cast<float>(m);
+            const float p[3] = {r.o[0] + pm * r.d[0], r.o[1] + pm * r.d[1], r.o[2] + pm * r.d[2]};
+            int block;
+            end = std::min(r.n, m + block_run(f, r, p, r.n - m, block));
+            if (state.skip(f, block)) {
+                m = end;
+                continue;
+            }
+        }
+        for (; m < end; ++m) {
+            const float pm = static_cast<float>(m);
+            const Cell cell =
+                f.sampler.cell(r.o[0] + pm * r.d[0], r.o[1] + pm * r.d[1], r.o[2] + pm * r.d[2]);
+            if (state.add(f, r, cell, f.sampler.value(cell), m)) {
+                state.finish(f, r, out);
+                return;
+            }
+        }
+    }
+    state.finish(f, r, out);
+}
+
+template <typename State, bool Skip>
+void trace_pixel(const Frame& f, int px, int py, float out[4]) {
+    Ray ray;
+    if (!setup_ray(f, px, py, ray)) {
+        out[0] = out[1] = out[2] = out[3] = 0.0f;
+        return;
+    }
+    march<State, Skip>(f, ray, out);
+}
+
+template <typename State, bool Skip>
+void render_tiles(const Frame& f, float* image, int threads) {
+    const int k = RayCaster::kTile;
+    const int tx = (f.width + k - 1) / k, ty = (f.height + k - 1) / k;
+    parallel_for(static_cast<long>(tx) * ty, threads, [&](long item, int) {
+        const int x0 = static_cast<int>(item % tx) * k, y0 = static_cast<int>(item / tx) * k;
+        const int x1 = std::min(x0 + k, f.width), y1 = std::min(y0 + k, f.height);
+        for (int y = y0; y < y1; ++y) {
+            float* row = image + 4 * (static_cast<std::size_t>(y) * f.width);
+            for (int x = x0; x < x1; ++x) trace_pixel<State, Skip>(f, x, y, row + 4 * x);
+        }
+    });
+}
+
+// The frame's kernels, chosen once per frame.
+struct Kernels {
+    void (*tiles)(const Frame&, float*, int);
+    void (*pixel)(const Frame&, int, int, float[4]);
+};
+
+template <typename State, bool Skip>
+Kernels kernels() {
+    return {&render_tiles<State, Skip>, &trace_pixel<State, Skip>};
+}
+
+template <typename State>
+Kernels kernels(bool skip) {
+    return skip ? kernels<State, true>() : kernels<State, false>();
+}
+
+Kernels select_kernels(Mode mode, bool skip, bool shade, bool gradient_opacity) {
+    switch (mode) {
+        case Mode::composite:
+            if (shade) {
+                return gradient_opacity ? kernels<CompositeRay<true, true>>(skip)
+                                        : kernels<CompositeRay<true, false>>(skip);
+            }
+            return gradient_opacity ? kernels<CompositeRay<false, true>>(skip)
+                                    : kernels<CompositeRay<false, false>>(skip);
+        case Mode::mip: return kernels<ExtremumRay<true>>(skip);
+        case Mode::minip: return kernels<ExtremumRay<false>>(skip);
+        case Mode::average: return kernels<AverageRay, false>();
+        case Mode::isosurface:
+            return shade ? kernels<IsoRay<true>>(skip) : kernels<IsoRay<false>>(skip);
+    }
+    throw RenderError("unknown rendering mode");
+}
+
+bool needs_gradients(const RenderParams& p, const TransferTable& t) {
+    const bool shade = p.lighting.enabled;
+    if (p.mode == Mode::composite) return shade || t.has_gradient_opacity();
+    return p.mode == Mode::isosurface && shade;
+}
+
+}  // namespace
+
+RayCaster::RayCaster(VolumeGrid grid, Affine3 index_to_world, double value_scale, int threads)
+    : grid_(grid), index_to_world_(index_to_world), value_scale_(value_scale) {
+    grid_.validate();
+    const Mat3& l = index_to_world_.linear;
+    for (int r = 0; r < 3; ++r) {
+        for (int c = 0; c < 3; ++c) {
+            if (!std::isfinite(l.m[r][c])) throw VolumeError("index_to_world must be finite");
+        }
+        if (!std::isfinite(index_to_world_.offset[r])) {
+            throw VolumeError("index_to_world must be finite");
+        }
+    }
+    if (std::fabs(l.determinant()) < 1e-12) throw VolumeError("index_to_world is singular");
+    if (!(value_scale > 0.0) || !std::isfinite(value_scale)) {
+        throw ParameterError("value_scale must be finite and positive, got " +
+                             std::to_string(value_scale));
+    }
+    // Min-max blocks, dilated by one voxel, for empty-space skipping.
+    bx_ = (grid_.nx + kBlock - 1) / kBlock;
+    by_ = (grid_.ny + kBlock - 1) / kBlock;
+    bz_ = (grid_.nz + kBlock - 1) / kBlock;
+    const std::size_t blocks = static_cast<std::size_t>(bx_) * by_ * bz_;
+    block_min_.resize(blocks);
+    block_max_.resize(blocks);
+    block_visible_.resize(blocks);
+    minmax_blocks(grid_.data, grid_.nz, grid_.ny, grid_.nx, kBlock, block_min_.data(),
+                  block_max_.data(), threads);
+}
+
+RayCaster::~RayCaster() = default;
+
+void RayCaster::set_transfer(const TransferTable& table) {
+    if (table.entries() < 2) throw ParameterError("transfer table is empty");
+    std::lock_guard<std::mutex> lock(mutex_);
+    table_ = table;
+    has_table_ = true;
+}
+
+void RayCaster::ensure_gradients(int threads) {
+    if (!gradients_) {
+        gradients_ = std::make_unique<GradientField>(
+            compute_gradients(grid_, index_to_world_.linear, value_scale_, threads));
+    }
+}
+
+void RayCaster::prepare_gradients(int threads) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    ensure_gradients(threads);
+}
+
+std::size_t RayCaster::gradient_bytes() const { return gradients_ ? gradients_->bytes() : 0; }
+
+std::size_t RayCaster::memory_bytes() const {
+    return (block_min_.size() + block_max_.size()) * sizeof(std::uint16_t) +
+           block_visible_.size() + gradient_bytes();
+}
+
+void RayCaster::setup_frame(const ViewSpec& view, const RenderParams& params, Frame& f) {
+    view.validate();
+    params.validate();
+    if (!has_table_) throw RenderError("no transfer table: call set_transfer before render");
+
+    // Geometry: eye -> index, and the direction of parallel rays at 1 mm per unit t.
+    f.projection = view.projection;
+    f.width = view.width;
+    f.height = view.height;
+    f.pixel_size = view.pixel_size;
+    f.focal = view.focal;
+    f.step = params.step;
+    f.eye_to_index = view.index_to_eye.inverse();
+    f.eye_to_world = index_to_world_.linear * f.eye_to_index.linear;
+    const Vec3 z_eye{0.0, 0.0, 1.0};
+    f.parallel_dir = (1.0 / length(f.eye_to_world * z_eye)) * f.eye_to_index.apply_vector(z_eye);
+    const int n[3] = {grid_.nx, grid_.ny, grid_.nz};
+    for (int a = 0; a < 3; ++a) {
+        f.lo[a] = std::max(0.0, params.crop[2 * a]);
+        f.hi[a] = std::min(static_cast<double>(n[a] - 1), params.crop[2 * a + 1]);
+        if (f.lo[a] > f.hi[a]) f.empty = true;
+    }
+    f.planes = params.clip_planes;
+    // Guard the lattice: a step so small that one ray would take billions of samples.
+    double diag = 0.0;
+    for (int a = 0; a < 3; ++a) diag += static_cast<double>(n[a]) * n[a];
+    double max_len = 0.0;
+    for (int c = 0; c < 3; ++c) {
+        Vec3 col{index_to_world_.linear.m[0][c], index_to_world_.linear.m[1][c],
+                 index_to_world_.linear.m[2][c]};
+        max_len = std::max(max_len, length(col));
+    }
+    if (std::sqrt(diag) * max_len / params.step > 1e8) {
+        throw ParameterError("step " + std::to_string(params.step) +
+                             " mm is too small for this volume (more than 1e8 samples per ray)");
+    }
+
+    // Classification, shading and the kernels' flags.
+    f.sampler = Sampler(grid_);
+    f.corrected = table_.corrected(params.step);
+    f.raw = &table_;
+    f.shading = ShadingSetup(params.lighting);
+    f.max_ray_opacity = static_cast<float>(params.max_ray_opacity);
+    f.iso = params.iso_value;
+    if (needs_gradients(params, table_)) {
+        ensure_gradients(params.threads);
+        f.gradients = gradients_->g.data();
+        f.gradient_scale = gradients_->scale;
+    }
+
+    // Min-max blocks: which are visible under this frame's table (or threshold).
+    f.bx = bx_;
+    f.by = by_;
+    f.bz = bz_;
+    f.block_min = block_min_.data();
+    f.block_max = block_max_.data();
+    f.visible = block_visible_.data();
+    if (params.empty_space_skipping &&
+        (params.mode == Mode::composite || params.mode == Mode::isosurface)) {
+        const long plane = static_cast<long>(bx_) * by_;
+        const bool iso = params.mode == Mode::isosurface;
+        parallel_for(bz_, params.threads, [&](long kb, int) {
+            for (long b = kb * plane; b < (kb + 1) * plane; ++b) {
+                block_visible_[b] = iso ? static_cast<float>(block_max_[b]) >= f.iso
+                                        : f.corrected.any_visible(block_min_[b], block_max_[b]);
+            }
+        });
+    }
+}
+
+void RayCaster::render(const ViewSpec& view, const RenderParams& params, float* out) {
+    if (out == nullptr) throw ParameterError("output image is null");
+    std::lock_guard<std::mutex> lock(mutex_);
+    Frame f;
+    setup_frame(view, params, f);
+    const std::size_t pixels = static_cast<std::size_t>(f.width) * f.height;
+    if (f.empty) {
+        std::fill(out, out + 4 * pixels, 0.0f);
+        return;
+    }
+    const Kernels k = select_kernels(params.mode, params.empty_space_skipping,
+                                     params.lighting.enabled, table_.has_gradient_opacity());
+    k.tiles(f, out, params.threads);
+}
+
+void RayCaster::render_pixel(const ViewSpec& view, const RenderParams& params, int px, int py,
+                             float out[4]) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    Frame f;
+    setup_frame(view, params, f);
+    if (px < 0 || py < 0 || px >= f.width || py >= f.height) {
+        throw ParameterError("pixel (" + std::to_string(px) + ", " + std::to_string(py) +
+                             ") is outside the image");
+    }
+    if (f.empty) {
+        out[0] = out[1] = out[2] = out[3] = 0.0f;
+        return;
+    }
+    const Kernels k = select_kernels(params.mode, params.empty_space_skipping,
+                                     params.lighting.enabled, table_.has_gradient_opacity());
+    k.pixel(f, px, py, out);
+}
+
+}  // namespace shearcast
