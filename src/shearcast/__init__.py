@@ -17,6 +17,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from shearcast._version import __version__
+from shearcast.camera import Camera
 from shearcast.errors import (
     DicomSeriesError,
     FormatError,
@@ -27,20 +28,34 @@ from shearcast.errors import (
     ShearcastError,
     VolumeError,
 )
+from shearcast.lighting import Lighting
+from shearcast.render import PreparedVolume, Renderer, RenderTiming, render
+from shearcast.renderers import available_renderers, get_renderer, register_renderer
+from shearcast.transfer import TransferFunction
 from shearcast.volume import Volume
 
 __all__ = [
+    "Camera",
     "DicomSeriesError",
     "FormatError",
+    "Lighting",
     "MemoryBudgetError",
     "ParameterError",
+    "PreparedVolume",
     "RenderError",
+    "RenderTiming",
+    "Renderer",
     "SeriesNotFoundError",
     "ShearcastError",
+    "TransferFunction",
     "Volume",
     "VolumeError",
     "__version__",
+    "available_renderers",
+    "get_renderer",
     "load",
+    "register_renderer",
+    "render",
 ]
 
 

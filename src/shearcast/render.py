@@ -1,0 +1,828 @@
+# SPDX-License-Identifier: BSD-3-Clause
+"""Rendering: :func:`render` for one picture, :class:`Renderer` for many.
+
+The pipeline (``docs/architecture.md``, "Native render core"):
+
+1. :class:`PreparedVolume` quantizes the volume once to ``uint16`` with
+   ``value = value_offset + value_scale * q`` (exact for integer data spanning at most 65536
+   levels).
+2. :class:`Classification` samples the :class:`~shearcast.TransferFunction` into tables over
+   ``q`` (alpha per reference length = the volume's smallest spacing).
+3. A backend from :mod:`shearcast.renderers` (``"ray-cast"``, ``"shear-warp"``, plug-ins)
+   renders premultiplied float RGBA for a :class:`~shearcast.camera.ViewSpec` and
+   :class:`FrameParams`; :func:`compose` puts it over the background as straight ``uint8``.
+
+Every option is validated here, with :class:`~shearcast.errors.ParameterError` naming it, so
+the native code receives clean input.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import threading
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from shearcast._validate import finite as _number
+from shearcast.camera import Camera, validate_size
+from shearcast.errors import ParameterError, RenderError, VolumeError
+from shearcast.lighting import Lighting
+from shearcast.renderers import RendererBackend, get_renderer
+from shearcast.transfer import TransferFunction, TransferTables
+from shearcast.volume import Volume
+
+__all__ = [
+    "MODES",
+    "Classification",
+    "FrameParams",
+    "PreparedVolume",
+    "RenderTiming",
+    "Renderer",
+    "compose",
+    "render",
+]
+
+#: Valid ``mode=`` values.
+MODES = ("composite", "mip", "minip", "average", "isosurface")
+
+#: Valid range of ``step`` (sample distance in reference lengths).
+MIN_STEP, MAX_STEP = 0.01, 100.0
+
+_LEVELS = 65535  # largest uint16 code
+
+
+# -- the prepared volume -------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True, eq=False, repr=False)
+class PreparedVolume:
+    """A volume quantized for the native core, built once per :class:`Renderer`.
+
+    Attributes
+    ----------
+    volume : Volume
+        The original volume (its float values are what the reference renderer uses).
+    q : numpy.ndarray, uint16 (nz, ny, nx)
+        Read-only, C-contiguous codes: ``value = value_offset + value_scale * q``.
+    index_to_world : numpy.ndarray, float64 (4, 4)
+        The volume's affine.
+    value_offset, value_scale : float
+        The quantization.
+    q_max : float
+        Top of the transfer tables' range: the largest code (at least 1).
+    reference_length : float
+        The volume's smallest spacing, mm: the length transfer-function alpha refers to.
+    exact : bool
+        True when the codes represent every value exactly (integer-valued data spanning at
+        most 65536 levels).
+    prepare_ms : float
+        Time the quantization took.
+    """
+
+    volume: Volume
+    q: np.ndarray
+    index_to_world: np.ndarray
+    value_offset: float
+    value_scale: float
+    q_max: float
+    reference_length: float
+    exact: bool
+    prepare_ms: float = 0.0
+
+    @classmethod
+    def from_volume(cls, volume: Volume) -> PreparedVolume:
+        """Quantize ``volume``.
+
+        Raises
+        ------
+        VolumeError
+            If the volume holds NaN or infinite values (the message gives how many).
+        """
+        if not isinstance(volume, Volume):
+            raise VolumeError(f"volume must be a shearcast.Volume, got {type(volume).__name__}")
+        t0 = time.perf_counter()
+        a = volume.array
+        is_float = a.dtype.kind == "f"
+        if is_float:
+            bad = int(a.size - np.count_nonzero(np.isfinite(a)))
+            if bad:
+                raise VolumeError(
+                    f"volume has {bad} non-finite voxel{'s' if bad != 1 else ''} (NaN or "
+                    "infinity); replace them first, e.g. with numpy.nan_to_num"
+                )
+        vmin, vmax = float(a.min()), float(a.max())
+        integral = not is_float or bool(np.all(np.mod(a, np.float64(1.0)) == 0))
+        q = np.empty(a.shape, dtype=np.uint16)
+        chunk = max(1, (1 << 22) // max(1, a.shape[1] * a.shape[2]))
+        if integral and vmax - vmin <= _LEVELS:
+            # Exact: one code per integer value.
+            scale, exact = 1.0, True
+            work = np.int64 if a.dtype.itemsize >= 4 or a.dtype.kind == "f" else np.int32
+            for k in range(0, a.shape[0], chunk):
+                q[k : k + chunk] = np.subtract(a[k : k + chunk], work(vmin), dtype=work)
+        else:
+            # 65536 uniform levels over the value range, rounded to nearest.
+            scale, exact = (vmax - vmin) / _LEVELS, False
+            for k in range(0, a.shape[0], chunk):
+                part = (a[k : k + chunk].astype(np.float64) - vmin) / scale
+                q[k : k + chunk] = np.clip(np.rint(part), np.float64(0), np.float64(_LEVELS))
+        q.flags.writeable = False
+        q_max = max(1.0, (vmax - vmin) / scale)
+        affine = np.array(volume.affine, dtype=np.float64)
+        affine.flags.writeable = False
+        return cls(
+            volume=volume,
+            q=q,
+            index_to_world=affine,
+            value_offset=vmin,
+            value_scale=scale,
+            q_max=q_max,
+            reference_length=float(min(volume.spacing)),
+            exact=exact,
+            prepare_ms=(time.perf_counter() - t0) * 1e3,
+        )
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        """``(nz, ny, nx)``."""
+        return self.volume.shape
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of the quantized array."""
+        return int(self.q.nbytes)
+
+    def to_q(self, values: Any) -> np.ndarray:
+        """Values -> (fractional) codes."""
+        return (np.asarray(values, dtype=np.float64) - self.value_offset) / self.value_scale
+
+    def to_values(self, q: Any) -> np.ndarray:
+        """Codes -> values."""
+        return self.value_offset + self.value_scale * np.asarray(q, dtype=np.float64)
+
+    def __repr__(self) -> str:
+        return (
+            f"PreparedVolume(shape={self.shape}, value_offset={self.value_offset:g}, "
+            f"value_scale={self.value_scale:g}, q_max={self.q_max:g}, exact={self.exact}, "
+            f"reference_length={self.reference_length:g} mm)"
+        )
+
+
+# -- classification ------------------------------------------------------------------------
+
+
+class Classification:
+    """A transfer function sampled for one prepared volume.
+
+    What :meth:`RendererBackend.set_transfer_function` receives: the function itself (for
+    backends that classify on their own), its :class:`~shearcast.transfer.TransferTables`
+    and, through :meth:`native_table`, the ``shearcast._native.TransferTable``.
+    """
+
+    def __init__(self, transfer_function: TransferFunction, prepared: PreparedVolume) -> None:
+        if not isinstance(transfer_function, TransferFunction):
+            raise ParameterError(
+                "transfer_function must be a shearcast.TransferFunction, got "
+                f"{type(transfer_function).__name__}"
+            )
+        t0 = time.perf_counter()
+        self.transfer_function = transfer_function
+        self.reference_length = prepared.reference_length
+        self.tables: TransferTables = transfer_function.tables(
+            prepared.value_offset, prepared.value_scale, prepared.q_max
+        )
+        self._native: Any = None
+        self._lock = threading.Lock()
+        self.build_ms = (time.perf_counter() - t0) * 1e3
+
+    def native_table(self) -> Any:
+        """The ``shearcast._native.TransferTable`` (built on first use, then shared)."""
+        with self._lock:
+            if self._native is None:
+                from shearcast import _native
+
+                t = self.tables
+                table = _native.TransferTable(t.rgba, t.q_max, self.reference_length)
+                if t.gradient_factors is not None:
+                    table.set_gradient_opacity(t.gradient_factors, t.gradient_max)
+                self._native = table
+            return self._native
+
+
+# -- per-frame parameters ------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class FrameParams:
+    """Validated per-frame options, what :meth:`RendererBackend.render` receives.
+
+    Attributes
+    ----------
+    mode : str
+        One of :data:`MODES`.
+    step : float
+        Sample distance in reference lengths ("voxels"); ``step_mm`` in millimetres.
+    step_mm : float
+    max_ray_opacity : float
+        Early ray termination threshold in (0, 1].
+    lighting : Lighting
+    shading : bool
+    to_light, to_viewer : tuple of 3 floats
+        Unit vectors in LPS, resolved for the camera.
+    background : tuple of 4 floats
+        Straight RGBA in [0, 1].
+    iso_value : float or None
+        Isosurface threshold in value units; ``iso_q`` the same in codes.
+    iso_q : float
+    clip_planes : numpy.ndarray, float64 (n, 4)
+        Index-space planes ``(a, b, c, d)``; points with ``a i + b j + c k + d < 0`` are
+        removed. The crop box and the clipping planes of :func:`render`, both given in
+        patient space, end up here.
+    threads : int
+        Worker threads; 0 uses every core.
+    empty_space_skipping : bool
+    """
+
+    mode: str
+    step: float
+    step_mm: float
+    max_ray_opacity: float
+    lighting: Lighting
+    shading: bool
+    to_light: tuple[float, float, float]
+    to_viewer: tuple[float, float, float]
+    background: tuple[float, float, float, float]
+    iso_value: float | None
+    iso_q: float
+    clip_planes: np.ndarray
+    threads: int
+    empty_space_skipping: bool
+
+    def to_native(self) -> Any:
+        """The ``shearcast._native.RenderParams`` with these fields."""
+        from shearcast import _native
+
+        p = _native.RenderParams()
+        p.mode = self.mode
+        p.step = self.step_mm
+        p.max_ray_opacity = self.max_ray_opacity
+        light = _native.Lighting()
+        light.enabled = self.shading
+        light.ambient = self.lighting.ambient
+        light.diffuse = self.lighting.diffuse
+        light.specular = self.lighting.specular
+        light.shininess = self.lighting.shininess
+        light.to_light = self.to_light
+        light.to_viewer = self.to_viewer
+        p.lighting = light
+        p.background = self.background
+        p.iso_value = float(self.iso_q)
+        p.clip_planes = np.ascontiguousarray(self.clip_planes, dtype=np.float64)
+        p.empty_space_skipping = self.empty_space_skipping
+        p.threads = self.threads
+        return p
+
+
+def _world_planes_to_index(planes: np.ndarray, affine: np.ndarray) -> np.ndarray:
+    """Planes ``n.x + d >= 0`` in LPS mm -> the same planes over voxel indices."""
+    linear, offset = affine[:3, :3], affine[:3, 3]
+    normals = planes[:, :3] @ linear  # (L^T n) for each plane, as rows
+    d = planes[:, 3] + planes[:, :3] @ offset
+    return np.ascontiguousarray(np.column_stack([normals, d]), dtype=np.float64)
+
+
+def _clip_planes(crop: Any, clip_plane: Any, affine: np.ndarray) -> np.ndarray:
+    rows: list[list[float]] = []
+    if crop is not None:
+        try:
+            box = [_number(c, "crop") for c in crop]
+        except TypeError:
+            raise ParameterError(
+                f"crop must be (x0, x1, y0, y1, z0, z1) in LPS mm, got {crop!r}"
+            ) from None
+        if len(box) != 6:
+            raise ParameterError(f"crop must be (x0, x1, y0, y1, z0, z1) in LPS mm, got {crop!r}")
+        for axis in range(3):
+            lo, hi = box[2 * axis], box[2 * axis + 1]
+            if not lo < hi:
+                raise ParameterError(f"crop must have lower < upper on each axis, got {crop!r}")
+            n = [0.0, 0.0, 0.0]
+            n[axis] = 1.0
+            rows.append([*n, -lo])  # x >= lo
+            n[axis] = -1.0
+            rows.append([*n, hi])  # x <= hi
+    if clip_plane is not None:
+        arr = np.asarray(clip_plane, dtype=object)
+        planes = [clip_plane] if arr.ndim == 1 else list(clip_plane)
+        for plane in planes:
+            try:
+                vals = [_number(c, "clip_plane") for c in plane]
+            except TypeError:
+                raise ParameterError(
+                    f"clip_plane must be (nx, ny, nz, d) or a list of them, got {clip_plane!r}"
+                ) from None
+            if len(vals) != 4 or math.hypot(*vals[:3]) == 0.0:
+                raise ParameterError(
+                    f"clip_plane must be (nx, ny, nz, d) with a non-zero normal, got {plane!r}"
+                )
+            rows.append(vals)
+    if not rows:
+        return np.zeros((0, 4), dtype=np.float64)
+    return _world_planes_to_index(np.asarray(rows, dtype=np.float64), affine)
+
+
+def frame_params(
+    prepared: PreparedVolume,
+    camera: Camera,
+    *,
+    mode: str = "composite",
+    lighting: Lighting | None = None,
+    shading: bool = True,
+    step: float = 1.0,
+    max_ray_opacity: float = 0.95,
+    threads: int | None = None,
+    background: Sequence[float] = (0.0, 0.0, 0.0, 1.0),
+    iso_value: float | None = None,
+    crop: Sequence[float] | None = None,
+    clip_plane: Any = None,
+    empty_space_skipping: bool = True,
+) -> FrameParams:
+    """Validate the per-frame keywords of :func:`render` into :class:`FrameParams`."""
+    if not isinstance(mode, str) or mode not in MODES:
+        raise ParameterError(f"mode must be one of {', '.join(MODES)}; got {mode!r}")
+    if not isinstance(camera, Camera):
+        raise ParameterError(f"camera must be a shearcast.Camera, got {type(camera).__name__}")
+    light = Lighting() if lighting is None else lighting
+    if not isinstance(light, Lighting):
+        raise ParameterError(f"lighting must be a shearcast.Lighting, got {type(light).__name__}")
+    s = _number(step, "step")
+    if not MIN_STEP <= s <= MAX_STEP:
+        raise ParameterError(f"step must be in [{MIN_STEP}, {MAX_STEP}] voxels, got {s!r}")
+    mro = _number(max_ray_opacity, "max_ray_opacity")
+    if not 0.0 < mro <= 1.0:
+        raise ParameterError(f"max_ray_opacity must be in (0, 1], got {mro!r}")
+    if threads is None:
+        nthreads = 0
+    elif (
+        isinstance(threads, bool)
+        or not isinstance(threads, (int, np.integer))
+        or not 1 <= threads <= 1024
+    ):
+        raise ParameterError(
+            f"threads must be None (all cores) or an integer in 1..1024, got {threads!r}"
+        )
+    else:
+        nthreads = int(threads)
+    try:
+        bg = [_number(c, "background") for c in background]
+    except TypeError:
+        raise ParameterError(
+            f"background must be (r, g, b) or (r, g, b, a), got {background!r}"
+        ) from None
+    if len(bg) == 3:
+        bg.append(1.0)
+    if len(bg) != 4 or not all(0.0 <= c <= 1.0 for c in bg):
+        raise ParameterError(f"background must be 3 or 4 numbers in [0, 1], got {background!r}")
+    if mode == "isosurface" and iso_value is None:
+        raise ParameterError("iso_value is required for mode='isosurface'")
+    iso: float | None = None if iso_value is None else _number(iso_value, "iso_value")
+    iso_q = 0.0 if iso is None else float(prepared.to_q(iso))
+    to_light, to_viewer = light.directions(camera)
+    return FrameParams(
+        mode=mode,
+        step=s,
+        step_mm=s * prepared.reference_length,
+        max_ray_opacity=mro,
+        lighting=light,
+        shading=bool(shading),
+        to_light=(float(to_light[0]), float(to_light[1]), float(to_light[2])),
+        to_viewer=(float(to_viewer[0]), float(to_viewer[1]), float(to_viewer[2])),
+        background=(bg[0], bg[1], bg[2], bg[3]),
+        iso_value=iso,
+        iso_q=iso_q,
+        clip_planes=_clip_planes(crop, clip_plane, prepared.index_to_world),
+        threads=nthreads,
+        empty_space_skipping=bool(empty_space_skipping),
+    )
+
+
+def compose(
+    premultiplied: np.ndarray, background: Sequence[float] = (0.0, 0.0, 0.0, 1.0)
+) -> np.ndarray:
+    """Composite a premultiplied float RGBA image over a straight RGBA background.
+
+    Returns straight (non-premultiplied) ``uint8`` RGBA, as PNG expects
+    (``native/include/shearcast/compose.hpp``).
+    """
+    from shearcast import _native
+
+    img = np.ascontiguousarray(premultiplied, dtype=np.float32)
+    if img.ndim != 3 or img.shape[2] != 4:
+        raise ParameterError(f"premultiplied must have shape (h, w, 4), got {img.shape}")
+    bg = [float(c) for c in background]
+    if len(bg) == 3:
+        bg.append(1.0)
+    out: np.ndarray = _native.compose_rgba8(img, tuple(bg))
+    return out
+
+
+# -- timing and the renderer object ---------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class RenderTiming:
+    """Where the time of the last :meth:`Renderer.render` call went, in milliseconds.
+
+    Attributes
+    ----------
+    algorithm : str
+    preprocess_ms : float
+        View-independent work the current state cost: quantization + building this
+        algorithm's backend + classifying the current transfer function (measured when each
+        was done, which may have been an earlier call).
+    classify_ms : float
+        The part of ``preprocess_ms`` spent on the current transfer function (tables and
+        the backend's ``set_transfer_function``).
+    frame_ms : float
+        The backend's render call alone.
+    compose_ms : float
+        Compositing over the background and conversion to 8 bits (0 for ``render_float``).
+    total_ms : float
+        Wall time of the call, including any preprocessing it had to do.
+    """
+
+    algorithm: str
+    preprocess_ms: float
+    classify_ms: float
+    frame_ms: float
+    compose_ms: float
+    total_ms: float
+
+
+@dataclasses.dataclass
+class _Slot:
+    backend: RendererBackend
+    build_ms: float
+    classification: Classification | None = None
+    classify_ms: float = 0.0
+
+
+class Renderer:
+    """A volume ready for repeated frames, keeping all view-independent preprocessing.
+
+    Parameters
+    ----------
+    volume : Volume or PreparedVolume
+        The volume (quantized once here), or an already prepared one to share.
+    transfer_function : TransferFunction
+    algorithm : str, optional
+        A name from :func:`shearcast.renderers.available_renderers`; ``"ray-cast"`` by default.
+
+    Notes
+    -----
+    Assigning :attr:`transfer_function` re-classifies lazily (at the next frame) and only
+    when the function really changed; assigning :attr:`algorithm` builds that backend on
+    first use and keeps earlier ones, so switching back is free. One renderer serialises
+    its own calls with a lock; different renderers render concurrently from different
+    threads (the native code releases the GIL).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import shearcast
+    >>> vol = shearcast.Volume.from_array(np.zeros((8, 8, 8), np.int16))
+    >>> r = shearcast.Renderer(vol, shearcast.TransferFunction(opacity=[(0, 0.5)]))
+    >>> r.render(shearcast.Camera(), size=(16, 16)).shape
+    (16, 16, 4)
+    """
+
+    def __init__(
+        self,
+        volume: Volume | PreparedVolume,
+        transfer_function: TransferFunction,
+        *,
+        algorithm: str = "ray-cast",
+    ) -> None:
+        self._lock = threading.RLock()
+        self._prepared = (
+            volume if isinstance(volume, PreparedVolume) else PreparedVolume.from_volume(volume)
+        )
+        self._slots: dict[str, _Slot] = {}
+        self._tf = _check_tf(transfer_function)
+        self._algorithm = _check_algorithm(algorithm)
+        self._classification: Classification | None = None
+        self.last_timing: RenderTiming | None = None
+
+    # -- state -----------------------------------------------------------------------------
+
+    @property
+    def prepared(self) -> PreparedVolume:
+        """The quantized volume."""
+        return self._prepared
+
+    @property
+    def volume(self) -> Volume:
+        """The volume being rendered."""
+        return self._prepared.volume
+
+    @property
+    def transfer_function(self) -> TransferFunction:
+        """The transfer function; assign a new one to re-classify."""
+        return self._tf
+
+    @transfer_function.setter
+    def transfer_function(self, tf: TransferFunction) -> None:
+        tf = _check_tf(tf)
+        with self._lock:
+            if tf != self._tf:
+                self._tf = tf
+                self._classification = None
+
+    @property
+    def algorithm(self) -> str:
+        """The rendering algorithm's name; assign another one to switch."""
+        return self._algorithm
+
+    @algorithm.setter
+    def algorithm(self, name: str) -> None:
+        name = _check_algorithm(name)
+        with self._lock:
+            self._algorithm = name
+
+    @property
+    def backend(self) -> RendererBackend:
+        """The active backend (built and classified on first access)."""
+        with self._lock:
+            return self._ready_slot()[0].backend
+
+    @property
+    def memory_bytes(self) -> int:
+        """Bytes of the quantized volume plus the active backend's structures."""
+        with self._lock:
+            slot = self._slots.get(self._algorithm)
+            extra = int(slot.backend.memory_bytes) if slot is not None else 0
+            return self._prepared.nbytes + extra
+
+    def _ready_slot(self) -> tuple[_Slot, bool]:
+        """The active backend, built and classified for the current transfer function."""
+        did_work = False
+        slot = self._slots.get(self._algorithm)
+        if slot is None:
+            cls = get_renderer(self._algorithm)
+            t0 = time.perf_counter()
+            backend = cls(self._prepared)
+            slot = _Slot(backend=backend, build_ms=(time.perf_counter() - t0) * 1e3)
+            self._slots[self._algorithm] = slot
+            did_work = True
+        if self._classification is None:
+            self._classification = Classification(self._tf, self._prepared)
+        if slot.classification is not self._classification:
+            t0 = time.perf_counter()
+            slot.backend.set_transfer_function(self._classification)
+            slot.classification = self._classification
+            slot.classify_ms = self._classification.build_ms + (time.perf_counter() - t0) * 1e3
+            did_work = True
+        return slot, did_work
+
+    # -- frames ----------------------------------------------------------------------------
+
+    def render_float(
+        self,
+        camera: Camera | None = None,
+        *,
+        size: Sequence[int] = (512, 512),
+        **options: Any,
+    ) -> np.ndarray:
+        """Render one frame as float32 ``(h, w, 4)`` premultiplied RGBA (no background).
+
+        Takes the keywords of :meth:`render` except that ``background`` is ignored.
+        """
+        return self._render(camera, size, options, compose_result=False)
+
+    def render(
+        self,
+        camera: Camera | None = None,
+        *,
+        size: Sequence[int] = (512, 512),
+        mode: str = "composite",
+        lighting: Lighting | None = None,
+        shading: bool = True,
+        step: float = 1.0,
+        max_ray_opacity: float = 0.95,
+        threads: int | None = None,
+        background: Sequence[float] = (0.0, 0.0, 0.0, 1.0),
+        iso_value: float | None = None,
+        crop: Sequence[float] | None = None,
+        clip_plane: Any = None,
+        empty_space_skipping: bool = True,
+    ) -> np.ndarray:
+        """Render one frame as straight ``uint8`` RGBA ``(h, w, 4)``.
+
+        The keywords are those of :func:`shearcast.render`.
+        """
+        options = {
+            "mode": mode,
+            "lighting": lighting,
+            "shading": shading,
+            "step": step,
+            "max_ray_opacity": max_ray_opacity,
+            "threads": threads,
+            "background": background,
+            "iso_value": iso_value,
+            "crop": crop,
+            "clip_plane": clip_plane,
+            "empty_space_skipping": empty_space_skipping,
+        }
+        return self._render(camera, size, options, compose_result=True)
+
+    def _render(
+        self,
+        camera: Camera | None,
+        size: Sequence[int],
+        options: dict[str, Any],
+        *,
+        compose_result: bool,
+    ) -> np.ndarray:
+        t_start = time.perf_counter()
+        cam = Camera() if camera is None else camera
+        if not isinstance(cam, Camera):
+            raise ParameterError(f"camera must be a shearcast.Camera, got {type(cam).__name__}")
+        unknown = sorted(set(options) - _FRAME_KEYWORDS)
+        if unknown:
+            raise ParameterError(
+                f"unknown render option(s) {', '.join(unknown)}; valid options are "
+                + ", ".join(sorted(_FRAME_KEYWORDS))
+            )
+        w, h = validate_size(size)
+        view = cam.view_spec(self.volume, (w, h))
+        params = frame_params(self._prepared, cam, **options)
+        with self._lock:
+            slot, _ = self._ready_slot()
+            backend = slot.backend
+            if cam.projection not in backend.projections:
+                raise ParameterError(
+                    f"algorithm {self._algorithm!r} supports projection "
+                    f"{', '.join(backend.projections)}; got {cam.projection!r}"
+                )
+            if params.mode not in backend.modes:
+                raise ParameterError(
+                    f"algorithm {self._algorithm!r} supports modes {', '.join(backend.modes)}; "
+                    f"got {params.mode!r}"
+                )
+            t0 = time.perf_counter()
+            image = backend.render(view, params)
+            frame_ms = (time.perf_counter() - t0) * 1e3
+            image = np.asarray(image)
+            if image.shape != (h, w, 4):
+                raise RenderError(
+                    f"algorithm {self._algorithm!r} returned an image of shape {image.shape}, "
+                    f"expected {(h, w, 4)}"
+                )
+            t1 = time.perf_counter()
+            result = (
+                compose(image, params.background)
+                if compose_result
+                else image.astype(np.float32, copy=False)
+            )
+            compose_ms = (time.perf_counter() - t1) * 1e3 if compose_result else 0.0
+            self.last_timing = RenderTiming(
+                algorithm=self._algorithm,
+                preprocess_ms=self._prepared.prepare_ms + slot.build_ms + slot.classify_ms,
+                classify_ms=slot.classify_ms,
+                frame_ms=frame_ms,
+                compose_ms=compose_ms,
+                total_ms=(time.perf_counter() - t_start) * 1e3,
+            )
+        return result
+
+    def __repr__(self) -> str:
+        return f"Renderer(algorithm={self._algorithm!r}, volume={self.volume!r})"
+
+
+_FRAME_KEYWORDS = frozenset(
+    {
+        "mode",
+        "lighting",
+        "shading",
+        "step",
+        "max_ray_opacity",
+        "threads",
+        "background",
+        "iso_value",
+        "crop",
+        "clip_plane",
+        "empty_space_skipping",
+    }
+)
+
+
+def _check_tf(tf: Any) -> TransferFunction:
+    if not isinstance(tf, TransferFunction):
+        raise ParameterError(
+            f"transfer_function must be a shearcast.TransferFunction, got {type(tf).__name__}"
+        )
+    return tf
+
+
+def _check_algorithm(name: Any) -> str:
+    get_renderer(name)  # raises ParameterError listing the valid names
+    return str(name)
+
+
+def render(
+    volume: Volume,
+    transfer_function: TransferFunction,
+    *,
+    camera: Camera | None = None,
+    size: Sequence[int] = (512, 512),
+    algorithm: str = "ray-cast",
+    mode: str = "composite",
+    lighting: Lighting | None = None,
+    shading: bool = True,
+    step: float = 1.0,
+    max_ray_opacity: float = 0.95,
+    threads: int | None = None,
+    background: Sequence[float] = (0.0, 0.0, 0.0, 1.0),
+    iso_value: float | None = None,
+    crop: Sequence[float] | None = None,
+    clip_plane: Any = None,
+    empty_space_skipping: bool = True,
+) -> np.ndarray:
+    """Render a volume to an RGBA image.
+
+    Parameters
+    ----------
+    volume : Volume
+    transfer_function : TransferFunction
+    camera : Camera, optional
+        The anterior view at zoom 1 by default.
+    size : (int, int), optional
+        ``(width, height)`` in pixels, each 1..16384.
+    algorithm : str, optional
+        ``"ray-cast"`` (default), ``"shear-warp"`` or a plug-in name.
+    mode : {"composite", "mip", "minip", "average", "isosurface"}, optional
+        Front-to-back compositing; maximum, minimum or mean value along the ray classified
+        by the transfer function; or the first crossing of ``iso_value``, shaded.
+    lighting : Lighting, optional
+        Phong coefficients and light; :class:`Lighting()` by default.
+    shading : bool, optional
+        False uses the transfer function's colour unlit.
+    step : float, optional
+        Sample distance in voxels (reference lengths: the smallest spacing), 0.01..100; 1
+        by default, 0.5 for finer quality. Opacity is corrected for it.
+    max_ray_opacity : float, optional
+        Early ray termination: a ray stops once its opacity reaches this (0.95).
+    threads : int, optional
+        Worker threads; ``None`` uses every core. Images are identical for any count.
+    background : (r, g, b[, a]), optional
+        Straight colour in [0, 1] the image is composited over (opaque black).
+    iso_value : float, optional
+        Threshold in value units for ``mode="isosurface"`` (required there).
+    crop : (x0, x1, y0, y1, z0, z1), optional
+        Keep only the box between these LPS coordinates in mm.
+    clip_plane : (nx, ny, nz, d) or a list of them, optional
+        Keep only the side where ``nx x + ny y + nz z + d >= 0`` (LPS mm).
+    empty_space_skipping : bool, optional
+        Skip regions the transfer function makes transparent (speed only).
+
+    Returns
+    -------
+    numpy.ndarray, uint8, shape (height, width, 4)
+        Straight RGBA.
+
+    Raises
+    ------
+    ParameterError
+        For any invalid option (the message names it and, for choices, lists the valid ones).
+    VolumeError
+        For a volume with NaN or infinite values.
+    """
+    renderer = Renderer(volume, transfer_function, algorithm=algorithm)
+    return renderer.render(
+        camera,
+        size=size,
+        mode=mode,
+        lighting=lighting,
+        shading=shading,
+        step=step,
+        max_ray_opacity=max_ray_opacity,
+        threads=threads,
+        background=background,
+        iso_value=iso_value,
+        crop=crop,
+        clip_plane=clip_plane,
+        empty_space_skipping=empty_space_skipping,
+    )
+
+
+def default_threads() -> int:
+    """Number of worker threads ``threads=None`` means (the usable cores)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on every platform
+        return os.cpu_count() or 1
