@@ -188,11 +188,10 @@ def fmt_mb(nbytes: float | None) -> str:
 
 
 def psnr(a: np.ndarray, b: np.ndarray) -> float:
-    """PSNR in dB between two uint8 images of the same shape (peak 255)."""
-    if a.shape != b.shape:
-        raise ValueError(f"image shapes differ: {a.shape} vs {b.shape}")
-    mse = float(np.mean((a.astype(np.float64) - b.astype(np.float64)) ** 2))
-    return float("inf") if mse == 0 else 10.0 * np.log10(255.0**2 / mse)
+    """PSNR in dB between two uint8 images (``shearcast.metrics.psnr``, peak 255)."""
+    from shearcast.metrics import psnr as _psnr
+
+    return _psnr(a, b)
 
 
 def to_rgb(image: np.ndarray) -> np.ndarray:
@@ -225,6 +224,31 @@ def save_side_by_side(
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     canvas.save(path)
     print(f"wrote {Path(path).relative_to(REPO) if Path(path).is_relative_to(REPO) else path}")
+
+
+# -- views --------------------------------------------------------------------------------
+
+
+def camera_vectors(
+    azimuth: float, elevation: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(towards the camera, view up, image right) in LPS for shearcast's camera convention.
+
+    Azimuth 0, elevation 0 looks from anterior to posterior (+y) with superior up and the
+    patient's left (+x) on the image's right; azimuth turns the camera about the superior
+    axis towards the patient's left (azimuth 90 sees the left side); elevation raises it
+    towards superior (docs/architecture.md, "The camera convention").
+    """
+    a, e = np.radians(azimuth), np.radians(elevation)
+    to_camera = np.array([np.sin(a) * np.cos(e), -np.cos(a) * np.cos(e), np.sin(e)])
+    up = np.array([-np.sin(a) * np.sin(e), np.cos(a) * np.sin(e), np.cos(e)])
+    return to_camera, up, np.cross(up, to_camera)
+
+
+def bounding_sphere(shape: tuple[int, ...], spacing: tuple[float, ...]) -> tuple[np.ndarray, float]:
+    """Centre (LPS, origin 0) and diameter in mm of the box through the corner voxel centres."""
+    ext = np.array([(n - 1) * s for n, s in zip(shape[::-1], spacing[::-1])])  # x, y, z
+    return ext / 2.0, float(np.linalg.norm(ext))
 
 
 # -- data -----------------------------------------------------------------------------------

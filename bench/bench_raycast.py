@@ -59,28 +59,6 @@ ELEVATION = 0.0
 SHOWN_AZIMUTH, SHOWN_SIZE = 30.0, 512
 
 
-def camera_vectors(
-    azimuth: float, elevation: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(towards the camera, view up, image right) in LPS for shearcast's camera convention.
-
-    Azimuth 0, elevation 0 looks from anterior to posterior (+y) with superior up and the
-    patient's left (+x) on the image's right; azimuth turns the camera about the superior
-    axis towards the patient's left (azimuth 90 sees the left side); elevation raises it
-    towards superior (docs/architecture.md, "The camera convention").
-    """
-    a, e = np.radians(azimuth), np.radians(elevation)
-    to_camera = np.array([np.sin(a) * np.cos(e), -np.cos(a) * np.cos(e), np.sin(e)])
-    up = np.array([-np.sin(a) * np.sin(e), np.cos(a) * np.sin(e), np.cos(e)])
-    return to_camera, up, np.cross(up, to_camera)
-
-
-def bounding_sphere(shape: tuple[int, ...], spacing: tuple[float, ...]) -> tuple[np.ndarray, float]:
-    """Centre (LPS, origin 0) and diameter in mm of the box through the corner voxel centres."""
-    ext = np.array([(n - 1) * s for n, s in zip(shape[::-1], spacing[::-1])])  # x, y, z
-    return ext / 2.0, float(np.linalg.norm(ext))
-
-
 # -- VTK ------------------------------------------------------------------------------------
 
 
@@ -140,7 +118,7 @@ class VtkRayCast:
         win.SetSize(size, size)
         win.AddRenderer(ren)
         self.renderer, self.window = ren, win
-        self.centre, self.diameter = bounding_sphere(array.shape, spacing)
+        self.centre, self.diameter = common.bounding_sphere(array.shape, spacing)
         cam = ren.GetActiveCamera()
         cam.ParallelProjectionOn()
         ren.LightFollowCameraOn()  # the automatic headlight, as shearcast's default light
@@ -149,7 +127,7 @@ class VtkRayCast:
         self.window.SetSize(size, size)
 
     def set_view(self, azimuth: float, elevation: float) -> None:
-        to_camera, up, _ = camera_vectors(azimuth, elevation)
+        to_camera, up, _ = common.camera_vectors(azimuth, elevation)
         cam = self.renderer.GetActiveCamera()
         cam.SetFocalPoint(*self.centre)
         cam.SetPosition(*(self.centre + to_camera * 2.0 * self.diameter))
