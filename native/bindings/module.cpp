@@ -8,6 +8,7 @@ void bind_errors(py::module_& m);
 void bind_stats(py::module_& m);
 void bind_core(py::module_& m);
 void bind_raycast(py::module_& m);
+void bind_shear_warp(py::module_& m);
 
 PYBIND11_MODULE(_native, m) {
     m.doc() = "shearcast's native core (C++17): statistics, classification and renderers.";
@@ -15,4 +16,5 @@ PYBIND11_MODULE(_native, m) {
     bind_stats(m);
     bind_core(m);
     bind_raycast(m);
+    bind_shear_warp(m);
 }

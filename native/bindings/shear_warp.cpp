@@ -1,0 +1,210 @@
+// SPDX-License-Identifier: BSD-3-Clause
+// shearcast._native.ShearWarp: the shear-warp renderer (shear_warp.hpp) behind the renderer
+// interface of docs/architecture.md. The renderer reads the numpy array in place; the Python
+// object keeps the array alive (it must not be written to while the renderer exists: the
+// gradients and encodings describe the data as it was).
+#include "shearcast/shear_warp.hpp"
+
+#include <pybind11/stl.h>
+
+#include "common.hpp"
+
+namespace py = pybind11;
+using namespace shearcast;
+using namespace shearcast::bindings;
+
+namespace {
+
+// A classified volume (volume order) as a dict of numpy arrays shaped like the volume.
+py::dict classified_dict(const std::vector<ClassifiedVoxel>& v, const VolumeGrid& g) {
+    const py::ssize_t nz = g.nz, ny = g.ny, nx = g.nx;
+    py::array_t<std::uint16_t> alpha({nz, ny, nx}), normal({nz, ny, nx});
+    py::array_t<std::uint8_t> rgb({nz, ny, nx, py::ssize_t{3}}), gmag({nz, ny, nx});
+    std::uint16_t* pa = alpha.mutable_data();
+    std::uint16_t* pn = normal.mutable_data();
+    std::uint8_t* pc = rgb.mutable_data();
+    std::uint8_t* pg = gmag.mutable_data();
+    for (std::size_t n = 0; n < v.size(); ++n) {
+        pa[n] = v[n].alpha;
+        pn[n] = v[n].normal;
+        pc[3 * n] = v[n].r;
+        pc[3 * n + 1] = v[n].g;
+        pc[3 * n + 2] = v[n].b;
+        pg[n] = v[n].gmag;
+    }
+    py::dict d;
+    d["alpha"] = alpha;
+    d["normal"] = normal;
+    d["rgb"] = rgb;
+    d["gmag"] = gmag;
+    return d;
+}
+
+py::array_t<std::uint16_t> volume_array(const std::vector<std::uint16_t>& v, const VolumeGrid& g) {
+    py::array_t<std::uint16_t> out({py::ssize_t{g.nz}, py::ssize_t{g.ny}, py::ssize_t{g.nx}});
+    std::copy(v.begin(), v.end(), out.mutable_data());
+    return out;
+}
+
+bool value_kind(const std::string& mode) {
+    if (mode == "mip") return true;
+    if (mode == "minip") return false;
+    throw ParameterError("mode must be one of mip, minip; got '" + mode + "'");
+}
+
+}  // namespace
+
+void bind_shear_warp(py::module_& m) {
+    py::class_<ShearWarp>(m, "ShearWarp",
+                          "Shear-warp renderer (Lacroute & Levoy 1994) over a quantized uint16 "
+                          "volume (z, y, x).")
+        .def(py::init([](const py::array& q, const py::array& index_to_world, double value_scale,
+                         int threads) {
+                 const CArray<std::uint16_t> vol =
+                     require_array<std::uint16_t, VolumeError>(q, "q", {-1, -1, -1});
+                 const CArray<double> a =
+                     require_array<double>(index_to_world, "index_to_world", {4, 4});
+                 const double* d = a.data();
+                 for (int n = 0; n < 16; ++n) {
+                     if (!std::isfinite(d[n])) throw VolumeError("index_to_world must be finite");
+                 }
+                 if (d[12] != 0.0 || d[13] != 0.0 || d[14] != 0.0 || d[15] != 1.0) {
+                     throw VolumeError("index_to_world must be affine (last row 0, 0, 0, 1)");
+                 }
+                 if (vol.shape(0) > (1 << 15) || vol.shape(1) > (1 << 15) ||
+                     vol.shape(2) > (1 << 15)) {
+                     throw VolumeError("volume dimensions must be <= 32768 per axis");
+                 }
+                 VolumeGrid grid;
+                 grid.data = vol.data();
+                 grid.nz = static_cast<int>(vol.shape(0));
+                 grid.ny = static_cast<int>(vol.shape(1));
+                 grid.nx = static_cast<int>(vol.shape(2));
+                 const Affine3 affine = Affine3::from_rows(d);
+                 py::gil_scoped_release release;
+                 return std::make_unique<ShearWarp>(grid, affine, value_scale, threads);
+             }),
+             py::arg("q").noconvert(), py::arg("index_to_world").noconvert(),
+             py::arg("value_scale"), py::arg("threads") = 0, py::keep_alive<1, 2>(),
+             "q: uint16 (nz, ny, nx), C-contiguous (kept alive, read in place); "
+             "index_to_world: float64 (4, 4) mapping (i, j, k, 1) to patient mm; value_scale: "
+             "value units per quantized step. Computes the gradients.")
+        .def(
+            "set_transfer",
+            [](ShearWarp& self, const TransferTable& table) {
+                py::gil_scoped_release release;
+                self.set_transfer(table);
+            },
+            py::arg("table"),
+            "Use a copy of `table`; the encodings are rebuilt lazily by the next frames.")
+        .def(
+            "prepare",
+            [](ShearWarp& self, const std::string& mode, int threads) {
+                const Mode md = parse_mode(mode);
+                py::gil_scoped_release release;
+                self.prepare(md, threads);
+            },
+            py::arg("mode") = "composite", py::arg("threads") = 0,
+            "Build the three encodings of `mode` now instead of at first use.")
+        .def(
+            "render",
+            [](ShearWarp& self, const ViewSpec& view, const RenderParams& params) {
+                view.validate();
+                py::array_t<float> out({static_cast<py::ssize_t>(view.height),
+                                        static_cast<py::ssize_t>(view.width), py::ssize_t{4}});
+                float* dst = out.mutable_data();
+                {
+                    py::gil_scoped_release release;
+                    self.render(view, params, dst);
+                }
+                return out;
+            },
+            py::arg("view"), py::arg("params"),
+            "Render one frame: float32 (height, width, 4) premultiplied RGBA.")
+        .def_property("supersample", &ShearWarp::supersample, &ShearWarp::set_supersample,
+                      "Intermediate pixels per voxel (1: classic; 0: automatic).")
+        .def_property("prefilter", &ShearWarp::prefilter, &ShearWarp::set_prefilter,
+                      "Area-sampling prefilter in the warp when the intermediate image is "
+                      "larger than the output (default True).")
+        .def_property_readonly("memory_bytes", &ShearWarp::memory_bytes,
+                               "Bytes of gradients, encodings and masks.")
+        .def_property_readonly(
+            "encoding_bytes",
+            [](const ShearWarp& self) {
+                return py::make_tuple(self.encoding_bytes(0), self.encoding_bytes(1),
+                                      self.encoding_bytes(2));
+            },
+            "Bytes of the encodings per principal axis (x, y, z); 0 where not built.")
+        .def_property_readonly("gradient_ms", &ShearWarp::gradient_ms)
+        .def_property_readonly("encode_ms", &ShearWarp::encode_ms,
+                               "Milliseconds spent encoding since the last set_transfer.")
+        .def(
+            "decode",
+            [](ShearWarp& self, int axis) {
+                std::vector<ClassifiedVoxel> v;
+                {
+                    py::gil_scoped_release release;
+                    v = self.decode_classified(axis);
+                }
+                return classified_dict(v, self.grid());
+            },
+            py::arg("axis"),
+            "The classified volume the run-length encoding of `axis` (0 = x, 1 = y, 2 = z) "
+            "represents: dict of alpha (uint16, * 65535), normal (uint16), rgb (uint8, "
+            "(..., 3)) and gmag (uint8), shaped like the volume.")
+        .def(
+            "classified",
+            [](ShearWarp& self) {
+                std::vector<ClassifiedVoxel> v;
+                {
+                    py::gil_scoped_release release;
+                    v = self.classify_dense_volume();
+                }
+                return classified_dict(v, self.grid());
+            },
+            "The same classification computed densely, without run-length encoding.")
+        .def(
+            "decode_values",
+            [](ShearWarp& self, int axis, const std::string& mode, int fill) {
+                const bool max = value_kind(mode);
+                if (fill < 0 || fill > 65535) throw ParameterError("fill must be in 0..65535");
+                std::vector<std::uint16_t> v;
+                {
+                    py::gil_scoped_release release;
+                    v = self.decode_values(axis, max, static_cast<std::uint16_t>(fill));
+                }
+                return volume_array(v, self.grid());
+            },
+            py::arg("axis"), py::arg("mode") = "mip", py::arg("fill") = 0,
+            "The values stored by the mip/minip encoding of `axis`; missing voxels = fill.")
+        .def(
+            "value_mask",
+            [](ShearWarp& self, const std::string& mode) {
+                const bool max = value_kind(mode);
+                std::vector<std::uint8_t> v;
+                {
+                    py::gil_scoped_release release;
+                    v = self.value_mask(max);
+                }
+                const VolumeGrid& g = self.grid();
+                py::array_t<std::uint8_t> out({py::ssize_t{g.nz}, py::ssize_t{g.ny}, py::ssize_t{g.nx}});
+                std::copy(v.begin(), v.end(), out.mutable_data());
+                return out;
+            },
+            py::arg("mode") = "mip", "Which voxels the mip/minip encodings store (uint8 0/1).")
+        .def(
+            "factorization",
+            [](const ShearWarp& self, const ViewSpec& view) {
+                const ShearWarpFactorization f = self.factorization(view);
+                py::dict d;
+                d["axis"] = f.frame.axis;
+                d["permutation"] = py::make_tuple(f.frame.axes[0], f.frame.axes[1], f.frame.axes[2]);
+                d["forward"] = f.forward;
+                d["shear"] = py::make_tuple(f.shear_u, f.shear_v);
+                d["intermediate_size"] = py::make_tuple(f.width, f.height);
+                d["sample_distance"] = f.sample_distance;
+                d["supersample"] = f.supersample;
+                return d;
+            },
+            py::arg("view"), "The factorization of `view` (principal axis, shear, sizes).");
+}

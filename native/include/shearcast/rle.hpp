@@ -1,0 +1,165 @@
+// SPDX-License-Identifier: BSD-3-Clause
+// Run-length encoded volumes for the shear-warp renderer (Lacroute & Levoy 1994 §4.1,
+// "run-length encoded volume"; Lacroute's thesis CSL-TR-95-678 §3.3).
+//
+// Frames. The volume is indexed (i, j, k) = (x, y, z), i fastest in memory. For a principal
+// axis c the encoding is stored in the permuted frame (u, v, w):
+//     w = axis c (the slice axis), u = the smaller of the two remaining axes, v = the larger:
+//     c = 0 (x): u = y, v = z;   c = 1 (y): u = x, v = z;   c = 2 (z): u = x, v = y.
+// (Not the cyclic permutation of the paper: keeping u the fastest remaining memory axis makes
+// building the y and z encodings cache friendly; the factorization handles any permutation.)
+// A slice w holds nv voxel scanlines along u. Each scanline is a list of (skip, count) pairs:
+// `skip` transparent voxels, then `count` stored voxels whose records follow one another in
+// the slice's voxel array; voxels after the last pair are transparent.
+//
+// Two kinds of encoding:
+//   * classified (composite mode): a voxel is stored when its opacity is non-zero; the record
+//     holds opacity per reference length (uncorrected, gradient opacity folded in), the
+//     transfer function's colour, a quantized normal (octahedral, 128 x 128, plus one index for
+//     a vanishing gradient) and the gradient magnitude. Pre-classification, as in the paper.
+//   * value (mip/minip): a voxel's quantized value is stored when any voxel of its 3x3x3
+//     neighbourhood is "hot" (mip: q > v_lo, minip: q < v_hi, the open range of values that can
+//     be visible). Every bilinear footprint that can produce a visible value then has all four
+//     corners stored, so skipping the rest is exact (see docs/shear_warp.md).
+#pragma once
+
+#include <cmath>
+#include <cstddef>
+#include <cstdint>
+#include <vector>
+
+#include "shearcast/classify.hpp"
+#include "shearcast/gradient.hpp"
+#include "shearcast/volume.hpp"
+
+namespace shearcast {
+
+// One classified voxel (8 bytes).
+struct ClassifiedVoxel {
+    std::uint16_t alpha = 0;   // opacity per reference length, * 65535 (0: transparent)
+    std::uint16_t normal = 0;  // octahedral normal index, kZeroNormal for no gradient
+    std::uint8_t r = 0, g = 0, b = 0;  // transfer-function colour * 255
+    std::uint8_t gmag = 0;     // |gradient| / max |gradient| * 255
+};
+static_assert(sizeof(ClassifiedVoxel) == 8, "ClassifiedVoxel must stay 8 bytes");
+
+inline bool operator==(const ClassifiedVoxel& a, const ClassifiedVoxel& b) {
+    return a.alpha == b.alpha && a.normal == b.normal && a.r == b.r && a.g == b.g &&
+           a.b == b.b && a.gmag == b.gmag;
+}
+
+// Octahedral normal quantization (Meyer et al. 2010): 128 x 128 cells over the unit sphere.
+constexpr int kNormalSide = 128;
+constexpr int kZeroNormal = kNormalSide * kNormalSide;  // the gradient vanishes
+constexpr int kNormalCount = kZeroNormal + 1;
+
+// Index of the cell holding direction g (any length; g = 0 gives kZeroNormal).
+int encode_normal(float gx, float gy, float gz);
+// Unit direction at the centre of cell `index` (< kZeroNormal).
+void decode_normal(int index, float out[3]);
+
+// Permuted frame of principal axis c: axes[0] = u, axes[1] = v, axes[2] = w (index axes).
+struct AxisFrame {
+    int axis = 2;
+    int axes[3] = {0, 1, 2};
+    int n[3] = {0, 0, 0};  // nu, nv, nw
+
+    static AxisFrame of(const VolumeGrid& grid, int axis);
+};
+
+template <typename Voxel>
+struct RleSlice {
+    std::vector<std::uint32_t> row_runs;    // nv + 1: index of each row's first pair in runs
+    std::vector<std::uint32_t> row_voxels;  // nv + 1: index of each row's first stored voxel
+    std::vector<std::uint16_t> runs;        // (skip, count) pairs
+    std::vector<Voxel> voxels;
+
+    std::size_t bytes() const {
+        return row_runs.size() * 4 + row_voxels.size() * 4 + runs.size() * 2 +
+               voxels.size() * sizeof(Voxel);
+    }
+};
+
+template <typename Voxel>
+struct RleVolume {
+    AxisFrame frame;
+    std::vector<RleSlice<Voxel>> slices;  // nw slices
+    std::size_t stored = 0;               // number of stored voxels
+
+    std::size_t bytes() const {
+        std::size_t b = 0;
+        for (const auto& s : slices) b += s.bytes();
+        return b;
+    }
+};
+
+using ClassifiedRle = RleVolume<ClassifiedVoxel>;
+using ValueRle = RleVolume<std::uint16_t>;
+
+// Per-voxel classification: the transfer table sampled at every quantized value of the
+// volume (so classifying is one load), plus gradient-dependent parts. Shared by the encoder
+// and by classify_dense() (the oracle the round-trip test compares the decoded RLE with).
+class Classifier {
+  public:
+    Classifier(const TransferTable& table, const GradientField& gradients, std::uint16_t q_top);
+
+    // Classify voxel `index` (linear, volume order) with quantized value q.
+    inline ClassifiedVoxel classify(std::uint16_t q, std::size_t index) const {
+        ClassifiedVoxel v = by_value_[q];
+        if (v.alpha == 0) return ClassifiedVoxel{};
+        const std::int16_t* g = gradients_.at(index);
+        const float gx = g[0], gy = g[1], gz = g[2];
+        const float mag = gradients_.scale * std::sqrt(gx * gx + gy * gy + gz * gz);
+        if (gradient_opacity_) {
+            const float a = alpha_[q] * table_.gradient_factor(mag);
+            v.alpha = static_cast<std::uint16_t>(a * 65535.0f + 0.5f);
+            if (v.alpha == 0) return ClassifiedVoxel{};
+        }
+        v.normal = static_cast<std::uint16_t>(encode_normal(gx, gy, gz));
+        const float m = mag * gmag_scale_ + 0.5f;
+        v.gmag = static_cast<std::uint8_t>(m > 255.0f ? 255.0f : m);
+        return v;
+    }
+
+  private:
+    const TransferTable& table_;
+    const GradientField& gradients_;
+    std::vector<ClassifiedVoxel> by_value_;  // q -> alpha, colour (normal unset)
+    std::vector<float> alpha_;               // q -> table alpha (for gradient opacity)
+    bool gradient_opacity_ = false;
+    float gmag_scale_ = 0.0f;
+};
+
+// Open range of visible values for value modes: a value v can have non-zero alpha only if
+// v > lo (mip) and only if v < hi (minip). lo = -1 / hi = 65536 when everything may be visible;
+// lo = +inf-like (65536) when nothing is visible.
+struct VisibleRange {
+    double lo = -1.0;
+    double hi = 65536.0;
+    bool any = true;
+};
+VisibleRange visible_range(const TransferTable& table);
+
+// Classified encoding of axis `axis` (0, 1, 2). Threads split blocks of slices.
+ClassifiedRle encode_classified(const VolumeGrid& grid, const Classifier& classifier, int axis,
+                                int threads);
+
+// Value encoding of axis `axis`: `keep` is a dense per-voxel mask (volume order, non-zero =
+// store), typically hot_mask() below.
+ValueRle encode_values(const VolumeGrid& grid, const std::vector<std::uint8_t>& keep, int axis,
+                       int threads);
+
+// The 3x3x3 dilation of {q > range.lo} (max = true) or {q < range.hi} (max = false).
+std::vector<std::uint8_t> hot_mask(const VolumeGrid& grid, const VisibleRange& range, bool max,
+                                   int threads);
+
+// Dense classification in volume order (the round-trip oracle).
+std::vector<ClassifiedVoxel> classify_dense(const VolumeGrid& grid, const Classifier& classifier,
+                                            int threads);
+
+// Decode an encoding back to a dense array in volume order (transparent/missing voxels are
+// ClassifiedVoxel{} / `fill`).
+std::vector<ClassifiedVoxel> decode(const ClassifiedRle& rle, const VolumeGrid& grid);
+std::vector<std::uint16_t> decode(const ValueRle& rle, const VolumeGrid& grid, std::uint16_t fill);
+
+}  // namespace shearcast

@@ -1,0 +1,172 @@
+// SPDX-License-Identifier: BSD-3-Clause
+// Shear-warp volume rendering (Lacroute & Levoy, SIGGRAPH 1994; Lacroute's thesis,
+// Stanford CSL-TR-95-678; Lacroute 1995 for the multiprocessor version).
+//
+// Factorization (paper §3, thesis §2.2-2.3). With M = view.index_to_eye (voxel index ->
+// eye space, already including the volume's affine, so anisotropic spacing, direction and
+// an uncorrected tilt fold in) the viewing transformation is factored as
+//     M_view = M_warp * M_shear * P
+// P permutes the index axes (i, j, k) to (u, v, w) with w the principal viewing axis (the
+// index axis most parallel to the rays in index space, so |du/dw|, |dv/dw| <= 1) and u, v as in
+// rle.hpp. M_shear maps slice w to the intermediate image, the plane w = w_ref of the front
+// slice, along the rays; intermediate pixel (X, Y) is the ray through the plane point
+// (x, y, w_ref) = (x_min + X / S, y_min + Y / S, w_ref), S the supersampling factor.
+//   parallel:    d = M_lin^-1 (0, 0, 1) in index space, permuted; per slice a shear and a
+//                translation:  u = x + (w - w_ref) d_u / d_w,  v = y + (w - w_ref) d_v / d_w.
+//   perspective: rays leave the eye E = M^-1 (0, 0, 0) (index space, permuted); slice w is
+//                scaled about E as well as translated (thesis §2.3):
+//                u = E_u + (x - E_u) / s(w),  s(w) = (w_ref - E_w) / (w - E_w)  in (0, 1].
+// Either way a slice is sampled at u(X) = a(w) X + b(w), v(Y) = a(w) Y + c(w): one affine map
+// per slice, the same for every scanline. M_warp maps (X, Y) to output pixels: the point
+// above is mapped by M and then projected (divided by eye z for perspective), a 2D affine
+// (parallel) or projective (perspective) map, inverted for the warp (warp.hpp).
+// Slices are visited front to back: increasing w when d_w > 0 (parallel) or E_w < 0
+// (perspective), decreasing otherwise (views from behind). Exactly along an axis the shear is
+// zero; at the 45-degree boundaries |shear| = 1 and the lowest axis index wins the tie.
+//
+// Compositing (paper §4). Per intermediate scanline Y and slice w the two voxel scanlines
+// floor(v) and floor(v) + 1 of the run-length encoding are walked; each intermediate pixel
+// takes the bilinear combination of its 4 voxels of the slice (weights from the fractional
+// parts of u(X), v(Y)), shaded through a per-frame table over the quantized normals
+// (shading.hpp's Phong model) and opacity-corrected through a per-frame table for the sample
+// distance between slices along the ray, s = |M_lin d| / |d_w| mm (central ray for
+// perspective):  alpha' = 1 - (1 - alpha)^(s / reference_length).  Front-to-back "over":
+// C += (1 - A) c,  A += (1 - A) a.  Transparent runs are skipped; a pixel whose A reaches
+// max_ray_opacity is opaque and joins a path-compressed link chain (union-find) so later
+// slices jump over opaque spans, and voxel runs that only feed opaque pixels are never touched
+// (early ray termination, paper §4.2). mip/minip keep the max/min of the bilinearly
+// resampled value and classify it at the end with the uncorrected table, unshaded, as the ray
+// caster does; their encodings store values (rle.hpp).
+//
+// Threads (Lacroute 1995): intermediate scanline bands are handed out dynamically with
+// parallel_for; a scanline depends only on itself, so images are bit-identical for any
+// thread count and any band size.
+//
+// Clipping. The crop box and clip planes (index space) remove voxels: per voxel scanline the
+// kept voxels are one interval of u, intersected with the runs.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <memory>
+#include <mutex>
+#include <vector>
+
+#include "shearcast/classify.hpp"
+#include "shearcast/gradient.hpp"
+#include "shearcast/math.hpp"
+#include "shearcast/render_params.hpp"
+#include "shearcast/rle.hpp"
+#include "shearcast/view.hpp"
+#include "shearcast/volume.hpp"
+#include "shearcast/warp.hpp"
+
+namespace shearcast {
+
+// The factorization of one view (see the header comment).
+struct ShearWarpFactorization {
+    Projection projection = Projection::parallel;
+    AxisFrame frame;          // principal axis and permutation
+    bool forward = true;      // slices visited with increasing w
+    int w_ref = 0;            // the front slice: the intermediate image's plane
+    double supersample = 1.0; // S: intermediate pixels per voxel at w_ref
+    double shear_u = 0.0, shear_v = 0.0;  // parallel: d_u / d_w, d_v / d_w
+    Vec3 eye{};               // perspective: the eye in permuted index coordinates (u, v, w)
+    double x_min = 0.0, y_min = 0.0;      // plane coordinates of intermediate pixel (0, 0)
+    int width = 0, height = 0;            // intermediate image
+    double sample_distance = 1.0;         // mm between consecutive slices along the ray
+    Homography out_to_intermediate;       // the inverse warp
+
+    // Slice w is sampled at u = a X + b, v = a Y + c.
+    void slice_map(int w, double& a, double& b, double& c) const;
+};
+
+// Factor `view` for a volume of grid's size. Throws ParameterError for a perspective eye
+// inside the volume, a volume not entirely in front of the eye, or an intermediate image
+// larger than 16384 pixels per side.
+ShearWarpFactorization factor_view(const VolumeGrid& grid, const ViewSpec& view,
+                                   double supersample);
+
+class ShearWarp {
+  public:
+    // `grid` is not copied: its data must outlive the renderer. Computes the gradients
+    // (view- and transfer-function-independent). Throws VolumeError for an unusable grid or
+    // a singular affine, ParameterError for a bad value_scale.
+    ShearWarp(VolumeGrid grid, Affine3 index_to_world, double value_scale, int threads = 0);
+    ~ShearWarp();
+    ShearWarp(const ShearWarp&) = delete;
+    ShearWarp& operator=(const ShearWarp&) = delete;
+
+    // Copy the transfer table and drop the encodings (rebuilt lazily, per axis, on the next
+    // frames that need them).
+    void set_transfer(const TransferTable& table);
+
+    // Build the encodings now (composite: all three classified ones; mip/minip: value ones).
+    void prepare(Mode mode, int threads = 0);
+
+    // Render into `out_premultiplied_rgba` (height x width x 4 floats). Throws
+    // ParameterError for bad parameters or modes other than composite, mip and minip,
+    // RenderError when no transfer table is set. Calls on one renderer are serialized.
+    void render(const ViewSpec& view, const RenderParams& params, float* out_premultiplied_rgba);
+
+    // Intermediate-image supersampling S (intermediate pixels per voxel): 1 is the classic
+    // algorithm; > 1 for high-resolution output; 0 = automatic (the warp's magnification,
+    // clamped to [1, 4], so the intermediate image matches the output resolution).
+    double supersample() const { return supersample_; }
+    void set_supersample(double s);
+
+    // Warp prefilter (area sampling when the intermediate image is larger than the output).
+    bool prefilter() const { return prefilter_; }
+    void set_prefilter(bool on) { prefilter_ = on; }
+
+    // Bytes of acceleration structures: gradients, encodings, masks.
+    std::size_t memory_bytes() const;
+    // Bytes of the encodings of one axis (0 when not built): classified + value encodings.
+    std::size_t encoding_bytes(int axis) const;
+    std::size_t gradient_bytes() const { return gradients_.bytes(); }
+    // Milliseconds spent on gradients (construction) and on encodings since set_transfer.
+    double gradient_ms() const { return gradient_ms_; }
+    double encode_ms() const { return encode_ms_; }
+
+    // The round-trip test: the classified volume the encoding of `axis` represents, and the
+    // same classification computed densely (volume order, z-y-x).
+    std::vector<ClassifiedVoxel> decode_classified(int axis);
+    std::vector<ClassifiedVoxel> classify_dense_volume();
+    // Values stored by the mip (max = true) or minip encoding of `axis`; missing = fill.
+    std::vector<std::uint16_t> decode_values(int axis, bool max, std::uint16_t fill);
+    std::vector<std::uint8_t> value_mask(bool max);
+
+    ShearWarpFactorization factorization(const ViewSpec& view) const;
+    const VolumeGrid& grid() const { return grid_; }
+
+    struct Frame;  // per-frame tables (shear_warp.cpp)
+
+  private:
+    const ClassifiedRle& classified(int axis, int threads);
+    const ValueRle& values(int axis, bool max, int threads);
+    const Classifier& classifier();
+
+    VolumeGrid grid_;
+    Affine3 index_to_world_;
+    double value_scale_ = 1.0;
+    std::uint16_t q_top_ = 0;
+    GradientField gradients_;
+    TransferTable table_;
+    bool has_table_ = false;
+    std::unique_ptr<Classifier> classifier_;
+    std::unique_ptr<ClassifiedRle> classified_[3];
+    std::unique_ptr<ValueRle> values_[2][3];          // [minip, mip][axis]
+    std::vector<std::uint8_t> masks_[2];              // hot masks, [minip, mip]
+    double supersample_ = 1.0;
+    bool prefilter_ = true;
+    double gradient_ms_ = 0.0, encode_ms_ = 0.0;
+    // Per-frame tables cached across frames with the same lighting / sample distance.
+    std::vector<float> shade_table_;   // kNormalCount x (k = ka + kd |n.l|, spec)
+    Lighting shade_lighting_;
+    bool shade_valid_ = false;
+    std::vector<float> alpha_table_;   // kAlphaTable + 2 corrected opacities
+    double alpha_exponent_ = -1.0;
+    mutable std::mutex mutex_;
+};
+
+}  // namespace shearcast

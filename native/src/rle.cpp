@@ -1,0 +1,285 @@
+// SPDX-License-Identifier: BSD-3-Clause
+#include "shearcast/rle.hpp"
+
+#include <algorithm>
+#include <cmath>
+
+#include "shearcast/error.hpp"
+#include "shearcast/parallel.hpp"
+
+namespace shearcast {
+
+int encode_normal(float gx, float gy, float gz) {
+    const float l1 = std::fabs(gx) + std::fabs(gy) + std::fabs(gz);
+    if (l1 == 0.0f) return kZeroNormal;
+    float px = gx / l1, py = gy / l1;
+    // Fold the lower hemisphere over the diagonals of the octahedron.
+    if (gz < 0.0f) {
+        const float ox = (1.0f - std::fabs(py)) * (px >= 0.0f ? 1.0f : -1.0f);
+        const float oy = (1.0f - std::fabs(px)) * (py >= 0.0f ? 1.0f : -1.0f);
+        px = ox;
+        py = oy;
+    }
+    constexpr float half = kNormalSide / 2;
+    const int ix = std::min(kNormalSide - 1, std::max(0, static_cast<int>((px + 1.0f) * half)));
+    const int iy = std::min(kNormalSide - 1, std::max(0, static_cast<int>((py + 1.0f) * half)));
+    return iy * kNormalSide + ix;
+}
+
+void decode_normal(int index, float out[3]) {
+    constexpr float half = kNormalSide / 2;
+    float px = (static_cast<float>(index % kNormalSide) + 0.5f) / half - 1.0f;
+    float py = (static_cast<float>(index / kNormalSide) + 0.5f) / half - 1.0f;
+    const float z = 1.0f - std::fabs(px) - std::fabs(py);
+    if (z < 0.0f) {
+        const float ox = (1.0f - std::fabs(py)) * (px >= 0.0f ? 1.0f : -1.0f);
+        const float oy = (1.0f - std::fabs(px)) * (py >= 0.0f ? 1.0f : -1.0f);
+        px = ox;
+        py = oy;
+    }
+    const float inv = 1.0f / std::sqrt(px * px + py * py + z * z);
+    out[0] = px * inv;
+    out[1] = py * inv;
+    out[2] = z * inv;
+}
+
+AxisFrame AxisFrame::of(const VolumeGrid& grid, int axis) {
+    if (axis < 0 || axis > 2) {
+        throw ParameterError("axis must be 0, 1 or 2, got " + std::to_string(axis));
+    }
+    AxisFrame f;
+    f.axis = axis;
+    const int dims[3] = {grid.nx, grid.ny, grid.nz};
+    int slot = 0;
+    for (int a = 0; a < 3; ++a) {
+        if (a != axis) f.axes[slot++] = a;
+    }
+    f.axes[2] = axis;
+    for (int s = 0; s < 3; ++s) f.n[s] = dims[f.axes[s]];
+    return f;
+}
+
+Classifier::Classifier(const TransferTable& table, const GradientField& gradients,
+                       std::uint16_t q_top)
+    : table_(table), gradients_(gradients), gradient_opacity_(table.has_gradient_opacity()) {
+    by_value_.resize(static_cast<std::size_t>(q_top) + 1);
+    alpha_.resize(by_value_.size());
+    for (std::size_t q = 0; q < by_value_.size(); ++q) {
+        float rgba[4];
+        table.lookup(static_cast<float>(q), rgba);
+        ClassifiedVoxel& v = by_value_[q];
+        v.alpha = static_cast<std::uint16_t>(rgba[3] * 65535.0f + 0.5f);
+        v.r = static_cast<std::uint8_t>(rgba[0] * 255.0f + 0.5f);
+        v.g = static_cast<std::uint8_t>(rgba[1] * 255.0f + 0.5f);
+        v.b = static_cast<std::uint8_t>(rgba[2] * 255.0f + 0.5f);
+        alpha_[q] = rgba[3];
+    }
+    gmag_scale_ = gradients.max_magnitude > 0.0f ? 255.0f / gradients.max_magnitude : 0.0f;
+}
+
+VisibleRange visible_range(const TransferTable& table) {
+    const int n = table.entries();
+    int e_min = -1, e_max = -1;
+    for (int e = 0; e < n; ++e) {
+        if (table.rgba()[4 * e + 3] > 0.0f) {
+            if (e_min < 0) e_min = e;
+            e_max = e;
+        }
+    }
+    VisibleRange r;
+    if (e_min < 0) {
+        r.any = false;
+        r.lo = 65536.0;
+        r.hi = -1.0;
+        return r;
+    }
+    const double step = table.q_max() / (n - 1);
+    r.lo = e_min == 0 ? -1.0 : (e_min - 1) * step;
+    r.hi = e_max == n - 1 ? 65536.0 : (e_max + 1) * step;
+    return r;
+}
+
+namespace {
+
+// The skeleton shared by both encodings. `store(q, index, Voxel&)` says whether voxel `index`
+// is stored and fills its record. Slices are built in blocks of `block` consecutive w, with the
+// block innermost when w is the memory-contiguous axis (x), so every cache line read is used.
+template <typename Voxel, typename Store>
+RleVolume<Voxel> encode(const VolumeGrid& grid, int axis, int threads, Store&& store) {
+    grid.validate();
+    RleVolume<Voxel> rle;
+    rle.frame = AxisFrame::of(grid, axis);
+    const AxisFrame& f = rle.frame;
+    const int nu = f.n[0], nv = f.n[1], nw = f.n[2];
+    const std::size_t strides[3] = {1, grid.stride_y(), grid.stride_z()};
+    const std::size_t su = strides[f.axes[0]], sv = strides[f.axes[1]], sw = strides[f.axes[2]];
+    rle.slices.resize(static_cast<std::size_t>(nw));
+    const int block = axis == 0 ? 16 : 1;
+    const long blocks = (nw + block - 1) / block;
+
+    parallel_for(blocks, threads, [&](long item, int) {
+        const int w0 = static_cast<int>(item) * block;
+        const int w1 = std::min(nw, w0 + block);
+        const int nb = w1 - w0;
+        for (int w = w0; w < w1; ++w) {
+            RleSlice<Voxel>& s = rle.slices[static_cast<std::size_t>(w)];
+            s.row_runs.assign(static_cast<std::size_t>(nv) + 1, 0);
+            s.row_voxels.assign(static_cast<std::size_t>(nv) + 1, 0);
+        }
+        // Pending (skip, count) of the current row of each slice in the block.
+        std::uint16_t skip[16], count[16];
+        for (int v = 0; v < nv; ++v) {
+            for (int b = 0; b < nb; ++b) skip[b] = count[b] = 0;
+            for (int u = 0; u < nu; ++u) {
+                const std::size_t base = static_cast<std::size_t>(v) * sv + u * su;
+                for (int b = 0; b < nb; ++b) {
+                    const std::size_t index = base + static_cast<std::size_t>(w0 + b) * sw;
+                    RleSlice<Voxel>& s = rle.slices[static_cast<std::size_t>(w0 + b)];
+                    Voxel vox;
+                    if (store(grid.data[index], index, vox)) {
+                        s.voxels.push_back(vox);
+                        ++count[b];
+                    } else {
+                        // A transparent voxel closes the pending stored run.
+                        if (count[b] > 0) {
+                            s.runs.push_back(skip[b]);
+                            s.runs.push_back(count[b]);
+                            skip[b] = count[b] = 0;
+                        }
+                        ++skip[b];
+                    }
+                }
+            }
+            // Close each row: emit the last stored run, record where the next row starts.
+            for (int b = 0; b < nb; ++b) {
+                RleSlice<Voxel>& s = rle.slices[static_cast<std::size_t>(w0 + b)];
+                if (count[b] > 0) {
+                    s.runs.push_back(skip[b]);
+                    s.runs.push_back(count[b]);
+                }
+                s.row_runs[static_cast<std::size_t>(v) + 1] = static_cast<std::uint32_t>(s.runs.size());
+                s.row_voxels[static_cast<std::size_t>(v) + 1] =
+                    static_cast<std::uint32_t>(s.voxels.size());
+            }
+        }
+        for (int w = w0; w < w1; ++w) {
+            RleSlice<Voxel>& s = rle.slices[static_cast<std::size_t>(w)];
+            s.runs.shrink_to_fit();
+            s.voxels.shrink_to_fit();
+        }
+    });
+    for (const auto& s : rle.slices) rle.stored += s.voxels.size();
+    return rle;
+}
+
+// Visit every stored voxel of an encoding: fn(volume index, record).
+template <typename Voxel, typename Fn>
+void for_each_stored(const RleVolume<Voxel>& rle, const VolumeGrid& grid, Fn&& fn) {
+    const AxisFrame& f = rle.frame;
+    const std::size_t strides[3] = {1, grid.stride_y(), grid.stride_z()};
+    const std::size_t su = strides[f.axes[0]], sv = strides[f.axes[1]], sw = strides[f.axes[2]];
+    for (int w = 0; w < f.n[2]; ++w) {
+        const RleSlice<Voxel>& s = rle.slices[static_cast<std::size_t>(w)];
+        for (int v = 0; v < f.n[1]; ++v) {
+            const Voxel* vox = s.voxels.data() + s.row_voxels[static_cast<std::size_t>(v)];
+            int u = 0;
+            for (std::uint32_t p = s.row_runs[static_cast<std::size_t>(v)];
+                 p < s.row_runs[static_cast<std::size_t>(v) + 1]; p += 2) {
+                u += s.runs[p];
+                for (int c = 0; c < s.runs[p + 1]; ++c, ++u) {
+                    fn(static_cast<std::size_t>(w) * sw + static_cast<std::size_t>(v) * sv +
+                           static_cast<std::size_t>(u) * su,
+                       *vox++);
+                }
+            }
+            if (u > f.n[0]) throw RenderError("run-length encoding overruns its scanline");
+        }
+    }
+}
+
+}  // namespace
+
+ClassifiedRle encode_classified(const VolumeGrid& grid, const Classifier& classifier, int axis,
+                                int threads) {
+    return encode<ClassifiedVoxel>(
+        grid, axis, threads, [&](std::uint16_t q, std::size_t index, ClassifiedVoxel& out) {
+            out = classifier.classify(q, index);
+            return out.alpha != 0;
+        });
+}
+
+ValueRle encode_values(const VolumeGrid& grid, const std::vector<std::uint8_t>& keep, int axis,
+                       int threads) {
+    if (keep.size() != grid.voxel_count()) throw RenderError("value mask has the wrong size");
+    return encode<std::uint16_t>(grid, axis, threads,
+                                 [&](std::uint16_t q, std::size_t index, std::uint16_t& out) {
+                                     out = q;
+                                     return keep[index] != 0;
+                                 });
+}
+
+std::vector<std::uint8_t> hot_mask(const VolumeGrid& grid, const VisibleRange& range, bool max,
+                                   int threads) {
+    grid.validate();
+    const int nx = grid.nx, ny = grid.ny, nz = grid.nz;
+    const std::size_t sy = grid.stride_y(), sz = grid.stride_z();
+    std::vector<std::uint8_t> a(grid.voxel_count()), b(grid.voxel_count());
+    // Hot voxels, dilated along x then y within each slice (a -> b -> a).
+    parallel_for(nz, threads, [&](long k, int) {
+        const std::size_t o = static_cast<std::size_t>(k) * sz;
+        for (std::size_t n = 0; n < sz; ++n) {
+            const double q = grid.data[o + n];
+            a[o + n] = range.any && (max ? q >= range.lo : q <= range.hi);
+        }
+        for (int j = 0; j < ny; ++j) {
+            const std::uint8_t* src = a.data() + o + j * sy;
+            std::uint8_t* dst = b.data() + o + j * sy;
+            for (int i = 0; i < nx; ++i) {
+                dst[i] = src[i] | (i > 0 ? src[i - 1] : 0) | (i + 1 < nx ? src[i + 1] : 0);
+            }
+        }
+        for (int j = 0; j < ny; ++j) {
+            std::uint8_t* dst = a.data() + o + j * sy;
+            const std::uint8_t* mid = b.data() + o + j * sy;
+            const std::uint8_t* lo = j > 0 ? mid - sy : mid;
+            const std::uint8_t* hi = j + 1 < ny ? mid + sy : mid;
+            for (int i = 0; i < nx; ++i) dst[i] = mid[i] | lo[i] | hi[i];
+        }
+    });
+    // Then along z (a -> b).
+    parallel_for(nz, threads, [&](long k, int) {
+        const std::size_t o = static_cast<std::size_t>(k) * sz;
+        const std::uint8_t* mid = a.data() + o;
+        const std::uint8_t* lo = k > 0 ? mid - sz : mid;
+        const std::uint8_t* hi = k + 1 < nz ? mid + sz : mid;
+        std::uint8_t* dst = b.data() + o;
+        for (std::size_t n = 0; n < sz; ++n) dst[n] = mid[n] | lo[n] | hi[n];
+    });
+    return b;
+}
+
+std::vector<ClassifiedVoxel> classify_dense(const VolumeGrid& grid, const Classifier& classifier,
+                                            int threads) {
+    grid.validate();
+    std::vector<ClassifiedVoxel> out(grid.voxel_count());
+    const std::size_t sz = grid.stride_z();
+    parallel_for(grid.nz, threads, [&](long k, int) {
+        const std::size_t o = static_cast<std::size_t>(k) * sz;
+        for (std::size_t n = o; n < o + sz; ++n) out[n] = classifier.classify(grid.data[n], n);
+    });
+    return out;
+}
+
+std::vector<ClassifiedVoxel> decode(const ClassifiedRle& rle, const VolumeGrid& grid) {
+    std::vector<ClassifiedVoxel> out(grid.voxel_count());
+    for_each_stored(rle, grid, [&](std::size_t index, const ClassifiedVoxel& v) { out[index] = v; });
+    return out;
+}
+
+std::vector<std::uint16_t> decode(const ValueRle& rle, const VolumeGrid& grid, std::uint16_t fill) {
+    std::vector<std::uint16_t> out(grid.voxel_count(), fill);
+    for_each_stored(rle, grid, [&](std::size_t index, std::uint16_t v) { out[index] = v; });
+    return out;
+}
+
+}  // namespace shearcast

@@ -1,0 +1,765 @@
+// SPDX-License-Identifier: BSD-3-Clause
+#include "shearcast/shear_warp.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <limits>
+#include <string>
+
+#include "shearcast/error.hpp"
+#include "shearcast/parallel.hpp"
+#include "shearcast/shading.hpp"
+
+namespace shearcast {
+
+namespace {
+
+constexpr int kAlphaTable = 4096;  // opacity-correction table segments
+constexpr float kAlphaScale = static_cast<float>(kAlphaTable) / 65535.0f;
+constexpr int kBand = 4;           // intermediate scanlines per work item
+constexpr int kMaxIntermediate = 16384;
+constexpr double kEdge = 1e-6;     // tolerance at the volume's faces (voxel units)
+
+double now_ms() {
+    using clock = std::chrono::steady_clock;
+    return std::chrono::duration<double, std::milli>(clock::now().time_since_epoch()).count();
+}
+
+Vec3 column(const Mat3& m, int c) { return {m.m[0][c], m.m[1][c], m.m[2][c]}; }
+
+bool same_lighting(const Lighting& a, const Lighting& b) {
+    auto eq = [](const Vec3& x, const Vec3& y) { return x.x == y.x && x.y == y.y && x.z == y.z; };
+    return a.enabled == b.enabled && a.ambient == b.ambient && a.diffuse == b.diffuse &&
+           a.specular == b.specular && a.shininess == b.shininess && eq(a.to_light, b.to_light) &&
+           eq(a.to_viewer, b.to_viewer);
+}
+
+// Crop box and clip planes as per-scanline u intervals (index space, inclusive centres).
+struct Clip {
+    bool active = false;
+    double lo[3] = {0, 0, 0}, hi[3] = {0, 0, 0};  // per index axis
+    std::vector<ClipPlane> planes;
+
+    Clip(const RenderParams& p, const VolumeGrid& g) {
+        const int dims[3] = {g.nx, g.ny, g.nz};
+        for (int a = 0; a < 3; ++a) {
+            lo[a] = std::max(0.0, std::ceil(p.crop[2 * a] - kEdge));
+            hi[a] = std::min(dims[a] - 1.0, std::floor(p.crop[2 * a + 1] + kEdge));
+            if (lo[a] > 0.0 || hi[a] < dims[a] - 1.0) active = true;
+        }
+        planes = p.clip_planes;
+        if (!planes.empty()) active = true;
+    }
+
+    // Kept voxels [ul, uh] of the scanline (v, w) of frame f; false when none.
+    bool row(const AxisFrame& f, int v, int w, int& ul, int& uh) const {
+        const int au = f.axes[0], av = f.axes[1], aw = f.axes[2];
+        if (v < lo[av] || v > hi[av] || w < lo[aw] || w > hi[aw]) return false;
+        double l = lo[au], h = hi[au];
+        for (const ClipPlane& p : planes) {
+            const double coef[3] = {p.a, p.b, p.c};
+            const double cu = coef[au];
+            const double rest = coef[av] * v + coef[aw] * w + p.d;  // kept: cu u + rest >= 0
+            if (cu > 0.0) {
+                l = std::max(l, std::ceil(-rest / cu - kEdge));
+            } else if (cu < 0.0) {
+                h = std::min(h, std::floor(rest / -cu + kEdge));
+            } else if (rest < 0.0) {
+                return false;
+            }
+        }
+        if (l > h) return false;
+        ul = static_cast<int>(l);
+        uh = static_cast<int>(h);
+        return true;
+    }
+};
+
+// Opaque-pixel links of one intermediate scanline (Lacroute & Levoy 1994 §4.2): next[x] == x
+// for a pixel still accumulating; an opaque pixel points further right, and find() compresses
+// the path (path halving) so runs of opaque pixels are crossed in amortized O(1).
+inline int find_live(int* next, int x) {
+    while (next[x] != x) {
+        next[x] = next[next[x]];
+        x = next[x];
+    }
+    return x;
+}
+
+// A run of stored voxels [u0, u1) of one voxel scanline and the intermediate pixels
+// [x0, x1) whose footprints touch it.
+struct Span {
+    int x0, x1, u0, u1;
+};
+
+// Per-worker scratch, allocated once per frame.
+template <typename Voxel>
+struct Scratch {
+    std::vector<Voxel> row[2];        // the two voxel scanlines, dense (index u)
+    std::vector<Span> spans[2];
+    std::vector<Span> merged;
+};
+
+}  // namespace
+
+// ---------------------------------------------------------------------------------------
+// Factorization
+
+void ShearWarpFactorization::slice_map(int w, double& a, double& b, double& c) const {
+    if (projection == Projection::parallel) {
+        a = 1.0 / supersample;
+        b = x_min + (w - w_ref) * shear_u;
+        c = y_min + (w - w_ref) * shear_v;
+    } else {
+        const double inv_s = (w - eye.z) / (w_ref - eye.z);  // 1 / s(w)
+        a = inv_s / supersample;
+        b = eye.x + (x_min - eye.x) * inv_s;
+        c = eye.y + (y_min - eye.y) * inv_s;
+    }
+}
+
+ShearWarpFactorization factor_view(const VolumeGrid& grid, const ViewSpec& view,
+                                   double supersample) {
+    grid.validate();
+    view.validate();
+    if (!(supersample >= 0.25 && supersample <= 16.0)) {
+        throw ParameterError("supersample must be in [0.25, 16], got " + std::to_string(supersample));
+    }
+    const Mat3& lin = view.index_to_eye.linear;
+    const Vec3 off = view.index_to_eye.offset;
+    const Mat3 inv = lin.inverse();
+    const int dims[3] = {grid.nx, grid.ny, grid.nz};
+
+    ShearWarpFactorization f;
+    f.projection = view.projection;
+    f.supersample = supersample;
+
+    // Principal axis: the index axis most parallel to the rays (the central ray for
+    // perspective, among the axes whose slab of slices does not contain the eye).
+    Vec3 dir, eye_idx;
+    int axis = -1;
+    if (view.projection == Projection::parallel) {
+        dir = inv * Vec3{0.0, 0.0, 1.0};
+        axis = 0;
+        for (int a = 1; a < 3; ++a) {
+            if (std::fabs(dir[a]) > std::fabs(dir[axis])) axis = a;
+        }
+    } else {
+        eye_idx = inv * (-1.0 * off);
+        const Vec3 centre{0.5 * (grid.nx - 1), 0.5 * (grid.ny - 1), 0.5 * (grid.nz - 1)};
+        dir = centre - eye_idx;
+        for (int a = 0; a < 3; ++a) {
+            const bool outside = eye_idx[a] < -kEdge || eye_idx[a] > dims[a] - 1 + kEdge;
+            if (outside && (axis < 0 || std::fabs(dir[a]) > std::fabs(dir[axis]))) axis = a;
+        }
+        if (axis < 0) {
+            throw ParameterError("perspective shear-warp needs the eye outside the volume");
+        }
+        for (int n = 0; n < 8; ++n) {
+            const Vec3 corner{(n & 1) ? grid.nx - 1.0 : 0.0, (n & 2) ? grid.ny - 1.0 : 0.0,
+                              (n & 4) ? grid.nz - 1.0 : 0.0};
+            if (!((lin * corner + off).z > 0.0)) {
+                throw ParameterError(
+                    "perspective shear-warp needs the whole volume in front of the eye");
+            }
+        }
+    }
+    f.frame = AxisFrame::of(grid, axis);
+    const int* ax = f.frame.axes;
+    auto perm = [&](const Vec3& p) { return Vec3{p[ax[0]], p[ax[1]], p[ax[2]]}; };
+    const int nu = f.frame.n[0], nv = f.frame.n[1], nw = f.frame.n[2];
+
+    // Shear (parallel) or eye (perspective), slice order and sample distance.
+    const Vec3 d = perm(dir);
+    if (view.projection == Projection::parallel) {
+        f.forward = d.z > 0.0;
+        f.shear_u = d.x / d.z;
+        f.shear_v = d.y / d.z;
+        f.sample_distance = 1.0 / std::fabs(d.z);  // |M_lin d / d_w| with M_lin d = (0, 0, 1)
+    } else {
+        f.eye = perm(eye_idx);
+        f.forward = f.eye.z < 0.0;
+        f.sample_distance = length(lin * ((1.0 / std::fabs(d.z)) * dir));
+    }
+    f.w_ref = f.forward ? 0 : nw - 1;
+
+    // Extent of the volume's projection on the plane w = w_ref.
+    double xmin = std::numeric_limits<double>::infinity(), xmax = -xmin, ymin = xmin, ymax = -xmin;
+    for (int n = 0; n < 8; ++n) {
+        const double u = (n & 1) ? nu - 1.0 : 0.0, v = (n & 2) ? nv - 1.0 : 0.0;
+        const double w = (n & 4) ? nw - 1.0 : 0.0;
+        double x, y;
+        if (view.projection == Projection::parallel) {
+            x = u - (w - f.w_ref) * f.shear_u;
+            y = v - (w - f.w_ref) * f.shear_v;
+        } else {
+            const double s = (f.w_ref - f.eye.z) / (w - f.eye.z);
+            x = f.eye.x + s * (u - f.eye.x);
+            y = f.eye.y + s * (v - f.eye.y);
+        }
+        xmin = std::min(xmin, x);
+        xmax = std::max(xmax, x);
+        ymin = std::min(ymin, y);
+        ymax = std::max(ymax, y);
+    }
+    f.x_min = xmin;
+    f.y_min = ymin;
+    const double wd = std::ceil(supersample * (xmax - xmin) - 1e-9) + 1.0;
+    const double ht = std::ceil(supersample * (ymax - ymin) - 1e-9) + 1.0;
+    if (!(wd <= kMaxIntermediate && ht <= kMaxIntermediate)) {
+        throw ParameterError("the intermediate image would exceed 16384 pixels per side (" +
+                             std::to_string(wd) + " x " + std::to_string(ht) +
+                             "); lower supersample or move the eye away");
+    }
+    f.width = static_cast<int>(wd);
+    f.height = static_cast<int>(ht);
+
+    // Warp: intermediate (X, Y, 1) -> eye space is affine (the plane point mapped by M) ...
+    Vec3 origin;
+    origin[ax[0]] = xmin;
+    origin[ax[1]] = ymin;
+    origin[ax[2]] = f.w_ref;
+    const Vec3 cx = (1.0 / supersample) * column(lin, ax[0]);
+    const Vec3 cy = (1.0 / supersample) * column(lin, ax[1]);
+    const Vec3 c1 = lin * origin + off;
+    Mat3 e;  // rows: eye x, y, z as functions of (X, Y, 1)
+    for (int r = 0; r < 3; ++r) {
+        e.m[r][0] = cx[r];
+        e.m[r][1] = cy[r];
+        e.m[r][2] = c1[r];
+    }
+    // ... then to output pixel centres, by the image-plane mapping of view.hpp.
+    const double hx = 0.5 * view.width - 0.5, hy = 0.5 * view.height - 0.5;
+    Mat3 m;
+    for (int c = 0; c < 3; ++c) {
+        if (view.projection == Projection::parallel) {
+            m.m[0][c] = e.m[0][c] / view.pixel_size;
+            m.m[1][c] = e.m[1][c] / view.pixel_size;
+            m.m[2][c] = c == 2 ? 1.0 : 0.0;
+        } else {
+            m.m[0][c] = view.focal * e.m[0][c] + hx * e.m[2][c];
+            m.m[1][c] = view.focal * e.m[1][c] + hy * e.m[2][c];
+            m.m[2][c] = e.m[2][c];
+        }
+    }
+    if (view.projection == Projection::parallel) {
+        m.m[0][2] += hx;
+        m.m[1][2] += hy;
+    }
+    if (!(std::fabs(m.determinant()) > 0.0)) throw ParameterError("the view collapses the volume");
+    const Mat3 g = m.inverse();
+    for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 3; ++c) f.out_to_intermediate.m[r][c] = g.m[r][c];
+    return f;
+}
+
+// ---------------------------------------------------------------------------------------
+// Renderer state
+
+struct ShearWarp::Frame {
+    ShearWarpFactorization f;
+    Mode mode = Mode::composite;
+    float max_opacity = 0.95f;
+    const float* shade = nullptr;  // kNormalCount x 2
+    const float* alpha = nullptr;  // kAlphaTable + 2
+    const ClassifiedRle* crle = nullptr;
+    const ValueRle* vrle = nullptr;
+    std::uint16_t fill = 0;        // value of missing voxels (value modes)
+    const Clip* clip = nullptr;
+};
+
+ShearWarp::ShearWarp(VolumeGrid grid, Affine3 index_to_world, double value_scale, int threads)
+    : grid_(grid), index_to_world_(index_to_world), value_scale_(value_scale) {
+    grid_.validate();
+    if (!std::isfinite(value_scale) || !(value_scale > 0.0)) {
+        throw ParameterError("value_scale must be finite and positive, got " +
+                             std::to_string(value_scale));
+    }
+    if (!(std::fabs(index_to_world.linear.determinant()) > 1e-12)) {
+        throw VolumeError("the volume's affine is singular");
+    }
+    const double t0 = now_ms();
+    const std::size_t count = grid_.voxel_count();
+    std::vector<std::uint16_t> part(static_cast<std::size_t>(grid_.nz), 0);
+    parallel_for(grid_.nz, threads, [&](long k, int) {
+        const std::uint16_t* p = grid_.data + static_cast<std::size_t>(k) * grid_.stride_z();
+        part[static_cast<std::size_t>(k)] = *std::max_element(p, p + grid_.stride_z());
+    });
+    q_top_ = *std::max_element(part.begin(), part.end());
+    (void)count;
+    gradients_ = compute_gradients(grid_, index_to_world_.linear, value_scale_, threads);
+    gradient_ms_ = now_ms() - t0;
+}
+
+ShearWarp::~ShearWarp() = default;
+
+void ShearWarp::set_transfer(const TransferTable& table) {
+    if (table.entries() < 2) throw ParameterError("transfer table is empty");
+    std::lock_guard<std::mutex> lock(mutex_);
+    classifier_.reset();
+    for (auto& c : classified_) c.reset();
+    for (auto& side : values_)
+        for (auto& v : side) v.reset();
+    for (auto& m : masks_) m = std::vector<std::uint8_t>();
+    table_ = table;
+    has_table_ = true;
+    encode_ms_ = 0.0;
+}
+
+void ShearWarp::set_supersample(double s) {
+    if (!(s == 0.0 || (s >= 0.25 && s <= 16.0))) {
+        throw ParameterError("supersample must be 0 (automatic) or in [0.25, 16], got " +
+                             std::to_string(s));
+    }
+    std::lock_guard<std::mutex> lock(mutex_);
+    supersample_ = s;
+}
+
+const Classifier& ShearWarp::classifier() {
+    if (!has_table_) throw RenderError("set_transfer must be called before rendering");
+    if (!classifier_) classifier_ = std::make_unique<Classifier>(table_, gradients_, q_top_);
+    return *classifier_;
+}
+
+const ClassifiedRle& ShearWarp::classified(int axis, int threads) {
+    if (!classified_[axis]) {
+        const Classifier& c = classifier();
+        const double t0 = now_ms();
+        classified_[axis] =
+            std::make_unique<ClassifiedRle>(encode_classified(grid_, c, axis, threads));
+        encode_ms_ += now_ms() - t0;
+    }
+    return *classified_[axis];
+}
+
+const ValueRle& ShearWarp::values(int axis, bool max, int threads) {
+    if (!has_table_) throw RenderError("set_transfer must be called before rendering");
+    auto& slot = values_[max ? 1 : 0][axis];
+    if (!slot) {
+        const double t0 = now_ms();
+        auto& mask = masks_[max ? 1 : 0];
+        if (mask.empty()) mask = hot_mask(grid_, visible_range(table_), max, threads);
+        slot = std::make_unique<ValueRle>(encode_values(grid_, mask, axis, threads));
+        encode_ms_ += now_ms() - t0;
+    }
+    return *slot;
+}
+
+void ShearWarp::prepare(Mode mode, int threads) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    for (int a = 0; a < 3; ++a) {
+        if (mode == Mode::composite) {
+            classified(a, threads);
+        } else if (mode == Mode::mip || mode == Mode::minip) {
+            values(a, mode == Mode::mip, threads);
+        } else {
+            throw ParameterError(std::string("shear-warp does not support mode '") +
+                                 mode_name(mode) + "' (composite, mip, minip)");
+        }
+    }
+}
+
+std::size_t ShearWarp::encoding_bytes(int axis) const {
+    if (axis < 0 || axis > 2) throw ParameterError("axis must be 0, 1 or 2");
+    std::lock_guard<std::mutex> lock(mutex_);
+    std::size_t b = classified_[axis] ? classified_[axis]->bytes() : 0;
+    for (const auto& side : values_) b += side[axis] ? side[axis]->bytes() : 0;
+    return b;
+}
+
+std::size_t ShearWarp::memory_bytes() const {
+    std::size_t b = gradients_.bytes();
+    for (int a = 0; a < 3; ++a) b += encoding_bytes(a);
+    std::lock_guard<std::mutex> lock(mutex_);
+    for (const auto& m : masks_) b += m.size();
+    return b;
+}
+
+std::vector<ClassifiedVoxel> ShearWarp::decode_classified(int axis) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    AxisFrame::of(grid_, axis);  // validates the axis
+    return decode(classified(axis, 0), grid_);
+}
+
+std::vector<ClassifiedVoxel> ShearWarp::classify_dense_volume() {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return classify_dense(grid_, classifier(), 0);
+}
+
+std::vector<std::uint16_t> ShearWarp::decode_values(int axis, bool max, std::uint16_t fill) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    AxisFrame::of(grid_, axis);
+    return decode(values(axis, max, 0), grid_, fill);
+}
+
+std::vector<std::uint8_t> ShearWarp::value_mask(bool max) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (!has_table_) throw RenderError("set_transfer must be called before rendering");
+    return hot_mask(grid_, visible_range(table_), max, 0);
+}
+
+ShearWarpFactorization ShearWarp::factorization(const ViewSpec& view) const {
+    double s = supersample_;
+    if (s == 0.0) {
+        // Automatic: the warp's magnification (output pixels per voxel), clamped to [1, 4].
+        const ShearWarpFactorization f1 = factor_view(grid_, view, 1.0);
+        int tx, ty;
+        double lx = 0.0, ly = 0.0, x0, y0, x1, y1, x2, y2;
+        const double cx = 0.5 * view.width, cy = 0.5 * view.height;
+        if (f1.out_to_intermediate.apply(cx, cy, x0, y0) &&
+            f1.out_to_intermediate.apply(cx + 1, cy, x1, y1) &&
+            f1.out_to_intermediate.apply(cx, cy + 1, x2, y2)) {
+            lx = std::hypot(x1 - x0, y1 - y0);
+            ly = std::hypot(x2 - x0, y2 - y0);
+        }
+        (void)tx;
+        (void)ty;
+        const double l = std::max(lx, ly);
+        s = l > 0.0 ? std::min(4.0, std::max(1.0, 1.0 / l)) : 1.0;
+    }
+    return factor_view(grid_, view, s);
+}
+
+// ---------------------------------------------------------------------------------------
+// Compositing
+
+namespace {
+
+// Gather the runs of one voxel scanline (slot 0 or 1) that can reach a live intermediate
+// pixel: copy them into the dense scratch row and record their pixel spans. `live(x0, x1)`
+// says whether any pixel of [x0, x1) still accumulates.
+template <typename Voxel, typename Live>
+void gather_row(const RleSlice<Voxel>& slice, int v, int ul, int uh, double a, double b,
+                int x_lo, int x_hi, Voxel* row, std::vector<Span>& spans, Live&& live) {
+    const std::uint16_t* runs = slice.runs.data();
+    const Voxel* vox = slice.voxels.data() + slice.row_voxels[static_cast<std::size_t>(v)];
+    const double inv_a = 1.0 / a;
+    int u = 0;
+    for (std::uint32_t p = slice.row_runs[static_cast<std::size_t>(v)];
+         p < slice.row_runs[static_cast<std::size_t>(v) + 1]; p += 2) {
+        u += runs[p];
+        const int count = runs[p + 1];
+        const Voxel* first = vox;
+        const int run_u = u;
+        vox += count;
+        u += count;
+        // Clip the run [run_u, run_u + count) to the kept interval [ul, uh].
+        const int u0 = std::max(run_u, ul), u1 = std::min(run_u + count, uh + 1);
+        if (u0 >= u1) continue;
+        // Pixels whose footprint [floor(u), floor(u) + 1] touches the run: u in [u0 - 1, u1).
+        const int x0 = std::max(x_lo, static_cast<int>(std::floor((u0 - 1 - b) * inv_a)));
+        const int x1 = std::min(x_hi, static_cast<int>(std::floor((u1 - b) * inv_a)) + 1);
+        if (x0 >= x1 || !live(x0, x1)) continue;
+        std::copy(first + (u0 - run_u), first + (u1 - run_u), row + u0);
+        spans.push_back({x0, x1, u0, u1});
+    }
+}
+
+// Union of the two sorted span lists (pixel intervals only).
+inline void merge_spans(const std::vector<Span>& s0, const std::vector<Span>& s1,
+                        std::vector<Span>& out) {
+    out.clear();
+    std::size_t i = 0, j = 0;
+    while (i < s0.size() || j < s1.size()) {
+        const Span& s = (j >= s1.size() || (i < s0.size() && s0[i].x0 <= s1[j].x0)) ? s0[i++] : s1[j++];
+        if (!out.empty() && s.x0 <= out.back().x1) {
+            out.back().x1 = std::max(out.back().x1, s.x1);
+        } else {
+            out.push_back(s);
+        }
+    }
+}
+
+// Bilinear footprint of a sample at u in a scanline of n voxels: the left voxel and the
+// weight of the right one (clamped at the last voxel, as the ray caster's box [0, n - 1]).
+inline bool footprint(double u, int n, int& u0, float& fu) {
+    if (u < -kEdge || u > n - 1 + kEdge) return false;
+    u = std::min(std::max(u, 0.0), n - 1.0);
+    u0 = static_cast<int>(u);
+    if (u0 >= n - 1) u0 = std::max(0, n - 2);
+    fu = static_cast<float>(u - u0);
+    return true;
+}
+
+// One classified voxel, opacity-corrected and shaded, weighted into acc (premultiplied).
+inline void accumulate(const ClassifiedVoxel& vx, float weight, const float* shade,
+                       const float* alpha_table, float acc[4]) {
+    if (vx.alpha == 0 || weight == 0.0f) return;
+    const float x = vx.alpha * kAlphaScale;
+    const int i = static_cast<int>(x);
+    float a = alpha_table[i] + (x - i) * (alpha_table[i + 1] - alpha_table[i]);
+    a *= weight;
+    const float* s = shade + 2 * vx.normal;
+    const float k = s[0] * a * (1.0f / 255.0f), spec = s[1] * a;
+    acc[0] += vx.r * k + spec;
+    acc[1] += vx.g * k + spec;
+    acc[2] += vx.b * k + spec;
+    acc[3] += a;
+}
+
+// Composite slice w into intermediate scanline Y (front-to-back over).
+void composite_scanline(const ShearWarp::Frame& fr, Scratch<ClassifiedVoxel>& sc, int w, int y,
+                        double a, double b, double c, int x_lo, int x_hi, float* img, int* links) {
+    const ShearWarpFactorization& f = fr.f;
+    const int nu = f.frame.n[0], nv = f.frame.n[1];
+    int v0;
+    float fv;
+    if (!footprint(a * y + c, nv, v0, fv)) return;
+    const RleSlice<ClassifiedVoxel>& slice = fr.crle->slices[static_cast<std::size_t>(w)];
+    auto live = [&](int x0, int x1) { return find_live(links, x0) < x1; };
+    for (int s = 0; s < 2; ++s) {
+        sc.spans[s].clear();
+        const int v = v0 + s;
+        int ul = 0, uh = nu - 1;
+        if (v >= nv || (fr.clip->active && !fr.clip->row(f.frame, v, w, ul, uh))) continue;
+        gather_row(slice, v, ul, uh, a, b, x_lo, x_hi, sc.row[s].data(), sc.spans[s], live);
+    }
+    merge_spans(sc.spans[0], sc.spans[1], sc.merged);
+    const ClassifiedVoxel* r0 = sc.row[0].data();
+    const ClassifiedVoxel* r1 = sc.row[1].data();
+    const float max_opacity = fr.max_opacity;
+    for (const Span& span : sc.merged) {
+        for (int x = find_live(links, span.x0); x < span.x1; x = find_live(links, x + 1)) {
+            int u0;
+            float fu;
+            if (!footprint(a * x + b, nu, u0, fu)) continue;
+            // Bilinear combination of the slice's 4 voxels around (u, v).
+            float acc[4] = {0.0f, 0.0f, 0.0f, 0.0f};
+            accumulate(r0[u0], (1 - fu) * (1 - fv), fr.shade, fr.alpha, acc);
+            accumulate(r0[u0 + 1], fu * (1 - fv), fr.shade, fr.alpha, acc);
+            accumulate(r1[u0], (1 - fu) * fv, fr.shade, fr.alpha, acc);
+            accumulate(r1[u0 + 1], fu * fv, fr.shade, fr.alpha, acc);
+            if (acc[3] <= 0.0f) continue;
+            float* p = img + 4 * static_cast<std::size_t>(x);
+            const float t = 1.0f - p[3];
+            p[0] += t * acc[0];
+            p[1] += t * acc[1];
+            p[2] += t * acc[2];
+            p[3] += t * acc[3];
+            // Early ray termination: link the opaque pixel out of every later slice.
+            if (p[3] >= max_opacity) links[x] = x + 1;
+        }
+    }
+    // Restore the scratch rows to transparent.
+    for (int s = 0; s < 2; ++s) {
+        for (const Span& span : sc.spans[s]) {
+            std::fill(sc.row[s].begin() + span.u0, sc.row[s].begin() + span.u1, ClassifiedVoxel{});
+        }
+    }
+}
+
+// Fold slice w into intermediate scanline Y of a mip (Max = true) or minip value image.
+template <bool Max>
+void extremum_scanline(const ShearWarp::Frame& fr, Scratch<std::uint16_t>& sc, int w, int y,
+                       double a, double b, double c, int x_lo, int x_hi, float* values) {
+    const ShearWarpFactorization& f = fr.f;
+    const int nu = f.frame.n[0], nv = f.frame.n[1];
+    int v0;
+    float fv;
+    if (!footprint(a * y + c, nv, v0, fv)) return;
+    const RleSlice<std::uint16_t>& slice = fr.vrle->slices[static_cast<std::size_t>(w)];
+    auto live = [](int, int) { return true; };
+    for (int s = 0; s < 2; ++s) {
+        sc.spans[s].clear();
+        const int v = v0 + s;
+        int ul = 0, uh = nu - 1;
+        if (v >= nv || (fr.clip->active && !fr.clip->row(f.frame, v, w, ul, uh))) continue;
+        gather_row(slice, v, ul, uh, a, b, x_lo, x_hi, sc.row[s].data(), sc.spans[s], live);
+    }
+    merge_spans(sc.spans[0], sc.spans[1], sc.merged);
+    const std::uint16_t* r0 = sc.row[0].data();
+    const std::uint16_t* r1 = sc.row[1].data();
+    for (const Span& span : sc.merged) {
+        for (int x = span.x0; x < span.x1; ++x) {
+            int u0;
+            float fu;
+            if (!footprint(a * x + b, nu, u0, fu)) continue;
+            const float top = r0[u0] + fu * (static_cast<float>(r0[u0 + 1]) - r0[u0]);
+            const float bottom = r1[u0] + fu * (static_cast<float>(r1[u0 + 1]) - r1[u0]);
+            const float q = top + fv * (bottom - top);
+            float& m = values[x];
+            m = Max ? std::max(m, q) : std::min(m, q);
+        }
+    }
+    for (int s = 0; s < 2; ++s) {
+        for (const Span& span : sc.spans[s]) {
+            std::fill(sc.row[s].begin() + span.u0, sc.row[s].begin() + span.u1, fr.fill);
+        }
+    }
+}
+
+// Range of intermediate pixels x whose sample u = a x + b lies in [0, n - 1].
+inline void pixel_range(double a, double b, int n, int width, int& x_lo, int& x_hi) {
+    x_lo = std::max(0, static_cast<int>(std::ceil((-kEdge - b) / a)));
+    x_hi = std::min(width, static_cast<int>(std::floor((n - 1 + kEdge - b) / a)) + 1);
+}
+
+}  // namespace
+
+void ShearWarp::render(const ViewSpec& view, const RenderParams& params,
+                       float* out_premultiplied_rgba) {
+    if (out_premultiplied_rgba == nullptr) throw ParameterError("output buffer is null");
+    view.validate();
+    params.validate();
+    if (params.mode != Mode::composite && params.mode != Mode::mip && params.mode != Mode::minip) {
+        throw ParameterError(std::string("shear-warp does not support mode '") +
+                             mode_name(params.mode) + "'; use composite, mip or minip");
+    }
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (!has_table_) throw RenderError("set_transfer must be called before rendering");
+    const int threads = resolve_threads(params.threads);
+
+    // Set up the frame: factorization, encodings of the principal axis, per-frame tables.
+    Frame fr;
+    fr.f = factorization(view);
+    fr.mode = params.mode;
+    fr.max_opacity = static_cast<float>(params.max_ray_opacity);
+    const Clip clip(params, grid_);
+    fr.clip = &clip;
+    const ShearWarpFactorization& f = fr.f;
+    const int axis = f.frame.axis;
+    const int iw = f.width, ih = f.height, nu = f.frame.n[0], nv = f.frame.n[1],
+              nw = f.frame.n[2];
+    std::vector<float> image(4 * static_cast<std::size_t>(iw) * ih, 0.0f);
+
+    if (params.mode == Mode::composite) {
+        fr.crle = &classified(axis, threads);
+        // Opacity correction for this view's slice distance (Lacroute & Levoy 1994 §4.3).
+        const double exponent = f.sample_distance / table_.reference_length();
+        if (exponent != alpha_exponent_) {
+            alpha_table_.resize(kAlphaTable + 2);
+            for (int i = 0; i <= kAlphaTable; ++i) {
+                const double al = static_cast<double>(i) / kAlphaTable;
+                alpha_table_[i] =
+                    al >= 1.0 ? 1.0f : static_cast<float>(1.0 - std::pow(1.0 - al, exponent));
+            }
+            alpha_table_[kAlphaTable + 1] = alpha_table_[kAlphaTable];
+            alpha_exponent_ = exponent;
+        }
+        // Shading table over the quantized normals (shading.hpp's model, two-sided).
+        if (!shade_valid_ || !same_lighting(shade_lighting_, params.lighting)) {
+            const ShadingSetup sh(params.lighting);
+            shade_table_.resize(2 * static_cast<std::size_t>(kNormalCount));
+            parallel_for((kNormalCount + 1023) / 1024, threads, [&](long item, int) {
+                const int n1 = std::min<int>(kNormalCount, static_cast<int>(item + 1) * 1024);
+                for (int n = static_cast<int>(item) * 1024; n < n1; ++n) {
+                    float k = 1.0f, spec = 0.0f;
+                    if (sh.enabled) {
+                        k = sh.ka + sh.kd;
+                        if (n < kZeroNormal) {
+                            float nn[3];
+                            decode_normal(n, nn);
+                            const float ndotl = std::fabs(nn[0] * sh.l[0] + nn[1] * sh.l[1] + nn[2] * sh.l[2]);
+                            const float ndoth = std::fabs(nn[0] * sh.h[0] + nn[1] * sh.h[1] + nn[2] * sh.h[2]);
+                            k = sh.ka + sh.kd * ndotl;
+                            spec = sh.ks > 0.0f ? sh.ks * std::pow(ndoth, sh.shininess) : 0.0f;
+                        }
+                    }
+                    shade_table_[2 * n] = k;
+                    shade_table_[2 * n + 1] = spec;
+                }
+            });
+            shade_lighting_ = params.lighting;
+            shade_valid_ = true;
+        }
+        fr.shade = shade_table_.data();
+        fr.alpha = alpha_table_.data();
+
+        // Composite: bands of intermediate scanlines, all slices front to back per band.
+        std::vector<int> links(static_cast<std::size_t>(iw + 1) * ih);
+        for (int y = 0; y < ih; ++y) {
+            int* l = links.data() + static_cast<std::size_t>(y) * (iw + 1);
+            for (int x = 0; x <= iw; ++x) l[x] = x;
+        }
+        std::vector<Scratch<ClassifiedVoxel>> scratch(static_cast<std::size_t>(threads));
+        for (auto& s : scratch) {
+            s.row[0].assign(static_cast<std::size_t>(nu) + 1, ClassifiedVoxel{});
+            s.row[1].assign(static_cast<std::size_t>(nu) + 1, ClassifiedVoxel{});
+        }
+        const long bands = (ih + kBand - 1) / kBand;
+        parallel_for(bands, threads, [&](long band, int worker) {
+            Scratch<ClassifiedVoxel>& sc = scratch[static_cast<std::size_t>(worker)];
+            const int y0 = static_cast<int>(band) * kBand, y1 = std::min(ih, y0 + kBand);
+            bool done[kBand] = {false, false, false, false};
+            for (int step = 0; step < nw; ++step) {
+                const int w = f.forward ? step : nw - 1 - step;
+                double a, b, c;
+                f.slice_map(w, a, b, c);
+                int x_lo, x_hi;
+                pixel_range(a, b, nu, iw, x_lo, x_hi);
+                bool any_live = false;
+                for (int y = y0; y < y1; ++y) {
+                    if (done[y - y0]) continue;
+                    int* l = links.data() + static_cast<std::size_t>(y) * (iw + 1);
+                    // A scanline whose pixels are all opaque is finished.
+                    if (find_live(l, 0) >= iw) {
+                        done[y - y0] = true;
+                        continue;
+                    }
+                    any_live = true;
+                    if (x_lo < x_hi) {
+                        composite_scanline(fr, sc, w, y, a, b, c, x_lo, x_hi,
+                                           image.data() + 4 * static_cast<std::size_t>(y) * iw, l);
+                    }
+                }
+                if (!any_live) break;
+            }
+        });
+    } else {
+        // mip / minip: extremum of the resampled value, classified at the end.
+        const bool max = params.mode == Mode::mip;
+        fr.vrle = &values(axis, max, threads);
+        fr.fill = max ? 0 : 65535;
+        const float none = max ? -1.0f : std::numeric_limits<float>::infinity();
+        std::vector<float> value(static_cast<std::size_t>(iw) * ih, none);
+        std::vector<Scratch<std::uint16_t>> scratch(static_cast<std::size_t>(threads));
+        for (auto& s : scratch) {
+            s.row[0].assign(static_cast<std::size_t>(nu) + 1, fr.fill);
+            s.row[1].assign(static_cast<std::size_t>(nu) + 1, fr.fill);
+        }
+        const long bands = (ih + kBand - 1) / kBand;
+        parallel_for(bands, threads, [&](long band, int worker) {
+            Scratch<std::uint16_t>& sc = scratch[static_cast<std::size_t>(worker)];
+            const int y0 = static_cast<int>(band) * kBand, y1 = std::min(ih, y0 + kBand);
+            for (int step = 0; step < nw; ++step) {
+                const int w = f.forward ? step : nw - 1 - step;
+                double a, b, c;
+                f.slice_map(w, a, b, c);
+                int x_lo, x_hi;
+                pixel_range(a, b, nu, iw, x_lo, x_hi);
+                if (x_lo >= x_hi) continue;
+                for (int y = y0; y < y1; ++y) {
+                    float* vals = value.data() + static_cast<std::size_t>(y) * iw;
+                    if (max) {
+                        extremum_scanline<true>(fr, sc, w, y, a, b, c, x_lo, x_hi, vals);
+                    } else {
+                        extremum_scanline<false>(fr, sc, w, y, a, b, c, x_lo, x_hi, vals);
+                    }
+                }
+            }
+            // Classify the band's extrema with the uncorrected table, unshaded.
+            for (int y = y0; y < y1; ++y) {
+                for (int x = 0; x < iw; ++x) {
+                    const std::size_t n = static_cast<std::size_t>(y) * iw + x;
+                    const float q = value[n];
+                    if (max ? q < 0.0f : !(q < none)) continue;
+                    float rgba[4];
+                    table_.lookup(q, rgba);
+                    float* p = image.data() + 4 * n;
+                    p[0] = rgba[0] * rgba[3];
+                    p[1] = rgba[1] * rgba[3];
+                    p[2] = rgba[2] * rgba[3];
+                    p[3] = rgba[3];
+                }
+            }
+        });
+        (void)nv;
+    }
+
+    // Warp the intermediate image to the output.
+    warp_image(image.data(), iw, ih, f.out_to_intermediate, out_premultiplied_rgba, view.width,
+               view.height, prefilter_, threads);
+}
+
+}  // namespace shearcast

@@ -1,0 +1,74 @@
+// SPDX-License-Identifier: BSD-3-Clause
+#include "shearcast/warp.hpp"
+
+#include <algorithm>
+#include <cmath>
+
+#include "shearcast/parallel.hpp"
+
+namespace shearcast {
+
+namespace {
+
+// Bilinear tap of a premultiplied RGBA image, zero outside it.
+inline void bilinear(const float* src, int w, int h, double x, double y, float out[4]) {
+    const double fx0 = std::floor(x), fy0 = std::floor(y);
+    if (fx0 < -1.0 || fy0 < -1.0 || fx0 >= w || fy0 >= h) return;
+    const int x0 = static_cast<int>(fx0), y0 = static_cast<int>(fy0);
+    const float fx = static_cast<float>(x - fx0), fy = static_cast<float>(y - fy0);
+    const float wts[4] = {(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy};
+    for (int c = 0; c < 4; ++c) {
+        const int xx = x0 + (c & 1), yy = y0 + (c >> 1);
+        if (xx < 0 || yy < 0 || xx >= w || yy >= h) continue;
+        const float* p = src + 4 * (static_cast<std::size_t>(yy) * w + xx);
+        for (int k = 0; k < 4; ++k) out[k] += wts[c] * p[k];
+    }
+}
+
+}  // namespace
+
+void warp_taps(const Homography& g, int width, int height, int max_taps, int& taps_x,
+               int& taps_y) {
+    // Footprint of one output pixel: the columns of the Jacobian of G, by central differences
+    // at the corners and the centre (the largest wins; G is smooth).
+    double lx = 0.0, ly = 0.0;
+    const double pts[5][2] = {{0, 0}, {width - 1.0, 0}, {0, height - 1.0},
+                              {width - 1.0, height - 1.0}, {0.5 * width, 0.5 * height}};
+    for (const auto& p : pts) {
+        double x0, y0, x1, y1, x2, y2;
+        if (!g.apply(p[0], p[1], x0, y0) || !g.apply(p[0] + 1.0, p[1], x1, y1) ||
+            !g.apply(p[0], p[1] + 1.0, x2, y2)) {
+            continue;
+        }
+        lx = std::max(lx, std::hypot(x1 - x0, y1 - y0));
+        ly = std::max(ly, std::hypot(x2 - x0, y2 - y0));
+    }
+    taps_x = std::min(max_taps, std::max(1, static_cast<int>(std::ceil(lx - 1e-6))));
+    taps_y = std::min(max_taps, std::max(1, static_cast<int>(std::ceil(ly - 1e-6))));
+}
+
+void warp_image(const float* src, int src_w, int src_h, const Homography& g, float* dst,
+                int dst_w, int dst_h, bool prefilter, int threads) {
+    int tx = 1, ty = 1;
+    if (prefilter) warp_taps(g, dst_w, dst_h, 8, tx, ty);
+    const float norm = 1.0f / static_cast<float>(tx * ty);
+    parallel_for(dst_h, threads, [&](long row, int) {
+        const int py = static_cast<int>(row);
+        float* out = dst + 4 * static_cast<std::size_t>(py) * dst_w;
+        for (int px = 0; px < dst_w; ++px, out += 4) {
+            float acc[4] = {0.0f, 0.0f, 0.0f, 0.0f};
+            // Taps at the centres of a tx x ty grid over the pixel [px - .5, px + .5]^2.
+            for (int sy = 0; sy < ty; ++sy) {
+                const double oy = py + (sy + 0.5) / ty - 0.5;
+                for (int sx = 0; sx < tx; ++sx) {
+                    const double ox = px + (sx + 0.5) / tx - 0.5;
+                    double x, y;
+                    if (g.apply(ox, oy, x, y)) bilinear(src, src_w, src_h, x, y, acc);
+                }
+            }
+            for (int k = 0; k < 4; ++k) out[k] = acc[k] * norm;
+        }
+    });
+}
+
+}  // namespace shearcast
