@@ -1,0 +1,1070 @@
+# SPDX-License-Identifier: BSD-3-Clause
+"""DICOM series discovery and loading with pydicom.
+
+Three steps, each usable on its own:
+
+* :func:`scan` reads the headers (never the pixel data) of a folder, a file, a DICOMDIR or
+  a list of files and groups the images into series (:class:`SeriesInfo`), counting what
+  it skipped (:class:`ScanResult`). :func:`list_series` returns just the series.
+* :func:`load_dicom` decodes one series on a thread pool straight into a preallocated
+  array, applies the Modality LUT (PS3.3 C.11.1) and returns a :class:`shearcast.Volume`.
+* :func:`build_volume` turns an already decoded stack plus its :class:`SeriesInfo` into a
+  Volume with the same geometry handling (gantry tilt and slice-spacing correction); the
+  SimpleITK backend uses it.
+
+See ``docs/loading.md`` for the rules (grouping, sorting, correction) and the JSON schema
+of :meth:`SeriesInfo.to_dict` / :meth:`ScanResult.to_dict`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import threading
+import warnings
+from collections.abc import Iterable, Mapping, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
+from typing import Any, Literal
+
+import numpy as np
+
+from shearcast.errors import (
+    DicomSeriesError,
+    FormatError,
+    MemoryBudgetError,
+    ParameterError,
+    SeriesNotFoundError,
+    ShearcastError,
+    VolumeError,
+)
+from shearcast.volume import Volume
+
+from ._dicom_geometry import StackGeometry, analyse_stack, resample_slices
+from ._dicom_pixels import PixelPlan, decode_frames, modality_values, plan_pixels
+from ._dicom_scan import FrameRecord, ScanCounts, expand_inputs, group_records, scan_files
+
+__all__ = [
+    "DEFAULT_MEMORY_BUDGET",
+    "FrameInfo",
+    "GeometryWarning",
+    "PartialSeriesWarning",
+    "ScanResult",
+    "SeriesInfo",
+    "SeriesSelectionWarning",
+    "SpacingReport",
+    "build_volume",
+    "list_series",
+    "load_dicom",
+    "load_series",
+    "scan",
+    "select_series",
+]
+
+#: Default ``memory_budget`` of :func:`load_dicom`: 8 GiB for the output array.
+DEFAULT_MEMORY_BUDGET = 8 << 30
+#: Planes within this angle (degrees) of a patient axis get that plane's name.
+ORIENTATION_LABEL_TOL_DEG = 20.0
+
+ResampleChoice = Literal["auto", "none"] | bool
+_RESAMPLE_CHOICES = ("auto", "none", True, False)
+
+
+class GeometryWarning(UserWarning):
+    """A series is not a regular grid (gantry tilt, non-uniform spacing, missing slices)."""
+
+
+class SeriesSelectionWarning(UserWarning):
+    """Several series were found and one was chosen for the caller."""
+
+
+class PartialSeriesWarning(UserWarning):
+    """Some images of a series could not be decoded; the rest was loaded without them."""
+
+
+# -- reports --------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class SpacingReport:
+    """Slice gaps measured along the normal of ImageOrientationPatient.
+
+    Attributes
+    ----------
+    min_gap, max_gap, mean_gap : float or None
+        Gaps between consecutive sorted slices in mm (None for a single slice).
+    uniform : bool
+        Whether every gap is within 1 % (or 0.01 mm) of the median.
+    missing_slices : int
+        Slices missing from gaps that are a multiple of the usual one.
+    """
+
+    min_gap: float | None
+    max_gap: float | None
+    mean_gap: float | None
+    uniform: bool
+    missing_slices: int
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dictionary (``docs/loading.md``)."""
+        return dataclasses.asdict(self)
+
+
+@dataclasses.dataclass(frozen=True)
+class FrameInfo:
+    """Where the images of an enhanced (multi-frame) series come from (PS3.3 C.7.6.16).
+
+    Attributes
+    ----------
+    n_files : int
+        Multi-frame files contributing frames.
+    frames_in_files : int
+        NumberOfFrames (0028,0008) summed over those files.
+    frame_type : str
+        FrameType (0008,9007) of the frames in this series, backslash-separated.
+    """
+
+    n_files: int
+    frames_in_files: int
+    frame_type: str
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dictionary."""
+        return dataclasses.asdict(self)
+
+
+def _orientation_label(normal: np.ndarray) -> str:
+    axis = int(np.argmax(np.abs(normal)))
+    angle = math.degrees(math.acos(min(1.0, float(abs(normal[axis])))))
+    if angle > ORIENTATION_LABEL_TOL_DEG:
+        return "oblique"
+    return ("sagittal", "coronal", "axial")[axis]
+
+
+@dataclasses.dataclass(frozen=True)
+class SeriesInfo:
+    """One series found by the header scan: identity, geometry report and planned actions.
+
+    Attributes
+    ----------
+    uid : str
+        Selector of this series: the SeriesInstanceUID (0020,000E), with ``#n`` appended
+        when images of one UID had to be split into several series.
+    series_uid : str
+        The SeriesInstanceUID itself.
+    modality, description : str
+        Modality (0008,0060) and SeriesDescription (0008,103E).
+    number : int or None
+        SeriesNumber (0020,0011).
+    n_images : int
+        Images (frames) in the series.
+    shape : (nz, ny, nx)
+        Raw stack shape: images x Rows x Columns.
+    spacing : (dz, dy, dx)
+        Raw spacing in mm: mean gap along the normal, PixelSpacing row and column spacing.
+    files : tuple of str
+        Source files in geometric order (each once).
+    positions : tuple of (x, y, z)
+        ImagePositionPatient of each image, sorted along the normal.
+    orientation : tuple of 6 floats or None
+        ImageOrientationPatient (0020,0037).
+    slice_gaps : SpacingReport
+        Gap statistics and missing slices.
+    tilt_deg : float
+        Angle between the slice step (IPP) and the slice normal, signed about the row
+        direction; 0 for an orthogonal stack. ``gantry_tilt_tag`` is GantryDetectorTilt
+        (0018,1120) as stored (vendor sign conventions differ).
+    orientation_label : str
+        ``axial``, ``coronal``, ``sagittal`` or ``oblique`` (normal more than 20 degrees
+        from every patient axis).
+    rescale : (slope, intercept)
+        Rescale Slope/Intercept of the first image; ``rescale_values`` lists every
+        distinct pair (per frame for enhanced objects).
+    transfer_syntaxes : tuple of str
+        Transfer Syntax UIDs (0002,0010) met in the series.
+    photometric : str
+        PhotometricInterpretation (0028,0004).
+    bits : (allocated, stored, pixel_representation)
+        BitsAllocated, BitsStored and PixelRepresentation (0 unsigned, 1 signed).
+    frames : FrameInfo or None
+        Set for images from multi-frame objects.
+    planned_actions : tuple of str
+        What :func:`load_dicom` with ``resample="auto"`` will do about each problem.
+    corrected_shape, corrected_spacing
+        Shape ``(nz, ny, nx)`` and spacing ``(dz, dy, dx)`` after that correction.
+    split_reason : str
+        Why this series was split from others of the same UID (empty if it was not).
+    """
+
+    uid: str
+    series_uid: str
+    modality: str
+    description: str
+    number: int | None
+    n_images: int
+    shape: tuple[int, int, int]
+    spacing: tuple[float, float, float]
+    files: tuple[str, ...]
+    positions: tuple[tuple[float, float, float], ...]
+    orientation: tuple[float, ...] | None
+    slice_gaps: SpacingReport
+    tilt_deg: float
+    gantry_tilt_tag: float | None
+    orientation_label: str
+    rescale: tuple[float, float]
+    rescale_values: tuple[tuple[float, float], ...]
+    transfer_syntaxes: tuple[str, ...]
+    photometric: str
+    bits: tuple[int, int, int]
+    frames: FrameInfo | None
+    planned_actions: tuple[str, ...]
+    corrected_shape: tuple[int, int, int]
+    corrected_spacing: tuple[float, float, float]
+    split_reason: str
+    patient_position: str
+    window_presets: tuple[tuple[float, float], ...]
+    padding_value: int | None
+    records: tuple[FrameRecord, ...] = dataclasses.field(repr=False, compare=False)
+    geometry: StackGeometry = dataclasses.field(repr=False, compare=False)
+
+    @property
+    def needs_resampling(self) -> bool:
+        """True when the raw stack is sheared or irregularly spaced."""
+        return self.geometry.needs_resampling
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dictionary; the schema is in ``docs/loading.md``."""
+        return {
+            "uid": self.uid,
+            "series_uid": self.series_uid,
+            "modality": self.modality,
+            "description": self.description,
+            "number": self.number,
+            "n_images": self.n_images,
+            "shape": list(self.shape),
+            "spacing": list(self.spacing),
+            "orientation": list(self.orientation) if self.orientation else None,
+            "orientation_label": self.orientation_label,
+            "first_position": list(self.positions[0]) if self.positions else None,
+            "last_position": list(self.positions[-1]) if self.positions else None,
+            "slice_gaps": self.slice_gaps.to_dict(),
+            "tilt_deg": self.tilt_deg,
+            "gantry_tilt_tag": self.gantry_tilt_tag,
+            "rescale": {"slope": self.rescale[0], "intercept": self.rescale[1]},
+            "rescale_values": [list(p) for p in self.rescale_values],
+            "transfer_syntaxes": list(self.transfer_syntaxes),
+            "photometric": self.photometric,
+            "bits": {
+                "allocated": self.bits[0],
+                "stored": self.bits[1],
+                "signed": bool(self.bits[2]),
+            },
+            "frames": self.frames.to_dict() if self.frames else None,
+            "patient_position": self.patient_position,
+            "window_presets": [{"center": c, "width": w} for c, w in self.window_presets],
+            "padding_value": self.padding_value,
+            "split_reason": self.split_reason,
+            "planned_actions": list(self.planned_actions),
+            "corrected_shape": list(self.corrected_shape),
+            "corrected_spacing": list(self.corrected_spacing),
+            "n_files": len(self.files),
+        }
+
+
+@dataclasses.dataclass(frozen=True)
+class ScanResult:
+    """Every series found under the inputs and what was skipped.
+
+    Attributes
+    ----------
+    source : str or tuple of str
+        The folder/file given, or the list of files.
+    series : tuple of SeriesInfo
+        Image series, ordered by SeriesNumber then UID.
+    n_files : int
+        Files examined (DICOMDIR indexes not included).
+    non_dicom, non_image, no_pixel_data, unreadable, dicomdir : int
+        Files skipped: not DICOM (incl. empty files), DICOM objects that are not images
+        (SR, presentation states, ...), image headers without Pixel Data, unreadable
+        headers; DICOMDIR indexes that were followed.
+    notes : tuple of str
+        One line per skipped file (the first 20).
+    """
+
+    source: str | tuple[str, ...]
+    series: tuple[SeriesInfo, ...]
+    n_files: int
+    non_dicom: int
+    non_image: int
+    no_pixel_data: int
+    unreadable: int
+    dicomdir: int
+    notes: tuple[str, ...]
+
+    @property
+    def skipped(self) -> int:
+        """Files that contributed no image."""
+        return self.non_dicom + self.non_image + self.no_pixel_data + self.unreadable
+
+    def summary(self) -> str:
+        """One line: what was found and skipped."""
+        parts = [f"{len(self.series)} series in {self.n_files} files"]
+        for name in ("non_dicom", "non_image", "no_pixel_data", "unreadable"):
+            n = getattr(self, name)
+            if n:
+                parts.append(f"{n} {name.replace('_', '-')}")
+        return ", ".join(parts)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dictionary; the schema is in ``docs/loading.md``."""
+        return {
+            "source": self.source if isinstance(self.source, str) else list(self.source),
+            "n_files": self.n_files,
+            "skipped": {
+                "non_dicom": self.non_dicom,
+                "non_image": self.non_image,
+                "no_pixel_data": self.no_pixel_data,
+                "unreadable": self.unreadable,
+            },
+            "dicomdir": self.dicomdir,
+            "notes": list(self.notes),
+            "series": [s.to_dict() for s in self.series],
+        }
+
+
+# -- building the report ------------------------------------------------------------------
+
+
+def _fmt(v: float) -> str:
+    return f"{v:.4g}"
+
+
+def _planned_actions(
+    geom: StackGeometry, records: Sequence[FrameRecord], plan: PixelPlan
+) -> list[str]:
+    actions = []
+    nz, ny, nx = geom.grid_shape
+    if geom.sheared:
+        actions.append(
+            f"resample tilt {geom.tilt_deg:+.1f}° (shift each slice in its plane; "
+            f"{geom.rows}x{geom.columns} -> {ny}x{nx} pixels)"
+        )
+    if not geom.uniform:
+        what = f"{geom.n_missing} missing slice(s)" if geom.n_missing else "non-uniform spacing"
+        actions.append(
+            f"fill {what}: resample {geom.n} slices with gaps {_fmt(float(geom.gaps.min()))}-"
+            f"{_fmt(float(geom.gaps.max()))} mm onto {nz} slices of "
+            f"{_fmt(float(np.linalg.norm(geom.grid_affine[:3, 2])))} mm (linear along the normal)"
+        )
+    r0 = records[0]
+    if r0.padding_value is not None:
+        actions.append(
+            f"replace PixelPaddingValue {r0.padding_value} with the smallest non-padding value"
+        )
+    if plan.invert:
+        actions.append("invert MONOCHROME1 so that larger values are brighter")
+    if plan.dtype.kind == "f":
+        actions.append("rescale to float32 (non-integral slope/intercept or out of int16 range)")
+    if r0.mosaic_images:
+        actions.append(
+            f"keep Siemens mosaic of {r0.mosaic_images} images as one 2D image (not un-mosaiced)"
+        )
+    return actions
+
+
+def _make_series_info(uid: str, records: Sequence[FrameRecord], split_reason: str) -> SeriesInfo:
+    r0 = records[0]
+    has_geometry = r0.orientation is not None and all(r.position is not None for r in records)
+    geom = analyse_stack(
+        [r.position or (0.0, 0.0, 0.0) for r in records] if has_geometry else None,
+        r0.orientation if has_geometry else None,
+        r0.pixel_spacing,
+        r0.rows,
+        r0.columns,
+        fallback_step=r0.spacing_between_slices or r0.slice_thickness,
+    )
+    ordered = tuple(records[i] for i in geom.order)
+    plan = plan_pixels(ordered)
+    gaps = geom.gaps
+    spacing_report = SpacingReport(
+        min_gap=float(gaps.min()) if gaps.size else None,
+        max_gap=float(gaps.max()) if gaps.size else None,
+        mean_gap=float(gaps.mean()) if gaps.size else None,
+        uniform=geom.uniform,
+        missing_slices=geom.n_missing,
+    )
+    multi = [r for r in ordered if r.frame is not None]
+    frames = None
+    if multi:
+        files_mf = {r.path: r.n_frames_in_file for r in multi}
+        frames = FrameInfo(
+            n_files=len(files_mf),
+            frames_in_files=sum(files_mf.values()),
+            frame_type="\\".join(r0.image_type),
+        )
+    grid_sp = np.linalg.norm(geom.grid_affine[:3, :3], axis=0)
+    # WindowCenter/Width may be multi-valued (PS3.3 C.11.2.1.2): pairs in order.
+    windows = tuple(zip(r0.window_centers, r0.window_widths, strict=False))
+    return SeriesInfo(
+        uid=uid,
+        series_uid=r0.series_uid,
+        modality=r0.modality,
+        description=r0.description,
+        number=r0.series_number,
+        n_images=len(ordered),
+        shape=(len(ordered), r0.rows, r0.columns),
+        spacing=(abs(geom.slice_step), geom.dy, geom.dx),
+        files=tuple(dict.fromkeys(r.path for r in ordered)),
+        positions=tuple(tuple(float(v) for v in p) for p in geom.positions),  # type: ignore[misc]
+        orientation=r0.orientation,
+        slice_gaps=spacing_report,
+        tilt_deg=round(geom.tilt_deg, 4),
+        gantry_tilt_tag=r0.gantry_tilt,
+        orientation_label=_orientation_label(geom.normal) if has_geometry else "unknown",
+        rescale=(r0.slope, r0.intercept),
+        rescale_values=tuple(dict.fromkeys((r.slope, r.intercept) for r in ordered)),
+        transfer_syntaxes=tuple(sorted({r.transfer_syntax for r in ordered})),
+        photometric=r0.photometric,
+        bits=(r0.bits_allocated, r0.bits_stored, r0.pixel_representation),
+        frames=frames,
+        planned_actions=tuple(_planned_actions(geom, ordered, plan)),
+        corrected_shape=geom.grid_shape,
+        corrected_spacing=(float(grid_sp[2]), float(grid_sp[1]), float(grid_sp[0])),
+        split_reason=split_reason,
+        patient_position=r0.patient_position,
+        window_presets=windows,
+        padding_value=r0.padding_value,
+        records=ordered,
+        geometry=geom,
+    )
+
+
+def scan(
+    path_or_files: str | os.PathLike[str] | Iterable[str | os.PathLike[str]],
+    *,
+    recursive: bool = True,
+    threads: int | None = None,
+) -> ScanResult:
+    """Find every DICOM image series under a folder, a file, a DICOMDIR or a file list.
+
+    Only headers are read (``dcmread(stop_before_pixels=True)``), on a thread pool.
+    Grouping: SeriesInstanceUID, then orientation, size, pixel spacing and ImageType /
+    FrameType; images sharing a position are split apart (``docs/loading.md``).
+
+    Parameters
+    ----------
+    path_or_files : path or iterable of paths
+        A folder (searched recursively unless ``recursive=False``), one file (a DICOMDIR
+        stands for the files it references, PS3.10 7.2), or a list of files.
+    recursive : bool, optional
+        Search sub-folders of a folder.
+    threads : int, optional
+        Worker threads for the header scan (default: CPU count, at most 8).
+
+    Returns
+    -------
+    ScanResult
+
+    Raises
+    ------
+    DicomSeriesError
+        If the path does not exist.
+    """
+    files = expand_inputs(path_or_files, recursive=recursive)
+    records, counts = scan_files(files, threads=threads)
+    series = tuple(_make_series_info(uid, recs, why) for uid, recs, why in group_records(records))
+    source: str | tuple[str, ...]
+    if isinstance(path_or_files, (str, os.PathLike)):
+        source = str(path_or_files)
+    else:
+        source = tuple(files)
+    return _scan_result(source, series, counts)
+
+
+def _scan_result(
+    source: str | tuple[str, ...], series: tuple[SeriesInfo, ...], counts: ScanCounts
+) -> ScanResult:
+    return ScanResult(
+        source=source,
+        series=series,
+        n_files=counts.n_files,
+        non_dicom=counts.non_dicom,
+        non_image=counts.non_image,
+        no_pixel_data=counts.no_pixel_data,
+        unreadable=counts.unreadable,
+        dicomdir=counts.dicomdir,
+        notes=tuple(counts.notes),
+    )
+
+
+def list_series(
+    path: str | os.PathLike[str] | Iterable[str | os.PathLike[str]], *, recursive: bool = True
+) -> list[SeriesInfo]:
+    """The image series under ``path`` (header scan only); see :func:`scan`."""
+    return list(scan(path, recursive=recursive).series)
+
+
+def _no_series_error(result: ScanResult) -> ShearcastError:
+    if isinstance(result.source, str) and os.path.isfile(result.source) and result.notes:
+        return FormatError(result.notes[0])
+    detail = f" ({result.summary()}; e.g. {result.notes[0]})" if result.notes else ""
+    if result.n_files == 0:
+        detail = " (the folder holds no files)"
+    return DicomSeriesError(f"no DICOM image series found in {result.source!r}{detail}")
+
+
+def _describe(info: SeriesInfo) -> str:
+    desc = f" {info.description!r}" if info.description else ""
+    size = f"{info.shape[1]}x{info.shape[2]}"
+    return f"{info.uid} ({info.modality}{desc}, {info.n_images} images {size})"
+
+
+def _listing(infos: Sequence[SeriesInfo], *, reasons: bool = False, most: int = 10) -> str:
+    """Up to ``most`` series described on one line (error messages stay readable)."""
+    parts = [
+        _describe(s) + (f" [{s.split_reason}]" if reasons and s.split_reason else "")
+        for s in infos[:most]
+    ]
+    if len(infos) > most:
+        parts.append(f"... and {len(infos) - most} more")
+    return "; ".join(parts)
+
+
+def select_series(result: ScanResult, series: str | None = None) -> SeriesInfo:
+    """Pick one series of a scan.
+
+    Parameters
+    ----------
+    result : ScanResult
+    series : str, optional
+        A :attr:`SeriesInfo.uid` (``"1.2.3"`` or ``"1.2.3#2"``). ``None`` takes the only
+        series, or, when there are several, the largest one (most voxels) with a
+        :class:`SeriesSelectionWarning` that lists the others.
+
+    Raises
+    ------
+    DicomSeriesError
+        No series at all, or a bare SeriesInstanceUID whose images were split into several
+        series (the message lists them and why they were split).
+    SeriesNotFoundError
+        ``series`` matches no series; the message lists the available UIDs.
+    """
+    if not result.series:
+        raise _no_series_error(result)
+    if series is None:
+        if len(result.series) == 1:
+            return result.series[0]
+        best = max(
+            result.series,
+            key=lambda s: (s.shape[0] * s.shape[1] * s.shape[2], -result.series.index(s)),
+        )
+        others = _listing([s for s in result.series if s is not best])
+        warnings.warn(
+            f"{len(result.series)} series found; loading the largest, {_describe(best)}. "
+            f"Pass series= to choose another: {others}",
+            SeriesSelectionWarning,
+            stacklevel=3,
+        )
+        return best
+    if not isinstance(series, str):
+        raise ParameterError(f"series must be a SeriesInstanceUID string, got {series!r}")
+    for s in result.series:
+        if s.uid == series:
+            return s
+    parts = [s for s in result.series if s.series_uid == series]
+    if parts:
+        listing = _listing(parts, reasons=True)
+        raise DicomSeriesError(
+            f"series {series} was split into {len(parts)} series because its images differ "
+            f"({listing}); pass one of these UIDs"
+        )
+    available = _listing(list(result.series))
+    raise SeriesNotFoundError(f"series {series!r} not found; available: {available}")
+
+
+# -- loading --------------------------------------------------------------------------------
+
+
+def _check_resample(resample: Any) -> bool | None:
+    """``True``: correct when needed; ``False``: keep the raw stack."""
+    if isinstance(resample, bool):
+        return resample
+    if resample in ("auto", "none"):
+        return bool(resample == "auto")
+    raise ParameterError(
+        f"resample must be one of {', '.join(repr(c) for c in _RESAMPLE_CHOICES)}, got {resample!r}"
+    )
+
+
+def _check_budget(shape: Sequence[int], itemsize: int, budget: int | None, what: str) -> None:
+    limit = DEFAULT_MEMORY_BUDGET if budget is None else int(budget)
+    if limit <= 0:
+        raise ParameterError(f"memory_budget must be a positive number of bytes, got {budget!r}")
+    need = math.prod(int(v) for v in shape) * itemsize
+    if need > limit:
+        raise MemoryBudgetError(
+            f"{what} needs {need / 2**20:.1f} MiB for a {'x'.join(str(v) for v in shape)} array, "
+            f"more than memory_budget={limit} bytes ({limit / 2**30:.2f} GiB); raise "
+            "memory_budget if this is really intended"
+        )
+
+
+def _fill_value(modality: str, dtype: np.dtype[Any]) -> float:
+    """Value for voxels outside every slice after tilt correction: air for CT, else 0."""
+    value = -1024.0 if modality == "CT" else 0.0
+    if dtype.kind in "iu":
+        info = np.iinfo(dtype)
+        value = float(min(max(value, info.min), info.max))
+    return value
+
+
+def _threads(threads: int | None) -> int:
+    if threads is None:
+        return os.cpu_count() or 1
+    if not isinstance(threads, int) or threads < 0:
+        raise ParameterError(f"threads must be a non-negative integer or None, got {threads!r}")
+    return threads or (os.cpu_count() or 1)
+
+
+def _base_meta(info: SeriesInfo, source: Any) -> dict[str, Any]:
+    return {
+        "series_uid": info.series_uid,
+        "series": info.uid,
+        "series_number": info.number,
+        "description": info.description,
+        "modality": info.modality,
+        "patient_position": info.patient_position,
+        "window_presets": [{"center": c, "width": w} for c, w in info.window_presets],
+        "source_path": source,
+        "source_files": list(info.files),
+        "transfer_syntaxes": list(info.transfer_syntaxes),
+        "rescale": (
+            {"slope": info.rescale[0], "intercept": info.rescale[1]}
+            if len(info.rescale_values) == 1
+            else {"per_frame": [list(p) for p in info.rescale_values]}
+        ),
+        "tilt_deg": info.tilt_deg,
+        "slice_gaps_mm": [info.slice_gaps.min_gap, info.slice_gaps.max_gap],
+        "missing_slices": info.slice_gaps.missing_slices,
+        "tilt_corrected": False,
+        "resampled": False,
+        "monochrome1_inverted": info.photometric.upper() == "MONOCHROME1",
+        "actions": [],
+    }
+
+
+def _geometry_warning(info: SeriesInfo, correct: bool) -> None:
+    g = info.geometry
+    if not g.needs_resampling:
+        return
+    problems = []
+    if g.sheared:
+        problems.append(f"gantry tilt {info.tilt_deg:+.2f}° (sheared stack)")
+    if not g.uniform:
+        problems.append(
+            f"non-uniform slice spacing {info.slice_gaps.min_gap:.4g}-"
+            f"{info.slice_gaps.max_gap:.4g} mm"
+            + (f", {g.n_missing} missing slice(s)" if g.n_missing else "")
+        )
+    if correct:
+        todo = (
+            f"resampled onto a regular {'x'.join(map(str, g.grid_shape))} grid in the "
+            "acquisition plane (see Volume.meta['actions'])"
+        )
+    else:
+        todo = "kept the raw stack (resample='none'): the affine carries the mean slice step"
+    warnings.warn(
+        f"series {info.uid}: {'; '.join(problems)}; {todo}", GeometryWarning, stacklevel=3
+    )
+
+
+def _decode_float(rec: FrameRecord, plan: PixelPlan) -> tuple[np.ndarray, np.ndarray | None, float]:
+    """One image in modality values as float64: (plane, padding mask, min non-padding)."""
+    stored = decode_frames(rec, [rec.frame or 0])[0]
+    out = np.empty((rec.rows, rec.columns), np.float64)
+    mask, vmin = modality_values(
+        stored, rec, dataclasses.replace(plan, dtype=np.dtype(np.float64)), out
+    )
+    return out, mask, vmin
+
+
+class _SliceSource:
+    """Decode raw sorted slices on demand (with read-ahead) for resampling."""
+
+    def __init__(
+        self, info: SeriesInfo, plan: PixelPlan, pool: ThreadPoolExecutor, pad_value: float | None
+    ) -> None:
+        self.info = info
+        self.plan = plan
+        self.pool = pool
+        self.pad_value = pad_value
+        self.cache: dict[int, Future[np.ndarray]] = {}
+        self.lock = threading.Lock()
+
+    def _decode(self, q: int) -> np.ndarray:
+        out, mask, _ = _decode_float(self.info.records[q], self.plan)
+        if mask is not None and self.pad_value is not None:
+            out[mask] = self.pad_value
+        return out
+
+    def prefetch(self, qs: Sequence[int]) -> None:
+        with self.lock:
+            for q in list(self.cache):
+                if q < min(qs):
+                    del self.cache[q]  # sorted access: slices behind are done
+            for q in qs:
+                if q not in self.cache:
+                    self.cache[q] = self.pool.submit(self._decode, q)
+
+    def __call__(self, q: int) -> np.ndarray:
+        with self.lock:
+            fut = self.cache.get(q)
+            if fut is None:
+                fut = self.cache[q] = self.pool.submit(self._decode, q)
+        return fut.result()
+
+
+def _decode_into(
+    info: SeriesInfo, plan: PixelPlan, out: np.ndarray, pool: ThreadPoolExecutor
+) -> tuple[list[tuple[int, Exception]], list[tuple[int, np.ndarray]], float]:
+    """Decode every image of ``info`` into ``out[k]``; one task per file.
+
+    Returns (failures, padding masks (packed bits), smallest non-padding value).
+    """
+    by_file: dict[str, list[int]] = {}
+    for k, rec in enumerate(info.records):
+        by_file.setdefault(rec.path, []).append(k)
+
+    def task(
+        slots: list[int],
+    ) -> tuple[list[tuple[int, Exception]], list[tuple[int, np.ndarray]], float]:
+        recs = [info.records[k] for k in slots]
+        fails: list[tuple[int, Exception]] = []
+        masks: list[tuple[int, np.ndarray]] = []
+        vmin = math.inf
+        try:
+            arrays = decode_frames(recs[0], [r.frame or 0 for r in recs])
+        except (ShearcastError, OSError, ValueError) as exc:
+            return [(k, exc) for k in slots], [], vmin
+        for k, rec, stored in zip(slots, recs, arrays, strict=True):
+            try:
+                mask, m = modality_values(stored, rec, plan, out[k])
+            except (ShearcastError, ValueError) as exc:
+                fails.append((k, exc))
+                continue
+            vmin = min(vmin, m)
+            if mask is not None:
+                masks.append((k, np.packbits(mask, axis=None)))
+        return fails, masks, vmin
+
+    failures: list[tuple[int, Exception]] = []
+    masks: list[tuple[int, np.ndarray]] = []
+    vmin = math.inf
+    for fails, ms, m in pool.map(task, by_file.values()):
+        failures.extend(fails)
+        masks.extend(ms)
+        vmin = min(vmin, m)
+    return failures, masks, vmin
+
+
+def _apply_padding(out: np.ndarray, masks: list[tuple[int, np.ndarray]], value: float) -> int:
+    n = 0
+    plane = out.shape[1] * out.shape[2]
+    for k, packed in masks:
+        mask = np.unpackbits(packed, count=plane).astype(bool).reshape(out.shape[1:])
+        out[k][mask] = value
+        n += int(mask.sum())
+    return n
+
+
+def _load_series(
+    info: SeriesInfo,
+    *,
+    correct: bool,
+    memory_budget: int | None,
+    threads: int,
+    source: Any,
+) -> Volume:
+    recs = info.records
+    plan = plan_pixels(recs)
+    meta = _base_meta(info, source)
+    actions: list[str] = meta["actions"]
+    geom = info.geometry
+    resample = correct and geom.needs_resampling
+    nz, ny, nx = geom.grid_shape if resample else info.shape
+    itemsize = 4 if (plan.dtype.kind == "f" or plan.check_range) else plan.dtype.itemsize
+    _check_budget((nz, ny, nx), itemsize, memory_budget, f"series {info.uid}")
+    _geometry_warning(info, correct)
+    pad_value: float | None = None
+
+    def retry(failures: list[tuple[int, Exception]]) -> Volume:
+        return _retry_without(
+            info,
+            failures,
+            correct=correct,
+            memory_budget=memory_budget,
+            threads=threads,
+            source=source,
+        )
+
+    with ThreadPoolExecutor(max_workers=threads) as pool:
+        if not resample:
+            out_dtype = np.dtype(np.float32) if plan.check_range else plan.dtype
+            out = np.empty(info.shape, out_dtype)
+            failures, masks, vmin = _decode_into(
+                info, dataclasses.replace(plan, dtype=out_dtype), out, pool
+            )
+            if failures:
+                return retry(failures)
+            if masks:
+                pad_value = vmin if math.isfinite(vmin) else _fill_value(info.modality, out.dtype)
+                n_pad = _apply_padding(out, masks, pad_value)
+                meta["padding"] = {
+                    "value": info.padding_value,
+                    "replaced_with": pad_value,
+                    "voxels": n_pad,
+                }
+                actions.append(
+                    f"replaced {n_pad} padding voxels ({info.padding_value}) with {pad_value:g}"
+                )
+            if plan.check_range:
+                out = _narrow_integral(out)
+            affine = geom.raw_affine
+        else:
+            out_dtype = np.dtype(np.float32) if plan.check_range else plan.dtype
+            if info.padding_value is not None:
+                pad_value = _padding_prepass(info, plan, pool)
+            source_slices = _SliceSource(info, plan, pool, pad_value)
+            out = np.empty((nz, ny, nx), out_dtype)
+            fill = pad_value if pad_value is not None else _fill_value(info.modality, out_dtype)
+            try:
+                resample_slices(
+                    geom, source_slices, out, fill=fill, prefetch=source_slices.prefetch
+                )
+            except (ShearcastError, OSError, ValueError) as exc:
+                failures = [(k, exc) for k in _failed_slices(info)]
+                if not failures:
+                    raise
+                return retry(failures)
+            if pad_value is not None:
+                meta["padding"] = {"value": info.padding_value, "replaced_with": pad_value}
+                actions.append(f"replaced padding ({info.padding_value}) with {pad_value:g}")
+            affine = geom.grid_affine
+            meta["resampled"] = True
+            meta["tilt_corrected"] = geom.sheared
+            meta["raw_shape"] = list(info.shape)
+            meta["raw_affine"] = geom.raw_affine.tolist()
+            meta["fill_value"] = fill
+            actions.extend(a for a in info.planned_actions if a.startswith(("resample", "fill")))
+    if plan.invert:
+        actions.append("inverted MONOCHROME1")
+    if not resample and geom.needs_resampling:
+        actions.append("kept the raw stack (resample='none'); affine k column = mean slice step")
+    return Volume(array=out, affine=affine, modality=info.modality, meta=meta)
+
+
+def _narrow_integral(out: np.ndarray) -> np.ndarray:
+    """float32 holding integers: int16 when the actual range fits, else keep float32."""
+    lo, hi = float(out.min()), float(out.max())
+    if -32768 <= lo and hi <= 32767:
+        narrow = np.empty(out.shape, np.int16)
+        for k in range(out.shape[0]):  # slice by slice: no second full-size temporary
+            narrow[k] = out[k]
+        return narrow
+    return out
+
+
+def _padding_prepass(info: SeriesInfo, plan: PixelPlan, pool: ThreadPoolExecutor) -> float:
+    """Smallest non-padding value of the series (decodes every slice once, keeps none)."""
+
+    def one(rec: FrameRecord) -> float:
+        return _decode_float(rec, plan)[2]
+
+    try:
+        vmin = min(pool.map(one, info.records))
+    except (ShearcastError, OSError, ValueError):
+        return _fill_value(info.modality, plan.dtype)
+    return vmin if math.isfinite(vmin) else _fill_value(info.modality, plan.dtype)
+
+
+def _failed_slices(info: SeriesInfo) -> list[int]:
+    bad = []
+    for k, rec in enumerate(info.records):
+        try:
+            decode_frames(rec, [rec.frame or 0])
+        except (ShearcastError, OSError, ValueError):
+            bad.append(k)
+    return bad
+
+
+def _retry_without(
+    info: SeriesInfo,
+    failures: list[tuple[int, Exception]],
+    *,
+    correct: bool,
+    memory_budget: int | None,
+    threads: int,
+    source: Any,
+) -> Volume:
+    bad = sorted({k for k, _ in failures})
+    first = failures[0][1]
+    if len(bad) >= info.n_images:
+        if isinstance(first, ShearcastError):
+            raise first
+        raise FormatError(f"series {info.uid}: no image could be decoded: {first}") from None
+    keep = [r for k, r in enumerate(info.records) if k not in set(bad)]
+    labels = [info.records[k].label for k in bad]
+    warnings.warn(
+        f"series {info.uid}: {len(bad)} of {info.n_images} images could not be decoded and were "
+        f"LEFT OUT ({first}); the volume is built from the other {len(keep)}",
+        PartialSeriesWarning,
+        stacklevel=4,
+    )
+    reduced = _make_series_info(info.uid, keep, info.split_reason)
+    vol = _load_series(
+        reduced, correct=correct, memory_budget=memory_budget, threads=threads, source=source
+    )
+    meta = dict(vol.meta)
+    meta["skipped_images"] = labels
+    meta["actions"] = [f"left out {len(bad)} undecodable image(s)", *meta["actions"]]
+    return Volume(array=vol.array, affine=vol.affine, modality=vol.modality, meta=meta)
+
+
+def load_dicom(
+    path_or_files: str | os.PathLike[str] | Iterable[str | os.PathLike[str]],
+    *,
+    series: str | None = None,
+    resample: ResampleChoice = "auto",
+    memory_budget: int | None = None,
+    threads: int | None = None,
+) -> Volume:
+    """Load one DICOM series as a :class:`~shearcast.Volume`.
+
+    Parameters
+    ----------
+    path_or_files : path or iterable of paths
+        Folder (recursive), file, DICOMDIR or list of files; see :func:`scan`.
+    series : str, optional
+        :attr:`SeriesInfo.uid` to load. By default the only series, or the largest one
+        with a :class:`SeriesSelectionWarning` (see :func:`select_series`).
+    resample : {"auto", "none"} or bool, optional
+        ``"auto"`` (or True): a sheared (gantry tilt) or irregularly spaced stack is
+        resampled onto a regular grid in the acquisition plane, linearly along the normal
+        (``docs/loading.md``). ``"none"`` (or False) keeps the raw stack; its affine's
+        ``k`` column is then the mean slice step (sheared for a tilt). Both warn with
+        :class:`GeometryWarning` when the stack is irregular.
+    memory_budget : int, optional
+        Largest output array in bytes (default :data:`DEFAULT_MEMORY_BUDGET`, 8 GiB),
+        checked against the header before anything is allocated.
+    threads : int, optional
+        Decoder threads (default: CPU count).
+
+    Returns
+    -------
+    Volume
+        ``array`` in modality units (Rescale Slope/Intercept applied, PS3.3 C.11.1.1.2):
+        int16 when slope and intercept are integral and the values fit, else float32.
+        ``meta`` holds series_uid, description, patient_position, modality, window
+        presets, source paths and ``actions`` (what the loader did).
+
+    Raises
+    ------
+    DicomSeriesError, SeriesNotFoundError, FormatError, MemoryBudgetError, ParameterError
+    """
+    correct = _check_resample(resample)
+    n_threads = _threads(threads)
+    if memory_budget is not None and (not isinstance(memory_budget, int) or memory_budget <= 0):
+        raise ParameterError(f"memory_budget must be a positive int (bytes), got {memory_budget!r}")
+    result = scan(path_or_files, threads=n_threads)
+    info = select_series(result, series)
+    return _load_series(
+        info,
+        correct=bool(correct),
+        memory_budget=memory_budget,
+        threads=n_threads,
+        source=result.source,
+    )
+
+
+def load_series(
+    info: SeriesInfo,
+    *,
+    resample: ResampleChoice = "auto",
+    memory_budget: int | None = None,
+    threads: int | None = None,
+) -> Volume:
+    """Load a series already found by :func:`scan` (no second header scan).
+
+    Parameters and result as for :func:`load_dicom`.
+    """
+    correct = _check_resample(resample)
+    if memory_budget is not None and (not isinstance(memory_budget, int) or memory_budget <= 0):
+        raise ParameterError(f"memory_budget must be a positive int (bytes), got {memory_budget!r}")
+    return _load_series(
+        info,
+        correct=bool(correct),
+        memory_budget=memory_budget,
+        threads=_threads(threads),
+        source=list(info.files),
+    )
+
+
+def build_volume(
+    stack_zyx: np.ndarray,
+    info: SeriesInfo,
+    *,
+    resample: ResampleChoice = "auto",
+    memory_budget: int | None = None,
+    meta: Mapping[str, Any] | None = None,
+) -> Volume:
+    """Give an already decoded stack the geometry handling of :func:`load_dicom`.
+
+    Parameters
+    ----------
+    stack_zyx : numpy.ndarray, shape ``info.shape``
+        Modality values (rescale already applied), slices in the order of
+        ``info.records`` / ``info.files`` (geometric order along the normal): e.g. read
+        by SimpleITK from ``info.files``.
+    info : SeriesInfo
+        The series as found by :func:`scan`.
+    resample, memory_budget
+        As for :func:`load_dicom`.
+    meta : mapping, optional
+        Extra entries for ``Volume.meta`` (e.g. ``{"backend": "sitk"}``).
+
+    Returns
+    -------
+    Volume
+    """
+    correct = bool(_check_resample(resample))
+    stack = np.asarray(stack_zyx)
+    if stack.shape != info.shape:
+        raise VolumeError(f"stack_zyx has shape {stack.shape}, series {info.uid} is {info.shape}")
+    geom = info.geometry
+    out_meta = _base_meta(info, list(info.files))
+    out_meta.update(meta or {})
+    _geometry_warning(info, correct)
+    if not (correct and geom.needs_resampling):
+        if geom.needs_resampling:
+            out_meta["actions"].append("kept the raw stack (resample='none')")
+        return Volume(array=stack, affine=geom.raw_affine, modality=info.modality, meta=out_meta)
+    dtype = (
+        stack.dtype
+        if stack.dtype.kind in "iu" and stack.dtype.itemsize <= 2
+        else np.dtype(np.float32)
+    )
+    _check_budget(geom.grid_shape, dtype.itemsize, memory_budget, f"series {info.uid}")
+    out = np.empty(geom.grid_shape, dtype)
+    fill = _fill_value(info.modality, dtype)
+    resample_slices(geom, lambda q: np.asarray(stack[q], np.float64), out, fill=fill)
+    out_meta.update(
+        resampled=True,
+        tilt_corrected=geom.sheared,
+        raw_shape=list(info.shape),
+        raw_affine=geom.raw_affine.tolist(),
+        fill_value=fill,
+    )
+    out_meta["actions"].extend(
+        a for a in info.planned_actions if a.startswith(("resample", "fill"))
+    )
+    return Volume(array=out, affine=geom.grid_affine, modality=info.modality, meta=out_meta)
