@@ -32,9 +32,12 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    import argparse
 
 REPO = Path(__file__).resolve().parent.parent
 SAMPLE_CT = REPO / "sample_data" / "ct_head_phantom_philips" / "dicom"
@@ -143,10 +146,10 @@ def print_table(headers: Sequence[str], rows: Sequence[Sequence[Any]]) -> None:
     cells = [[_cell(v) for v in row] for row in rows]
     widths = [max(len(h), *(len(r[i]) for r in cells)) if cells else len(h)
               for i, h in enumerate(headers)]
-    print("| " + " | ".join(h.ljust(w) for h, w in zip(headers, widths)) + " |")
+    print("| " + " | ".join(h.ljust(w) for h, w in zip(headers, widths, strict=False)) + " |")
     print("|" + "|".join("-" * (w + 2) for w in widths) + "|")
     for r in cells:
-        print("| " + " | ".join(c.rjust(w) for c, w in zip(r, widths)) + " |")
+        print("| " + " | ".join(c.rjust(w) for c, w in zip(r, widths, strict=False)) + " |")
     sys.stdout.flush()
 
 
@@ -160,6 +163,17 @@ def _cell(v: Any) -> str:
             return f"{v:.1f}"
         return f"{v:.2f}"
     return str(v)
+
+
+def bench_parser(doc: str, *, quick_help: str, image: str) -> argparse.ArgumentParser:
+    """The options every peer bench takes: ``--quick``, ``--json PATH``, ``--no-image``."""
+    import argparse
+
+    parser = argparse.ArgumentParser(description=doc.split("\n\n")[0])
+    parser.add_argument("--quick", action="store_true", help=quick_help)
+    parser.add_argument("--json", metavar="PATH", help="also write the results as JSON")
+    parser.add_argument("--no-image", action="store_true", help=f"do not write {image}")
+    return parser
 
 
 def write_json(path: str | os.PathLike[str] | None, obj: Any) -> None:
@@ -217,7 +231,7 @@ def save_side_by_side(
     canvas = Image.new("RGB", (w, h), (40, 40, 40))
     draw = ImageDraw.Draw(canvas)
     x = 0
-    for tile, label in zip(tiles, labels):
+    for tile, label in zip(tiles, labels, strict=False):
         canvas.paste(tile, (x, 0))
         draw.text((x + 6, tile.height + 5), label, fill=(230, 230, 230))
         x += tile.width + gap
@@ -247,7 +261,8 @@ def camera_vectors(
 
 def bounding_sphere(shape: tuple[int, ...], spacing: tuple[float, ...]) -> tuple[np.ndarray, float]:
     """Centre (LPS, origin 0) and diameter in mm of the box through the corner voxel centres."""
-    ext = np.array([(n - 1) * s for n, s in zip(shape[::-1], spacing[::-1])])  # x, y, z
+    # x, y, z extents
+    ext = np.array([(n - 1) * s for n, s in zip(shape[::-1], spacing[::-1], strict=True)])
     return ext / 2.0, float(np.linalg.norm(ext))
 
 
@@ -292,7 +307,7 @@ def upsampled_spacing(
     spacing: Sequence[float], old: Sequence[int], new: Sequence[int]
 ) -> tuple[float, float, float]:
     """The spacing after :func:`upsample_trilinear` (corners aligned)."""
-    return tuple(float(s) * (n - 1) / (m - 1) for s, n, m in zip(spacing, old, new))  # type: ignore[return-value]
+    return tuple(float(s) * (n - 1) / (m - 1) for s, n, m in zip(spacing, old, new, strict=False))  # type: ignore[return-value]
 
 
 def sample_ct() -> tuple[np.ndarray, tuple[float, float, float]]:
@@ -334,7 +349,8 @@ def read_den(path: str | os.PathLike[str] = BRAINSMALL) -> np.ndarray:
 
     The header (``examples/denfile.c``) is 29 int16 -- the version (1), the min, max and len
     triples of the original, extracted and map boxes, the warp count -- and one int32 voxel
-    count; the map lengths (x, y, z) are int16 number 25..27 (0-based, after the version); x is fastest.
+    count; the map lengths (x, y, z) are int16 number 25..27 (0-based, after the version); x
+    varies fastest.
     """
     raw = Path(path).read_bytes()
     version = int(np.frombuffer(raw, "<i2", 1)[0])
@@ -385,7 +401,7 @@ def shearcast_status(algorithm: str = "ray-cast") -> str | None:
         from shearcast.renderers import get_renderer
 
         get_renderer(algorithm)
-    except Exception as exc:  # noqa: BLE001 - any failure means "not there yet"
+    except Exception as exc:
         return f"shearcast cannot render with {algorithm!r} yet ({type(exc).__name__}: {exc})"
     del api
     return None

@@ -33,7 +33,6 @@ one is right.
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 from pathlib import Path
@@ -42,7 +41,7 @@ from typing import Any
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-import _common as common  # noqa: E402
+import _common as common
 
 #: The transfer function of this bench: faint soft tissue and opaque-ish bone (HU), the same
 #: points for both renderers. Opacity per reference length (one smallest-spacing voxel).
@@ -118,6 +117,7 @@ class VtkRayCast:
         win.SetSize(size, size)
         win.AddRenderer(ren)
         self.renderer, self.window = ren, win
+        self.mapper_ms: list[float] = []
         self.centre, self.diameter = common.bounding_sphere(array.shape, spacing)
         cam = ren.GetActiveCamera()
         cam.ParallelProjectionOn()
@@ -140,6 +140,10 @@ class VtkRayCast:
         self.set_view(azimuth, elevation)
         self.window.Render()
         return float(self.mapper.GetTimeToDraw()) * 1e3
+
+    def sweep_frame(self, azimuth: float, elevation: float) -> None:
+        """Render one view of a sweep, keeping the mapper's time in ``mapper_ms``."""
+        self.mapper_ms.append(self.render(azimuth, elevation))
 
     def snapshot(self) -> np.ndarray:
         """The last frame as uint8 (h, w, 3), row 0 at the top."""
@@ -186,17 +190,13 @@ class ShearcastRayCast:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--quick", action="store_true",
-                        help="6 views instead of 36")
-    parser.add_argument("--json", metavar="PATH", help="also write the results as JSON")
-    parser.add_argument("--no-image", action="store_true",
-                        help="do not write docs/images/bench_raycast_vs_vtk.png")
+    parser = common.bench_parser(__doc__, quick_help="6 views instead of 36",
+                                 image="docs/images/bench_raycast_vs_vtk.png")
     args = parser.parse_args(argv)
 
     os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
     try:
-        import vtk  # noqa: F401
+        import vtk
     except ImportError as exc:
         print(f"SKIP: vtk is not importable ({exc}); install the PyPI 'vtk' wheel "
               "(it is in .venv-dev) to run this bench")
@@ -208,8 +208,9 @@ def main(argv: list[str] | None = None) -> int:
     azimuths = common.QUICK_AZIMUTHS if args.quick else common.FULL_AZIMUTHS
     print(f"views: {len(azimuths)} azimuths {azimuths[0]:.0f}..{azimuths[-1]:.0f} at elevation "
           f"{ELEVATION:.0f}, parallel, zoom 1; step {STEP} reference length; shading "
-          f"ka={AMBIENT} kd={DIFFUSE} ks={SPECULAR} n={SHININESS}; VTK {vtk.vtkVersion.GetVTKVersion()}"
-          f" ({vtk.vtkFixedPointVolumeRayCastMapper().GetNumberOfThreads()} threads), "
+          f"ka={AMBIENT} kd={DIFFUSE} ks={SPECULAR} n={SHININESS}; "
+          f"VTK {vtk.vtkVersion.GetVTKVersion()} "
+          f"({vtk.vtkFixedPointVolumeRayCastMapper().GetNumberOfThreads()} threads), "
           f"shearcast threads=None ({info['nproc']})")
     if skip_ours:
         print(f"NOTE: {skip_ours}; measuring VTK alone")
@@ -227,17 +228,14 @@ def main(argv: list[str] | None = None) -> int:
         ours = None if skip_ours else ShearcastRayCast(array, spacing)
         for size in sizes:
             vtk_r.set_size(size)
-            vtk_own: list[float] = []
-
-            def vtk_frame(i: int) -> float | None:
-                vtk_own.append(vtk_r.render(azimuths[i], ELEVATION))
-                return None  # wall time of Render(); the mapper's own time kept aside
-
-            frames: dict[str, common.Frame] = {"vtk": vtk_frame}
+            vtk_r.mapper_ms = []
+            # VTK is timed by wall clock around Render(); the mapper's own time is kept aside.
+            frames: dict[str, common.Frame] = {
+                "vtk": lambda i, v=vtk_r: v.sweep_frame(azimuths[i], ELEVATION)}
             if ours is not None:
                 frames["shearcast"] = lambda i, o=ours, s=size: o.render(azimuths[i], ELEVATION, s)
             res = common.interleaved_sweep(frames, len(azimuths), warmup=1)
-            vtk_cast = common.Samples(vtk_own[1:])  # drop the warm-up frame
+            vtk_cast = common.Samples(vtk_r.mapper_ms[1:])  # drop the warm-up frame
             sc = res.get("shearcast", common.Samples())
             row = [name, f"{size}^2", sc.median, sc.min, res["vtk"].median, vtk_cast.median,
                    res["vtk"].median / sc.median if sc.ms else float("nan"),
@@ -253,7 +251,6 @@ def main(argv: list[str] | None = None) -> int:
                 if ours is not None:
                     ours.render(SHOWN_AZIMUTH, ELEVATION, size)
                     shown["shearcast"] = ours.snapshot()
-        del vtk_r, ours
 
     print()
     print("Ray casting, median over the sweep (ms/frame); ratio = VTK / shearcast")
@@ -267,7 +264,8 @@ def main(argv: list[str] | None = None) -> int:
         if not args.no_image:
             common.save_side_by_side(
                 [shown["shearcast"], shown["vtk"]],
-                [f"shearcast ray-cast ({p:.1f} dB PSNR vs VTK)", "VTK FixedPointVolumeRayCastMapper"],
+                [f"shearcast ray-cast ({p:.1f} dB PSNR vs VTK)",
+                 "VTK FixedPointVolumeRayCastMapper"],
                 common.IMAGES / "bench_raycast_vs_vtk.png")
         worst = min(r[7] for r in rows)
         print(f"target shearcast >= 3x faster than VTK's mapper: worst ratio {worst:.2f}x -> "

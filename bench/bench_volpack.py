@@ -41,7 +41,6 @@ encodings. Our image and VolPack's are saved side by side to
 
 from __future__ import annotations
 
-import argparse
 import os
 import shutil
 import subprocess
@@ -53,7 +52,7 @@ from typing import Any
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-import _common as common  # noqa: E402
+import _common as common
 
 HARNESS = Path(__file__).resolve().parent / "volpack_harness.c"
 
@@ -181,7 +180,9 @@ class VolPack:
 class Shearcast:
     """shear-warp and ray-cast renderers sharing one prepared volume."""
 
-    def __init__(self, array: np.ndarray, ramp: list[tuple[int, float]], algorithms: list[str]) -> None:
+    def __init__(
+        self, array: np.ndarray, ramp: list[tuple[int, float]], algorithms: list[str]
+    ) -> None:
         self.sc = common.shearcast_api()
         vol = self.sc.Volume.from_array(array, spacing=(1.0, 1.0, 1.0))
         self.tf = self.sc.TransferFunction(
@@ -204,6 +205,10 @@ class Shearcast:
             cam, size=(size, size), lighting=self.lighting, max_ray_opacity=MAX_RAY_OPACITY,
             threads=None, **kw))
 
+    def sweep_frame(self, alg: str, i: int, azimuth: float, size: int) -> None:
+        """Render view ``i`` of a sweep, keeping the image for the PSNR."""
+        self.images[alg][i] = self.render(alg, azimuth, size)
+
     def preprocess(self, alg: str, size: int, azimuths: tuple[float, ...]) -> tuple[float, float]:
         """(preprocessing ms, first-frame wall ms) of a fresh renderer: its first frame does
         the view-independent work, which ``last_timing.preprocess_ms`` reports."""
@@ -222,12 +227,8 @@ def gray(image: np.ndarray) -> np.ndarray:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--quick", action="store_true",
-                        help="6 views instead of 36 and the opaque ramp only")
-    parser.add_argument("--json", metavar="PATH", help="also write the results as JSON")
-    parser.add_argument("--no-image", action="store_true",
-                        help="do not write docs/images/bench_shearwarp_vs_volpack.png")
+    parser = common.bench_parser(__doc__, quick_help="6 views instead of 36, the opaque ramp only",
+                                 image="docs/images/bench_shearwarp_vs_volpack.png")
     parser.add_argument("--shapes", default=None,
                         help="volume sizes to run, e.g. 128,256 (default 128,256,512)")
     args = parser.parse_args(argv)
@@ -279,22 +280,19 @@ def main(argv: list[str] | None = None) -> int:
                                 ours.images[alg] = [np.empty(0)] * len(azimuths)
                                 if alg not in pre:
                                     pre[alg] = ours.preprocess(alg, size, azimuths)
-
-                        def frame(alg: str, i: int, size: int = size) -> None:
-                            assert ours is not None
-                            ours.images[alg][i] = ours.render(alg, azimuths[i], size)
-
                         frames: dict[str, common.Frame] = {
                             "volpack": lambda i: vp.render(azimuths[i], ELEVATION)}
                         for alg in algorithms:
-                            frames[alg] = lambda i, a=alg: frame(a, i)
+                            frames[alg] = lambda i, a=alg, o=ours, s=size: o.sweep_frame(
+                                a, i, azimuths[i], s)
                         res = common.interleaved_sweep(frames, len(azimuths), warmup=1)
                         v = res["volpack"]
                         sw = res.get("shear-warp", common.Samples())
                         rc = res.get("ray-cast", common.Samples())
-                        if sw.ms and rc.ms:
-                            ps = [common.psnr(gray(a), gray(b)) for a, b in
-                                  zip(ours.images["shear-warp"], ours.images["ray-cast"])]  # type: ignore[union-attr]
+                        if ours is not None and sw.ms and rc.ms:
+                            pairs = zip(ours.images["shear-warp"], ours.images["ray-cast"],
+                                        strict=True)
+                            ps = [common.psnr(gray(a), gray(b)) for a, b in pairs]
                             p_med, p_min = float(np.median(ps)), float(np.min(ps))
                         else:
                             p_med = p_min = float("nan")
@@ -332,8 +330,6 @@ def main(argv: list[str] | None = None) -> int:
                                     "volpack_encoding_bytes": cls["bytes"],
                                     "shearcast_preprocess_ms": pre,
                                     "shearcast_memory_bytes": sw_mem})
-                    del ours
-                del array
         finally:
             vp.close()
 
