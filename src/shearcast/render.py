@@ -124,7 +124,7 @@ class PreparedVolume:
             scale, exact = 1.0, True
             work = np.int64 if a.dtype.itemsize >= 4 or a.dtype.kind == "f" else np.int32
             for k in range(0, a.shape[0], chunk):
-                q[k : k + chunk] = np.subtract(a[k : k + chunk], work(vmin), dtype=work)
+                q[k : k + chunk] = a[k : k + chunk] - work(vmin)
         else:
             # 65536 uniform levels over the value range, rounded to nearest.
             scale, exact = (vmax - vmin) / _LEVELS, False

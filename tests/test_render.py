@@ -1,0 +1,375 @@
+# SPDX-License-Identifier: BSD-3-Clause
+"""render / Renderer with the native ray caster: analytic phantoms, orientation, threads,
+concurrency, preprocessing reuse and typed errors."""
+
+from __future__ import annotations
+
+import math
+import threading
+
+import numpy as np
+import pytest
+
+import shearcast
+from shearcast import (
+    Camera,
+    Lighting,
+    ParameterError,
+    PreparedVolume,
+    Renderer,
+    TransferFunction,
+    Volume,
+    VolumeError,
+    render,
+)
+
+MODES = ("composite", "mip", "minip", "average", "isosurface")
+
+
+# -- quantization ---------------------------------------------------------------------------
+
+
+def test_integer_volume_is_quantized_exactly() -> None:
+    arr = np.array([[[-1024, 0], [3071, 5]]], dtype=np.int16).repeat(2, axis=0)
+    p = PreparedVolume.from_volume(Volume.from_array(arr))
+    assert p.exact and p.value_scale == 1.0 and p.value_offset == -1024.0
+    assert p.q.dtype == np.uint16 and p.q.flags.c_contiguous and not p.q.flags.writeable
+    np.testing.assert_array_equal(p.to_values(p.q), arr)
+    assert p.q_max == 4095.0
+
+
+def test_integer_valued_floats_are_exact_and_wide_ranges_are_quantized() -> None:
+    exact = PreparedVolume.from_volume(Volume.from_array(np.arange(8.0).reshape(2, 2, 2) * 100))
+    assert exact.exact and exact.value_scale == 1.0
+    arr = np.linspace(-1.0, 1.0, 1000).reshape(10, 10, 10)
+    p = PreparedVolume.from_volume(Volume.from_array(arr))
+    assert not p.exact and p.q_max == pytest.approx(65535.0)
+    assert np.max(np.abs(p.to_values(p.q) - arr)) <= p.value_scale / 2 + 1e-12
+    wide = np.array([0, 200000], dtype=np.int32).reshape(2, 1, 1)
+    pw = PreparedVolume.from_volume(Volume.from_array(wide))
+    assert not pw.exact and pw.to_values(pw.q)[1, 0, 0] == pytest.approx(200000.0)
+
+
+def test_constant_volume_and_reference_length() -> None:
+    p = PreparedVolume.from_volume(
+        Volume.from_array(np.full((3, 4, 5), 7.0), spacing=(3.0, 0.7, 1.2))
+    )
+    assert p.q_max == 1.0 and p.reference_length == 0.7 and int(p.q.max()) == 0
+
+
+def test_non_finite_voxels_raise_volume_error_with_the_count() -> None:
+    arr = np.zeros((4, 4, 4), np.float32)
+    arr[0, 0, :3] = np.nan
+    arr[1, 1, 1] = np.inf
+    with pytest.raises(VolumeError, match="4 non-finite voxels"):
+        PreparedVolume.from_volume(Volume.from_array(arr))
+
+
+# -- analytic phantoms ------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("a", [0.02, 0.1, 0.3])
+@pytest.mark.parametrize("step", [0.25, 0.5, 1.0])
+def test_uniform_slab_head_on_has_the_analytic_opacity(a: float, step: float) -> None:
+    # 41 voxels of 0.5 mm along y (anterior-posterior): the ray inside is L = 20 mm long,
+    # 40 reference lengths. Samples on the lattice cover L to within one step either way.
+    arr = np.full((9, 41, 9), 100, np.int16)
+    vol = Volume.from_array(arr, spacing=(0.5, 0.5, 0.5))
+    tf = TransferFunction(opacity=[(0.0, a)])
+    img = Renderer(vol, tf).render_float(
+        Camera(zoom=3.0), size=(16, 16), shading=False, step=step, max_ray_opacity=1.0
+    )
+    alpha = img[8, 8, 3]
+    n_ref = 40.0
+    lo, hi = (1 - (1 - a) ** ((n_ref - step) / 1.0), 1 - (1 - a) ** ((n_ref + step) / 1.0))
+    assert lo - 1e-5 <= alpha <= hi + 1e-5
+    assert alpha == pytest.approx(1 - (1 - a) ** n_ref, abs=(hi - lo))
+    # Colour is premultiplied white.
+    np.testing.assert_allclose(img[8, 8, :3], alpha, rtol=1e-5)
+
+
+def _axis_phantom(seed: int = 3) -> Volume:
+    # Values repeat in pairs along y, so every maximum (minimum) along y is attained on a
+    # whole voxel interval that some lattice sample hits whatever its phase.
+    rng = np.random.default_rng(seed)
+    base = rng.integers(0, 1000, size=(15, 6, 17)).astype(np.int16)
+    return Volume.from_array(np.repeat(base, 2, axis=1), spacing=(1.0, 1.0, 1.0))
+
+
+@pytest.mark.parametrize(("mode", "reduce"), [("mip", np.max), ("minip", np.min)])
+def test_axis_aligned_parallel_projection_equals_the_array_extremum(
+    mode: str, reduce: object
+) -> None:
+    vol = _axis_phantom()
+    nz, _, nx = vol.shape
+    tf = TransferFunction(
+        opacity=[(0.0, 0.0), (1000.0, 1.0)], color=[(0.0, (1, 0, 0)), (1000.0, (0, 1, 1))]
+    )
+    _, radius = Camera.bounding_sphere(vol)
+    # One pixel per voxel: pixel (px, py) sits on voxel column (i = px, k = nz - 1 - py).
+    cam = Camera(zoom=2 * radius / min(nx, nz))
+    img = Renderer(vol, tf).render_float(cam, size=(nx, nz), mode=mode, step=0.5)
+    ext = reduce(vol.array.astype(np.float64), axis=1)[::-1]  # type: ignore[operator]
+    expected = tf.evaluate(ext)
+    expected[..., :3] *= expected[..., 3:]
+    np.testing.assert_allclose(img, expected, atol=2e-5)
+
+
+def _smooth_phantom() -> Volume:
+    z, y, x = np.mgrid[0:24, 0:32, 0:28].astype(np.float64)
+    blob = 900 * np.exp(-((x - 14) ** 2 / 60 + (y - 16) ** 2 / 90 + (z - 12) ** 2 / 40))
+    return Volume.from_array(blob.astype(np.int16), spacing=(1.5, 1.0, 1.0))
+
+
+def test_changing_the_step_leaves_a_composite_image_unchanged() -> None:
+    vol = _smooth_phantom()
+    tf = TransferFunction(
+        opacity=[(100.0, 0.0), (900.0, 0.25)], color=[(100, (1, 0.5, 0)), (900, (1, 1, 1))]
+    )
+    r = Renderer(vol, tf)
+    cam = Camera(azimuth=25.0, elevation=15.0)
+    fine = r.render_float(cam, size=(48, 48), step=0.125, max_ray_opacity=1.0)
+    for step in (0.5, 1.0):
+        coarse = r.render_float(cam, size=(48, 48), step=step, max_ray_opacity=1.0)
+        diff = np.abs(coarse - fine)
+        assert diff.mean() < 0.004, (step, diff.mean())
+        assert diff.max() < 0.05, (step, diff.max())
+    assert fine[..., 3].max() > 0.5  # the test sees a real picture
+
+
+# -- orientation ------------------------------------------------------------------------------
+
+
+LEFT, SUPERIOR, ANTERIOR = "left", "superior", "anterior"
+_MARKERS = {
+    LEFT: (slice(17, 23), slice(17, 23), slice(32, 38)),  # +x (i high)
+    SUPERIOR: (slice(32, 38), slice(17, 23), slice(17, 23)),  # +z (k high)
+    ANTERIOR: (slice(17, 23), slice(2, 8), slice(17, 23)),  # -y (j low)
+}
+MARKER_TF = TransferFunction(opacity=[(0.0, 0.0), (50.0, 1.0)])
+
+
+def _orientation_phantom(*markers: str) -> Volume:
+    """A 40^3 box (identity direction: i -> L, j -> P, k -> S) holding cubes of value 100 at
+    the named sides: the patient's left (+x), superior (+z), anterior (-y)."""
+    arr = np.zeros((40, 40, 40), np.int16)
+    for m in markers or tuple(_MARKERS):
+        arr[_MARKERS[m]] = 100
+    return Volume.from_array(arr, spacing=(1.0, 1.0, 1.0))
+
+
+def _centroid(img: np.ndarray) -> tuple[float, float] | None:
+    """(x, y) centroid of the opaque pixels in [-1, 1] image-half units (+x right, +y down)."""
+    mask = img[..., 3] > 0.5
+    if not mask.any():
+        return None
+    ys, xs = np.nonzero(mask)
+    h, w = mask.shape
+    return (float(xs.mean() + 0.5) / w * 2 - 1, float(ys.mean() + 0.5) / h * 2 - 1)
+
+
+def _marker(marker: str, camera: Camera, **options: object) -> tuple[float, float] | None:
+    r = Renderer(_orientation_phantom(marker), MARKER_TF)
+    return _centroid(r.render_float(camera, size=(64, 64), mode="mip", **options))
+
+
+@pytest.mark.parametrize(
+    ("view", "expect"),
+    [
+        # (marker, sign of x, sign of y); 0: near the centre line.
+        ("anterior", [(LEFT, +1, 0), (SUPERIOR, 0, -1)]),
+        ("posterior", [(LEFT, -1, 0), (SUPERIOR, 0, -1)]),
+        ("left", [(ANTERIOR, -1, 0), (SUPERIOR, 0, -1)]),
+        ("right", [(ANTERIOR, +1, 0), (SUPERIOR, 0, -1)]),
+        ("superior", [(LEFT, +1, 0), (ANTERIOR, 0, +1)]),
+        ("inferior", [(LEFT, +1, 0), (ANTERIOR, 0, -1)]),
+    ],
+)
+@pytest.mark.parametrize("projection", ["parallel", "perspective"])
+def test_orientation_markers(
+    view: str, expect: list[tuple[str, int, int]], projection: str
+) -> None:
+    for marker, sx, sy in expect:
+        c = _marker(marker, Camera.standard(view, projection=projection))
+        assert c is not None, (view, marker)
+        for got, sign in zip(c, (sx, sy), strict=True):
+            if sign == 0:
+                assert abs(got) < 0.1, (view, marker, c)
+            else:
+                assert got * sign > 0.3, (view, marker, c)
+
+
+def test_roll_moves_the_superior_marker_to_the_left() -> None:
+    c = _marker(SUPERIOR, Camera(roll=90))
+    assert c is not None and c[0] < -0.3 and abs(c[1]) < 0.1
+
+
+# -- determinism and concurrency --------------------------------------------------------
+
+
+def test_images_are_identical_for_any_thread_count() -> None:
+    vol = _smooth_phantom()
+    tf = TransferFunction.preset("ct-bone").with_window(500, 800)
+    r = Renderer(vol, tf)
+    cam = Camera(azimuth=30, elevation=10, projection="perspective")
+    images = [r.render_float(cam, size=(70, 50), threads=t) for t in (1, 2, 3, None)]
+    for img in images[1:]:
+        np.testing.assert_array_equal(img, images[0])
+
+
+def test_two_renderers_render_concurrently_like_sequentially() -> None:
+    vol_a, vol_b = _smooth_phantom(), _orientation_phantom()
+    tf = TransferFunction(opacity=[(50.0, 0.0), (500.0, 0.4)])
+    cams = [Camera(azimuth=a) for a in range(0, 360, 45)]
+    ra, rb = Renderer(vol_a, tf), Renderer(vol_b, tf)
+    sequential = {
+        name: [r.render(c, size=(40, 40), threads=1) for c in cams]
+        for name, r in (("a", ra), ("b", rb))
+    }
+    results: dict[str, list[np.ndarray]] = {}
+    errors: list[BaseException] = []
+
+    def work(name: str, r: Renderer) -> None:
+        try:
+            results[name] = [r.render(c, size=(40, 40), threads=1) for c in cams]
+        except BaseException as exc:  # re-raised in the main thread
+            errors.append(exc)
+
+    threads = [threading.Thread(target=work, args=(n, r)) for n, r in (("a", ra), ("b", rb))]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not errors
+    for name in ("a", "b"):
+        for got, want in zip(results[name], sequential[name], strict=True):
+            np.testing.assert_array_equal(got, want)
+
+
+# -- the Renderer object --------------------------------------------------------------
+
+
+def test_renderer_reuses_preprocessing_and_reclassifies_on_change() -> None:
+    vol = _smooth_phantom()
+    r = Renderer(vol, TransferFunction(opacity=[(100.0, 0.0), (900.0, 0.3)]))
+    first = r.render(size=(32, 32))
+    t = r.last_timing
+    assert t is not None and t.algorithm == "ray-cast"
+    assert t.frame_ms > 0 and t.total_ms >= t.frame_ms and t.preprocess_ms >= t.classify_ms > 0
+    backend = r.backend
+    assert r.memory_bytes > r.prepared.nbytes
+    # The same function again: nothing is re-classified.
+    classification = r._classification
+    r.transfer_function = TransferFunction(opacity=[(100.0, 0.0), (900.0, 0.3)])
+    r.render(size=(32, 32))
+    assert r._classification is classification and r.backend is backend
+    # A new function changes the picture, with the same backend.
+    r.transfer_function = TransferFunction(opacity=[(100.0, 0.0), (900.0, 0.9)])
+    second = r.render(size=(32, 32))
+    assert r.backend is backend and r._classification is not classification
+    assert not np.array_equal(first, second)
+    assert r.render(size=(32, 32), threads=1).shape == (32, 32, 4)
+
+
+def test_render_function_matches_renderer_and_composes_over_background() -> None:
+    vol = _smooth_phantom()
+    tf = TransferFunction(opacity=[(100.0, 0.0), (900.0, 0.3)])
+    cam = Camera(elevation=30)
+    a = render(vol, tf, camera=cam, size=(40, 30), background=(1.0, 1.0, 1.0))
+    assert a.shape == (30, 40, 4) and a.dtype == np.uint8
+    b = Renderer(vol, tf).render(cam, size=(40, 30), background=(1.0, 1.0, 1.0, 1.0))
+    np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(a[0, 0], [255, 255, 255, 255])  # empty corner: background
+    clear = render(vol, tf, camera=cam, size=(40, 30), background=(0, 0, 0, 0))
+    assert clear[0, 0, 3] == 0 and clear[15, 20, 3] > 0
+
+
+def test_every_mode_renders_and_shading_changes_composite() -> None:
+    vol = _smooth_phantom()
+    # Opaque at 0 as well, so minip (the air around the blob) shows something.
+    tf = TransferFunction(opacity=[(0.0, 0.3), (100.0, 0.0), (900.0, 0.5)])
+    r = Renderer(vol, tf)
+    for mode in MODES:
+        img = r.render(size=(24, 24), mode=mode, iso_value=400.0, background=(0, 0, 0, 0))
+        assert img[..., 3].max() > 0, mode
+    lit = r.render(size=(24, 24), lighting=Lighting(ambient=0.1, diffuse=0.9, specular=0.0))
+    flat = r.render(size=(24, 24), shading=False)
+    assert not np.array_equal(lit, flat)
+
+
+def test_crop_and_clip_plane_remove_half_the_volume() -> None:
+    centre = Volume.from_array(np.zeros((40, 40, 40))).center
+    # Keep only the patient's right half (x below the centre): the left marker disappears.
+    crop = (-1e3, centre[0], -1e3, 1e3, -1e3, 1e3)
+    plane = (-1.0, 0.0, 0.0, centre[0])
+    assert _marker(LEFT, Camera()) is not None
+    assert _marker(LEFT, Camera(), crop=crop) is None
+    assert _marker(LEFT, Camera(), clip_plane=plane) is None
+    assert _marker(SUPERIOR, Camera(), crop=crop) is not None
+    r = Renderer(_orientation_phantom(), MARKER_TF)
+    cropped = r.render_float(size=(48, 48), mode="mip", crop=crop)
+    clipped = r.render_float(size=(48, 48), mode="mip", clip_plane=plane)
+    np.testing.assert_allclose(cropped, clipped, atol=1e-6)
+
+
+# -- typed errors ---------------------------------------------------------------------
+
+SMALL = Volume.from_array(np.zeros((4, 4, 4), np.int16))
+TF = TransferFunction(opacity=[(0.0, 0.5)])
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"size": (0, 10)},
+        {"size": (100000, 100000)},
+        {"size": (math.nan, 10)},
+        {"mode": "xray"},
+        {"mode": "isosurface"},
+        {"step": math.nan},
+        {"step": 0.0},
+        {"step": -1.0},
+        {"step": 1e6},
+        {"max_ray_opacity": 0.0},
+        {"max_ray_opacity": 1.5},
+        {"threads": 0},
+        {"threads": 2.5},
+        {"background": (2.0, 0.0, 0.0)},
+        {"background": (0.0, 0.0)},
+        {"iso_value": math.nan, "mode": "isosurface"},
+        {"crop": (0, 1, 0, 1, 0)},
+        {"crop": (1, 0, 0, 1, 0, 1)},
+        {"clip_plane": (0, 0, 0, 1)},
+        {"clip_plane": (1, 0, math.nan, 1)},
+        {"algorithm": "marching-ants"},
+        {"camera": "anterior"},
+        {"lighting": {"ambient": 1}},
+    ],
+)
+def test_bad_parameters_raise_parameter_error(kwargs: dict[str, object]) -> None:
+    with pytest.raises(ParameterError):
+        render(SMALL, TF, **kwargs)  # type: ignore[arg-type]
+
+
+def test_error_messages_list_valid_choices() -> None:
+    with pytest.raises(ParameterError, match="composite, mip, minip, average, isosurface"):
+        render(SMALL, TF, mode="xray")
+    with pytest.raises(ParameterError, match="ray-cast"):
+        Renderer(SMALL, TF, algorithm="nope")
+    r = Renderer(SMALL, TF)
+    with pytest.raises(ParameterError, match="ray-cast"):
+        r.algorithm = "nope"
+    assert r.algorithm == "ray-cast"
+    with pytest.raises(ParameterError, match="transfer_function"):
+        r.transfer_function = "ct-bone"  # type: ignore[assignment]
+    with pytest.raises(ParameterError, match="unknown render option"):
+        r.render_float(size=(8, 8), stepp=1.0)
+
+
+def test_empty_transfer_function_and_nan_volume() -> None:
+    with pytest.raises(ParameterError):
+        TransferFunction(opacity=[])
+    with pytest.raises(VolumeError):
+        render(Volume.from_array(np.full((3, 3, 3), np.nan)), TF)
+    with pytest.raises(shearcast.ShearcastError):
+        Lighting(ambient=-1.0)
