@@ -11,4 +11,9 @@ option(SHEARCAST_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSani
 option(SHEARCAST_PYTHON "Build the Python extension module" ON)
 option(SHEARCAST_NATIVE_TESTS "Build the C++ unit tests in native/tests" OFF)
 
+# enable_testing() here, at the top, so ctest run from the build directory finds the tests.
+if(SHEARCAST_NATIVE_TESTS)
+  enable_testing()
+endif()
+
 add_subdirectory(native)

@@ -119,7 +119,8 @@ struct RayCaster::Frame {
 
     // Min-max blocks.
     int bx = 0, by = 0, bz = 0;
-    const std::uint8_t* visible = nullptr;
+    // Chessboard distance (in blocks, capped at 255) to the nearest visible block; 0: visible.
+    const std::uint8_t* distance = nullptr;
     const std::uint16_t* block_min = nullptr;
     const std::uint16_t* block_max = nullptr;
 };
@@ -185,34 +186,41 @@ bool setup_ray(const Frame& f, int px, int py, Ray& ray) {
     return true;
 }
 
-// The block holding sample position p, and how many samples from p on (at least 1) stay in
-// that block's safe region [b * kBlock - 1, (b + 1) * kBlock) per axis (see raycast.hpp).
-inline int block_run(const Frame& f, const Ray& r, const float p[3], int limit, int& block) {
-    const int b[3] = {std::min(static_cast<int>(std::max(p[0], 0.0f) * kInvBlock), f.bx - 1),
-                      std::min(static_cast<int>(std::max(p[1], 0.0f) * kInvBlock), f.by - 1),
-                      std::min(static_cast<int>(std::max(p[2], 0.0f) * kInvBlock), f.bz - 1)};
-    block = (b[2] * f.by + b[1]) * f.bx + b[0];
+// The block holding sample position p and how many samples from p on (at least 1) stay in
+// the safe region of the cube of blocks within `radius` of it: [(b - radius) * kBlock - 1,
+// (b + radius + 1) * kBlock) per axis (see raycast.hpp).
+inline int block_of(const Frame& f, const float p[3], int b[3]) {
+    b[0] = std::min(static_cast<int>(std::max(p[0], 0.0f) * kInvBlock), f.bx - 1);
+    b[1] = std::min(static_cast<int>(std::max(p[1], 0.0f) * kInvBlock), f.by - 1);
+    b[2] = std::min(static_cast<int>(std::max(p[2], 0.0f) * kInvBlock), f.bz - 1);
+    return (b[2] * f.by + b[1]) * f.bx + b[0];
+}
+
+inline int block_run(const Ray& r, const float p[3], const int b[3], int radius, int limit) {
     float s = static_cast<float>(limit);
     for (int a = 0; a < 3; ++a) {
         if (r.d[a] > 0.0f) {
-            const float bound = static_cast<float>((b[a] + 1) * RayCaster::kBlock) - kSkipMargin;
+            const float bound =
+                static_cast<float>((b[a] + radius + 1) * RayCaster::kBlock) - kSkipMargin;
             s = std::min(s, (bound - p[a]) * r.inv_d[a]);
         } else if (r.d[a] < 0.0f) {
-            const float bound = static_cast<float>(b[a] * RayCaster::kBlock - 1) + kSkipMargin;
+            const float bound =
+                static_cast<float>((b[a] - radius) * RayCaster::kBlock - 1) + kSkipMargin;
             s = std::min(s, (bound - p[a]) * r.inv_d[a]);
         }
     }
     return std::max(1, static_cast<int>(std::ceil(s)));
 }
 
-// Per-mode ray state. Each provides: skip(f, block) (may this block be jumped over?),
+// Per-mode ray state. Each provides: skip(f, block) (-1 when the block must be sampled, else
+// the radius r >= 0 of an all-skippable cube of blocks around it),
 // add(f, cell, value, m) (take one sample; returns true to stop the ray) and finish(out).
 template <bool Shade, bool GradOpacity>
 struct CompositeRay {
     float c[3] = {0.0f, 0.0f, 0.0f};
     float a = 0.0f;
 
-    bool skip(const Frame& f, int block) const { return f.visible[block] == 0; }
+    int skip(const Frame& f, int block) const { return static_cast<int>(f.distance[block]) - 1; }
 
     bool add(const Frame& f, const Ray&, const Cell& cell, float v, int) {
         // Classify the interpolated value (alpha first: most samples are transparent).
@@ -261,9 +269,11 @@ struct ExtremumRay {
                      : std::numeric_limits<float>::infinity();
 
     // Interpolated values inside a block lie in [min, max]: it cannot change the extremum.
-    bool skip(const Frame& f, int block) const {
-        return Max ? static_cast<float>(f.block_max[block]) <= best
-                   : static_cast<float>(f.block_min[block]) >= best;
+    int skip(const Frame& f, int block) const {
+        return (Max ? static_cast<float>(f.block_max[block]) <= best
+                    : static_cast<float>(f.block_min[block]) >= best)
+                   ? 0
+                   : -1;
     }
     bool add(const Frame&, const Ray&, const Cell&, float v, int) {
         best = Max ? std::max(best, v) : std::min(best, v);
@@ -274,7 +284,7 @@ struct ExtremumRay {
 
 struct AverageRay {
     float sum = 0.0f;
-    bool skip(const Frame&, int) const { return false; }
+    int skip(const Frame&, int) const { return -1; }
     bool add(const Frame&, const Ray&, const Cell&, float v, int) {
         sum += v;
         return false;
@@ -288,7 +298,7 @@ template <bool Shade>
 struct IsoRay {
     float out_rgba[4] = {0.0f, 0.0f, 0.0f, 0.0f};
 
-    bool skip(const Frame& f, int block) const { return f.visible[block] == 0; }
+    int skip(const Frame& f, int block) const { return static_cast<int>(f.distance[block]) - 1; }
 
     bool add(const Frame& f, const Ray& r, const Cell& cell, float v, int m) {
         if (v < f.iso) return false;
@@ -333,9 +343,10 @@ void march(const Frame& f, const Ray& r, float out[4]) {
         if constexpr (Skip) {
             const float pm = static_cast<float>(m);
             const float p[3] = {r.o[0] + pm * r.d[0], r.o[1] + pm * r.d[1], r.o[2] + pm * r.d[2]};
-            int block;
-            end = std::min(r.n, m + block_run(f, r, p, r.n - m, block));
-            if (state.skip(f, block)) {
+            int b[3];
+            const int radius = state.skip(f, block_of(f, p, b));
+            end = std::min(r.n, m + block_run(r, p, b, std::max(radius, 0), r.n - m));
+            if (radius >= 0) {
                 m = end;
                 continue;
             }
@@ -411,6 +422,47 @@ Kernels select_kernels(Mode mode, bool skip, bool shade, bool gradient_opacity) 
     throw RenderError("unknown rendering mode");
 }
 
+// In place: d[b] = 0 for visible blocks, 255 otherwise, becomes the chessboard (L-infinity)
+// distance in blocks to the nearest visible block, capped at 255. Two raster passes over the
+// 26-neighbourhood split into its causal and anti-causal halves (Rosenfeld & Pfaltz 1966)
+// are exact for this metric. Skipping by the cube of radius d - 1 (Cohen & Sheffer 1994,
+// "proximity clouds") crosses large empty regions in a few jumps instead of one per block.
+void chessboard_distance(std::uint8_t* d, int nx, int ny, int nz) {
+    const long sy = nx, sz = static_cast<long>(nx) * ny;
+    auto pass = [&](int dir) {
+        const int k0 = dir > 0 ? 0 : nz - 1, j0 = dir > 0 ? 0 : ny - 1, i0 = dir > 0 ? 0 : nx - 1;
+        for (int k = k0; k >= 0 && k < nz; k += dir) {
+            for (int j = j0; j >= 0 && j < ny; j += dir) {
+                for (int i = i0; i >= 0 && i < nx; i += dir) {
+                    std::uint8_t* c = d + k * sz + j * sy + i;
+                    if (*c == 0) continue;
+                    int best = *c;
+                    // Neighbours already visited in this pass: the previous slice (all 9),
+                    // the previous row of this slice (3) and the previous voxel.
+                    for (int dk = -1; dk <= 0; ++dk) {
+                        const int kk = k + dir * dk;
+                        if (kk < 0 || kk >= nz) continue;
+                        for (int dj = -1; dj <= 1; ++dj) {
+                            if (dk == 0 && dj > 0) break;
+                            const int jj = j + dir * dj;
+                            if (jj < 0 || jj >= ny) continue;
+                            for (int di = -1; di <= 1; ++di) {
+                                if (dk == 0 && dj == 0 && di >= 0) break;
+                                const int ii = i + dir * di;
+                                if (ii < 0 || ii >= nx) continue;
+                                best = std::min(best, d[kk * sz + jj * sy + ii] + 1);
+                            }
+                        }
+                    }
+                    *c = static_cast<std::uint8_t>(std::min(best, 255));
+                }
+            }
+        }
+    };
+    pass(+1);
+    pass(-1);
+}
+
 bool needs_gradients(const RenderParams& p, const TransferTable& t) {
     const bool shade = p.lighting.enabled;
     if (p.mode == Mode::composite) return shade || t.has_gradient_opacity();
@@ -443,7 +495,7 @@ RayCaster::RayCaster(VolumeGrid grid, Affine3 index_to_world, double value_scale
     const std::size_t blocks = static_cast<std::size_t>(bx_) * by_ * bz_;
     block_min_.resize(blocks);
     block_max_.resize(blocks);
-    block_visible_.resize(blocks);
+    block_distance_.resize(blocks);
     minmax_blocks(grid_.data, grid_.nz, grid_.ny, grid_.nx, kBlock, block_min_.data(),
                   block_max_.data(), threads);
 }
@@ -473,7 +525,7 @@ std::size_t RayCaster::gradient_bytes() const { return gradients_ ? gradients_->
 
 std::size_t RayCaster::memory_bytes() const {
     return (block_min_.size() + block_max_.size()) * sizeof(std::uint16_t) +
-           block_visible_.size() + gradient_bytes();
+           block_distance_.size() + gradient_bytes();
 }
 
 void RayCaster::setup_frame(const ViewSpec& view, const RenderParams& params, Frame& f) {
@@ -532,17 +584,19 @@ void RayCaster::setup_frame(const ViewSpec& view, const RenderParams& params, Fr
     f.bz = bz_;
     f.block_min = block_min_.data();
     f.block_max = block_max_.data();
-    f.visible = block_visible_.data();
+    f.distance = block_distance_.data();
     if (params.empty_space_skipping &&
         (params.mode == Mode::composite || params.mode == Mode::isosurface)) {
         const long plane = static_cast<long>(bx_) * by_;
         const bool iso = params.mode == Mode::isosurface;
         parallel_for(bz_, params.threads, [&](long kb, int) {
             for (long b = kb * plane; b < (kb + 1) * plane; ++b) {
-                block_visible_[b] = iso ? static_cast<float>(block_max_[b]) >= f.iso
-                                        : f.corrected.any_visible(block_min_[b], block_max_[b]);
+                const bool visible = iso ? static_cast<float>(block_max_[b]) >= f.iso
+                                         : f.corrected.any_visible(block_min_[b], block_max_[b]);
+                block_distance_[b] = visible ? 0 : 255;
             }
         });
+        chessboard_distance(block_distance_.data(), bx_, by_, bz_);
     }
 }
 

@@ -118,7 +118,7 @@ class RayCaster {
     bool has_table_ = false;
     int bx_ = 0, by_ = 0, bz_ = 0;               // block grid
     std::vector<std::uint16_t> block_min_, block_max_;
-    std::vector<std::uint8_t> block_visible_;    // per-frame scratch
+    std::vector<std::uint8_t> block_distance_;   // per frame: distance to a visible block
     std::unique_ptr<GradientField> gradients_;   // lazily computed
     std::mutex mutex_;                           // serializes frames and the lazy gradients
 };

@@ -1,0 +1,388 @@
+// SPDX-License-Identifier: BSD-3-Clause
+// Ray caster against analytic answers: slab transmittance, axis-aligned MIP/MinIP, clipping,
+// isosurface and average; skipping and thread count never change an image; bad parameters
+// throw typed errors.
+#include "shearcast/raycast.hpp"
+
+#include <cmath>
+#include <cstdint>
+#include <cstring>
+#include <vector>
+
+#include "check.hpp"
+#include "shearcast/error.hpp"
+
+using namespace shearcast;
+
+namespace {
+
+struct Volume {
+    int nx, ny, nz;
+    std::vector<std::uint16_t> q;
+    Volume(int x, int y, int z, std::uint16_t v = 0)
+        : nx(x), ny(y), nz(z), q(static_cast<std::size_t>(x) * y * z, v) {}
+    std::uint16_t& at(int i, int j, int k) { return q[(static_cast<std::size_t>(k) * ny + j) * nx + i]; }
+    VolumeGrid grid() const { return {q.data(), nx, ny, nz}; }
+};
+
+Affine3 scaling(double dx, double dy, double dz) {
+    Affine3 a;
+    a.linear.m[0][0] = dx;
+    a.linear.m[1][1] = dy;
+    a.linear.m[2][2] = dz;
+    return a;
+}
+
+// A table of `n` entries over [0, q_max] from a function of the entry's q.
+template <typename Fn>
+TransferTable table(int n, double q_max, double ref, Fn&& rgba_of_q) {
+    std::vector<float> t(4 * static_cast<std::size_t>(n));
+    for (int e = 0; e < n; ++e) rgba_of_q(e * q_max / (n - 1), &t[4 * e]);
+    return TransferTable(t.data(), n, q_max, ref);
+}
+
+TransferTable constant_table(float a, double q_max = 200.0, double ref = 1.0) {
+    return table(2, q_max, ref, [&](double, float* o) { o[0] = 0.5f, o[1] = 0.25f, o[2] = 1.0f, o[3] = a; });
+}
+
+// Parallel view along +k with pixel (px, py) on the centre of voxel column (i, j) = (px, py).
+ViewSpec view_along_k(const Volume& v, double dx = 1, double dy = 1, double dz = 1) {
+    ViewSpec s;
+    s.width = v.nx;
+    s.height = v.ny;
+    s.pixel_size = dx;
+    s.index_to_eye = scaling(dx, dy, dz);
+    s.index_to_eye.offset = {-dx * (0.5 * v.nx - 0.5), -dy * (0.5 * v.ny - 0.5), 0.0};
+    return s;
+}
+
+// Parallel view along +i: eye x = j, eye y = k, pixel (px, py) on voxel row (j, k).
+ViewSpec view_along_i(const Volume& v) {
+    ViewSpec s;
+    s.width = v.ny;
+    s.height = v.nz;
+    s.pixel_size = 1.0;
+    Affine3 a;
+    a.linear = Mat3{};
+    a.linear.m[0][1] = 1.0;
+    a.linear.m[1][2] = 1.0;
+    a.linear.m[2][0] = 1.0;
+    a.offset = {-(0.5 * v.ny - 0.5), -(0.5 * v.nz - 0.5), 0.0};
+    s.index_to_eye = a;
+    return s;
+}
+
+// An oblique view of the volume's centre, rotated by (yaw, pitch), parallel or perspective.
+ViewSpec oblique_view(const Volume& v, double yaw, double pitch, bool perspective, int size) {
+    const double cy = std::cos(yaw), sy = std::sin(yaw), cp = std::cos(pitch), sp = std::sin(pitch);
+    Mat3 ry = Mat3::identity(), rx = Mat3::identity();
+    ry.m[0][0] = cy, ry.m[0][2] = sy, ry.m[2][0] = -sy, ry.m[2][2] = cy;
+    rx.m[1][1] = cp, rx.m[1][2] = -sp, rx.m[2][1] = sp, rx.m[2][2] = cp;
+    const Mat3 r = rx * ry;
+    const Vec3 c{0.5 * (v.nx - 1), 0.5 * (v.ny - 1), 0.5 * (v.nz - 1)};
+    const double radius = length(c);
+    ViewSpec s;
+    s.width = s.height = size;
+    s.index_to_eye.linear = r;
+    s.index_to_eye.offset = Vec3{0, 0, 3 * radius} - r * c;
+    s.projection = perspective ? Projection::perspective : Projection::parallel;
+    s.pixel_size = 2.0 * radius / size;
+    s.focal = 0.5 * size / std::tan(0.5 * 0.6);
+    return s;
+}
+
+RenderParams unshaded(Mode mode = Mode::composite) {
+    RenderParams p;
+    p.mode = mode;
+    p.lighting.enabled = false;
+    p.max_ray_opacity = 1.0;
+    return p;
+}
+
+std::vector<float> render(RayCaster& rc, const ViewSpec& v, const RenderParams& p) {
+    std::vector<float> img(4 * static_cast<std::size_t>(v.width) * v.height, -1.0f);
+    rc.render(v, p, img.data());
+    return img;
+}
+
+bool same(const std::vector<float>& a, const std::vector<float>& b) {
+    return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(float)) == 0;
+}
+
+// A smooth blob with some structure, for oblique views.
+Volume blob(int n) {
+    Volume v(n, n + 3, n - 5);
+    for (int k = 0; k < v.nz; ++k)
+        for (int j = 0; j < v.ny; ++j)
+            for (int i = 0; i < v.nx; ++i) {
+                const double x = (i - 0.5 * v.nx) / v.nx, y = (j - 0.4 * v.ny) / v.ny,
+                             z = (k - 0.5 * v.nz) / v.nz;
+                const double r = std::sqrt(x * x + y * y + z * z);
+                double val = r < 0.4 ? 600 + 300 * std::sin(12 * x) * std::cos(9 * z) : 0;
+                if (r < 0.15) val = 1500;
+                v.at(i, j, k) = static_cast<std::uint16_t>(std::max(0.0, val));
+            }
+    return v;
+}
+
+void test_slab_transmittance() {
+    // A uniform volume viewed head-on: every pixel sees nz samples of opacity a.
+    Volume v(8, 6, 20, 100);
+    RayCaster rc(v.grid(), scaling(1, 1, 1), 1.0);
+    const float a = 0.1f;
+    rc.set_transfer(constant_table(a));
+    auto img = render(rc, view_along_k(v), unshaded());
+    const double expect = 1.0 - std::pow(1.0 - a, 20);
+    for (std::size_t p = 0; p < img.size() / 4; ++p) {
+        CHECK_NEAR(img[4 * p + 3], expect, 1e-5);
+        CHECK_NEAR(img[4 * p + 0], 0.5 * expect, 1e-5);  // premultiplied colour
+    }
+    // Half the step: 39 samples of corrected opacity, i.e. 19.5 reference lengths.
+    RenderParams half = unshaded();
+    half.step = 0.5;
+    img = render(rc, view_along_k(v), half);
+    CHECK_NEAR(img[3], 1.0 - std::pow(1.0 - a, 19.5), 1e-5);
+
+    // Anisotropic: dz = 2 mm, reference 1 mm, step 1 mm -> samples every half slice.
+    RayCaster aniso(v.grid(), scaling(1, 1, 2), 1.0);
+    aniso.set_transfer(constant_table(a));
+    img = render(aniso, view_along_k(v, 1, 1, 2), unshaded());
+    CHECK_NEAR(img[4 * 7 + 3], 1.0 - std::pow(1.0 - a, 39), 1e-5);
+
+    // A slab of L = 10 slices inside air, with a ramp table (exact at voxel centres).
+    Volume s(9, 10, 24, 0);
+    for (int k = 7; k < 17; ++k)
+        for (int j = 0; j < s.ny; ++j)
+            for (int i = 0; i < s.nx; ++i) s.at(i, j, k) = 100;
+    RayCaster slab(s.grid(), scaling(1, 1, 1), 1.0);
+    slab.set_transfer(table(2, 100.0, 1.0, [&](double q, float* o) {
+        o[0] = o[1] = o[2] = 1.0f;
+        o[3] = static_cast<float>(0.2 * q / 100.0);
+    }));
+    RenderParams p = unshaded();
+    auto skip = render(slab, view_along_k(s), p);
+    p.empty_space_skipping = false;
+    auto full = render(slab, view_along_k(s), p);
+    CHECK(same(skip, full));
+    CHECK_NEAR(skip[4 * 20 + 3], 1.0 - std::pow(0.8, 10), 1e-5);
+}
+
+void test_projections_along_axes() {
+    // MIP and MinIP of an axis-aligned parallel view equal the array's extremum along the
+    // axis, classified afterwards (alpha = q / 1000 here).
+    Volume v(13, 11, 9);
+    std::uint32_t state = 12345;
+    for (auto& x : v.q) {
+        state = state * 1664525u + 1013904223u;
+        x = static_cast<std::uint16_t>((state >> 8) % 1000);
+    }
+    RayCaster rc(v.grid(), scaling(1, 1, 1), 1.0);
+    rc.set_transfer(table(1001, 1000.0, 1.0, [&](double q, float* o) {
+        o[0] = static_cast<float>(q / 1000), o[1] = 0.5f, o[2] = 0.25f;
+        o[3] = static_cast<float>(q / 1000);
+    }));
+    for (bool skipping : {true, false}) {
+        for (Mode mode : {Mode::mip, Mode::minip}) {
+            RenderParams p = unshaded(mode);
+            p.empty_space_skipping = skipping;
+            const bool mx = mode == Mode::mip;
+            auto img = render(rc, view_along_k(v), p);
+            for (int j = 0; j < v.ny; ++j)
+                for (int i = 0; i < v.nx; ++i) {
+                    int e = mx ? 0 : 65535;
+                    for (int k = 0; k < v.nz; ++k) e = mx ? std::max<int>(e, v.at(i, j, k)) : std::min<int>(e, v.at(i, j, k));
+                    const float* px = &img[4 * (j * v.nx + i)];
+                    CHECK_NEAR(px[3], e / 1000.0, 1e-5);
+                    CHECK_NEAR(px[0], (e / 1000.0) * (e / 1000.0), 1e-5);
+                }
+            img = render(rc, view_along_i(v), p);
+            for (int k = 0; k < v.nz; ++k)
+                for (int j = 0; j < v.ny; ++j) {
+                    int e = mx ? 0 : 65535;
+                    for (int i = 0; i < v.nx; ++i) e = mx ? std::max<int>(e, v.at(i, j, k)) : std::min<int>(e, v.at(i, j, k));
+                    CHECK_NEAR(img[4 * (k * v.ny + j) + 3], e / 1000.0, 1e-5);
+                }
+        }
+    }
+    // Average: the mean along the axis, classified.
+    auto img = render(rc, view_along_k(v), unshaded(Mode::average));
+    double sum = 0;
+    for (int k = 0; k < v.nz; ++k) sum += v.at(3, 4, 0 + k);
+    CHECK_NEAR(img[4 * (4 * v.nx + 3) + 3], sum / v.nz / 1000.0, 1e-4);
+
+    // A perspective ray from outside straight down the k axis of a uniform volume.
+    Volume u(9, 9, 16, 100);
+    RayCaster ru(u.grid(), scaling(1, 1, 1), 1.0);
+    ru.set_transfer(constant_table(0.05f));
+    ViewSpec persp;
+    persp.projection = Projection::perspective;
+    persp.width = persp.height = 3;
+    persp.focal = 10.0;
+    persp.index_to_eye.offset = {-4.0, -4.0, 5.0};  // the eye 5 mm before slice 0, on axis
+    auto pimg = render(ru, persp, unshaded());
+    CHECK_NEAR(pimg[4 * 4 + 3], 1.0 - std::pow(0.95, 16), 1e-5);
+}
+
+void test_clipping() {
+    Volume v(8, 8, 20, 100);
+    RayCaster rc(v.grid(), scaling(1, 1, 1), 1.0);
+    const float a = 0.1f;
+    rc.set_transfer(constant_table(a));
+    RenderParams p = unshaded();
+    p.clip_planes.push_back({0, 0, 1, -5});  // keep k >= 5: 15 samples
+    auto img = render(rc, view_along_k(v), p);
+    CHECK_NEAR(img[3], 1.0 - std::pow(1.0 - a, 15), 1e-5);
+    p.clip_planes.push_back({0, 0, -1, 8});  // and k <= 8: 4 samples
+    img = render(rc, view_along_k(v), p);
+    CHECK_NEAR(img[3], 1.0 - std::pow(1.0 - a, 4), 1e-5);
+    p.clip_planes = {{0, 0, 1, -100}};  // everything removed
+    img = render(rc, view_along_k(v), p);
+    CHECK(img[3] == 0.0f);
+    p.clip_planes.clear();
+    p.crop = {-1e30, 1e30, -1e30, 1e30, 2, 6};  // 5 samples
+    img = render(rc, view_along_k(v), p);
+    CHECK_NEAR(img[3], 1.0 - std::pow(1.0 - a, 5), 1e-5);
+    p.crop = {3, 1, -1e30, 1e30, -1e30, 1e30};  // empty box
+    img = render(rc, view_along_k(v), p);
+    CHECK(img[0] == 0.0f && img[3] == 0.0f);
+}
+
+void test_isosurface() {
+    // q = 10 k: the threshold 25 is crossed between slices 2 and 3.
+    Volume v(6, 5, 10);
+    for (int k = 0; k < v.nz; ++k)
+        for (int j = 0; j < v.ny; ++j)
+            for (int i = 0; i < v.nx; ++i) v.at(i, j, k) = static_cast<std::uint16_t>(10 * k);
+    RayCaster rc(v.grid(), scaling(1, 1, 1), 1.0);
+    rc.set_transfer(table(2, 100.0, 1.0, [&](double, float* o) { o[0] = 0.2f, o[1] = 0.4f, o[2] = 0.6f, o[3] = 0.0f; }));
+    RenderParams p = unshaded(Mode::isosurface);
+    p.iso_value = 25.0f;
+    auto img = render(rc, view_along_k(v), p);
+    CHECK_NEAR(img[0], 0.2, 1e-6);
+    CHECK_NEAR(img[2], 0.6, 1e-6);
+    CHECK(img[3] == 1.0f);
+    p.iso_value = 95.0f;  // never reached
+    img = render(rc, view_along_k(v), p);
+    CHECK(img[3] == 0.0f);
+    // Shaded: the gradient is along k, the default headlight along -z: ka + kd + ks.
+    p.iso_value = 25.0f;
+    p.lighting.enabled = true;
+    p.lighting.to_light = {0, 0, -1};
+    p.lighting.to_viewer = {0, 0, -1};
+    img = render(rc, view_along_k(v), p);
+    CHECK_NEAR(img[4 * 7 + 0], 0.2 * (0.2 + 0.7) + 0.3, 1e-4);
+    RenderParams off = p;
+    off.empty_space_skipping = false;
+    CHECK(same(img, render(rc, view_along_k(v), off)));
+}
+
+void test_determinism_and_skipping() {
+    // Any thread count and skipping on or off give bit-identical images.
+    Volume v = blob(37);
+    RayCaster rc(v.grid(), scaling(0.8, 0.8, 1.7), 2.0);
+    TransferTable t = table(256, 1600.0, 0.8, [&](double q, float* o) {
+        o[0] = static_cast<float>(q / 1600), o[1] = 0.7f, o[2] = static_cast<float>(1 - q / 1600);
+        o[3] = q < 500 ? 0.0f : static_cast<float>(std::min(1.0, (q - 500) / 1000));
+    });
+    std::vector<float> gop = {0.2f, 1.0f, 1.0f};
+    t.set_gradient_opacity(gop.data(), 3, 400.0);
+    rc.set_transfer(t);
+    for (bool persp : {false, true}) {
+        const ViewSpec view = oblique_view(v, 0.7, -0.4, persp, 45);
+        for (Mode mode : {Mode::composite, Mode::mip, Mode::minip, Mode::average, Mode::isosurface}) {
+            RenderParams p;
+            p.mode = mode;
+            p.step = 0.6;
+            p.iso_value = 700.0f;
+            p.threads = 1;
+            const auto ref = render(rc, view, p);
+            for (int threads : {2, 3, 7}) {
+                p.threads = threads;
+                CHECK(same(ref, render(rc, view, p)));
+            }
+            p.empty_space_skipping = false;
+            CHECK(same(ref, render(rc, view, p)));
+            // The image is not trivially empty (MinIP is: every ray also crosses air).
+            double alpha = 0;
+            for (std::size_t n = 3; n < ref.size(); n += 4) alpha += ref[n];
+            CHECK(mode == Mode::minip ? alpha == 0.0 : alpha > 1.0);
+            // render_pixel reproduces one pixel.
+            p.empty_space_skipping = true;
+            float px[4];
+            rc.render_pixel(view, p, 20, 23, px);
+            CHECK(std::memcmp(px, &ref[4 * (23 * 45 + 20)], sizeof px) == 0);
+        }
+    }
+    CHECK(rc.gradient_bytes() == 6 * v.q.size());
+    CHECK(rc.memory_bytes() > rc.gradient_bytes());
+}
+
+void test_bad_parameters() {
+    Volume v(4, 4, 4, 10);
+    CHECK_THROWS(VolumeError, RayCaster(VolumeGrid{nullptr, 4, 4, 4}, Affine3{}, 1.0));
+    CHECK_THROWS(VolumeError, RayCaster(VolumeGrid{v.q.data(), 0, 4, 4}, Affine3{}, 1.0));
+    CHECK_THROWS(VolumeError, RayCaster(v.grid(), scaling(1, 0, 1), 1.0));
+    CHECK_THROWS(ParameterError, RayCaster(v.grid(), Affine3{}, -1.0));
+    CHECK_THROWS(ParameterError, RayCaster(v.grid(), Affine3{}, std::nan("")));
+
+    RayCaster rc(v.grid(), Affine3{}, 1.0);
+    std::vector<float> img(4 * 16);
+    const ViewSpec good = view_along_k(v);
+    CHECK_THROWS(RenderError, rc.render(good, RenderParams{}, img.data()));  // no table yet
+    rc.set_transfer(constant_table(0.5f));
+    rc.render(good, RenderParams{}, img.data());
+    CHECK_THROWS(ParameterError, rc.render(good, RenderParams{}, nullptr));
+
+    ViewSpec bad = good;
+    bad.width = 0;
+    CHECK_THROWS(ParameterError, rc.render(bad, RenderParams{}, img.data()));
+    bad = good;
+    bad.height = 100000;
+    CHECK_THROWS(ParameterError, rc.render(bad, RenderParams{}, img.data()));
+    bad = good;
+    bad.index_to_eye.linear = Mat3{};
+    CHECK_THROWS(ParameterError, rc.render(bad, RenderParams{}, img.data()));
+    bad = good;
+    bad.index_to_eye.offset.x = std::nan("");
+    CHECK_THROWS(ParameterError, rc.render(bad, RenderParams{}, img.data()));
+    bad = good;
+    bad.pixel_size = 0;
+    CHECK_THROWS(ParameterError, rc.render(bad, RenderParams{}, img.data()));
+    bad = good;
+    bad.projection = Projection::perspective;
+    bad.focal = -1;
+    CHECK_THROWS(ParameterError, rc.render(bad, RenderParams{}, img.data()));
+
+    auto with = [&](auto change) {
+        RenderParams p;
+        change(p);
+        rc.render(good, p, img.data());
+    };
+    CHECK_THROWS(ParameterError, with([](RenderParams& p) { p.step = 0; }));
+    CHECK_THROWS(ParameterError, with([](RenderParams& p) { p.step = std::nan(""); }));
+    CHECK_THROWS(ParameterError, with([](RenderParams& p) { p.step = 1e-12; }));
+    CHECK_THROWS(ParameterError, with([](RenderParams& p) { p.max_ray_opacity = 0; }));
+    CHECK_THROWS(ParameterError, with([](RenderParams& p) { p.max_ray_opacity = 1.5; }));
+    CHECK_THROWS(ParameterError, with([](RenderParams& p) { p.background[1] = 2.0f; }));
+    CHECK_THROWS(ParameterError, with([](RenderParams& p) { p.iso_value = INFINITY; }));
+    CHECK_THROWS(ParameterError, with([](RenderParams& p) { p.crop[0] = std::nan(""); }));
+    CHECK_THROWS(ParameterError, with([](RenderParams& p) { p.clip_planes = {{0, 0, 0, 1}}; }));
+    CHECK_THROWS(ParameterError, with([](RenderParams& p) { p.lighting.ambient = -1; }));
+    CHECK_THROWS(ParameterError, with([](RenderParams& p) { p.lighting.to_light = {0, 0, 0}; }));
+    CHECK_THROWS(ParameterError, parse_mode("volume"));
+    float px[4];
+    CHECK_THROWS(ParameterError, rc.render_pixel(good, RenderParams{}, 4, 0, px));
+    CHECK_THROWS(ParameterError, rc.set_transfer(TransferTable{}));
+}
+
+}  // namespace
+
+int main() {
+    test_slab_transmittance();
+    test_projections_along_axes();
+    test_clipping();
+    test_isosurface();
+    test_determinism_and_skipping();
+    test_bad_parameters();
+    return TEST_MAIN_RESULT();
+}
