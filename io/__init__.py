@@ -98,7 +98,7 @@ def load(
     memory_budget : int, optional
         Largest voxel array the loader may allocate, in bytes; headers declaring more raise
         :class:`~shearcast.errors.MemoryBudgetError` before anything is allocated. Default:
-        the machine's physical memory.
+        :data:`shearcast.io.dicom.DEFAULT_MEMORY_BUDGET` (8 GiB).
     threads : int, optional
         Decoding threads (DICOM and SimpleITK); ``None`` lets the reader choose.
 

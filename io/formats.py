@@ -106,14 +106,11 @@ def file_format(path: _PathLike) -> str | None:
 
 
 def default_memory_budget() -> int:
-    """The budget used when ``memory_budget=None``: the machine's physical memory in bytes.
+    """The budget used when ``memory_budget=None``, the same for every reader:
+    :data:`shearcast.io.dicom.DEFAULT_MEMORY_BUDGET` (8 GiB)."""
+    from .dicom import DEFAULT_MEMORY_BUDGET
 
-    Falls back to 16 GiB where the operating system does not report it.
-    """
-    try:
-        return int(os.sysconf("SC_PHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
-    except (AttributeError, OSError, ValueError):
-        return 16 << 30
+    return DEFAULT_MEMORY_BUDGET
 
 
 def check_memory_budget(nbytes: int, memory_budget: int | None, what: str) -> None:
@@ -259,7 +256,7 @@ def read_sitk_image(
     path : str or os.PathLike
         The file (for detached headers, the header: ``.nhdr`` or ``.mhd``).
     memory_budget : int, optional
-        Largest voxel array to allocate, in bytes (default: physical memory).
+        Largest voxel array to allocate, in bytes (default 8 GiB).
     threads : int, optional
         Threads SimpleITK may use (its default when ``None``).
 
@@ -448,7 +445,7 @@ def read_den(
     spacing : sequence of 3 floats, optional
         ``(dz, dy, dx)`` in mm; 1 mm isotropic by default.
     memory_budget : int, optional
-        Largest voxel array to allocate, in bytes (default: physical memory).
+        Largest voxel array to allocate, in bytes (default 8 GiB).
 
     Returns
     -------
@@ -557,7 +554,7 @@ def read_npy(
         ``(dz, dy, dx)`` in mm of the array's axes ``(z, y, x)``; required, since ``.npy``
         stores no geometry. Origin 0, identity direction.
     memory_budget : int, optional
-        Largest voxel array to allocate, in bytes (default: physical memory).
+        Largest voxel array to allocate, in bytes (default 8 GiB).
 
     Returns
     -------
