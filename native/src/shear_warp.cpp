@@ -87,16 +87,27 @@ inline int find_live(int* next, int x) {
     return x;
 }
 
+// floor() as an int without a libm call (x well inside the int range).
+inline int ifloor(double x) {
+    const int i = static_cast<int>(x);
+    return i - (x < i);
+}
+
 // A run of stored voxels [u0, u1) of one voxel scanline and the intermediate pixels
 // [x0, x1) whose footprints touch it.
 struct Span {
     int x0, x1, u0, u1;
 };
 
+// A classified voxel after per-frame opacity correction and shading (premultiplied).
+struct Shaded {
+    float r = 0.0f, g = 0.0f, b = 0.0f, a = 0.0f;
+};
+
 // Per-worker scratch, allocated once per frame.
-template <typename Voxel>
+template <typename Row>
 struct Scratch {
-    std::vector<Voxel> row[2];        // the two voxel scanlines, dense (index u)
+    std::vector<Row> row[2];          // the two voxel scanlines, dense (index u)
     std::vector<Span> spans[2];
     std::vector<Span> merged;
 };
@@ -427,11 +438,14 @@ ShearWarpFactorization ShearWarp::factorization(const ViewSpec& view) const {
 namespace {
 
 // Gather the runs of one voxel scanline (slot 0 or 1) that can reach a live intermediate
-// pixel: copy them into the dense scratch row and record their pixel spans. `live(x0, x1)`
-// says whether any pixel of [x0, x1) still accumulates.
-template <typename Voxel, typename Live>
+// pixel: convert the voxels those pixels read into the dense scratch row and record the pixel
+// spans. `live(x0, x1, fn)` calls fn(xs, xe) for each stretch of pixels of [x0, x1) that still
+// accumulates (composite: between opaque pixels; value modes: all of it), so voxels that only
+// feed opaque pixels are never converted (early ray termination, Lacroute & Levoy 1994 §4.2).
+template <typename Voxel, typename Row, typename Live, typename Convert>
 void gather_row(const RleSlice<Voxel>& slice, int v, int ul, int uh, double a, double b,
-                int x_lo, int x_hi, Voxel* row, std::vector<Span>& spans, Live&& live) {
+                int x_lo, int x_hi, Row* row, std::vector<Span>& spans, Live&& live,
+                Convert&& convert) {
     const std::uint16_t* runs = slice.runs.data();
     const Voxel* vox = slice.voxels.data() + slice.row_voxels[static_cast<std::size_t>(v)];
     const double inv_a = 1.0 / a;
@@ -440,7 +454,7 @@ void gather_row(const RleSlice<Voxel>& slice, int v, int ul, int uh, double a, d
          p < slice.row_runs[static_cast<std::size_t>(v) + 1]; p += 2) {
         u += runs[p];
         const int count = runs[p + 1];
-        const Voxel* first = vox;
+        const Voxel* first = vox;  // first[uu - run_u] is the record of voxel uu
         const int run_u = u;
         vox += count;
         u += count;
@@ -448,11 +462,17 @@ void gather_row(const RleSlice<Voxel>& slice, int v, int ul, int uh, double a, d
         const int u0 = std::max(run_u, ul), u1 = std::min(run_u + count, uh + 1);
         if (u0 >= u1) continue;
         // Pixels whose footprint [floor(u), floor(u) + 1] touches the run: u in [u0 - 1, u1).
-        const int x0 = std::max(x_lo, static_cast<int>(std::floor((u0 - 1 - b) * inv_a)));
-        const int x1 = std::min(x_hi, static_cast<int>(std::floor((u1 - b) * inv_a)) + 1);
-        if (x0 >= x1 || !live(x0, x1)) continue;
-        std::copy(first + (u0 - run_u), first + (u1 - run_u), row + u0);
-        spans.push_back({x0, x1, u0, u1});
+        const int x0 = std::max(x_lo, ifloor((u0 - 1 - b) * inv_a));
+        const int x1 = std::min(x_hi, ifloor((u1 - b) * inv_a) + 1);
+        if (x0 >= x1) continue;
+        live(x0, x1, [&](int xs, int xe) {
+            // Voxels read by pixels [xs, xe): floor(u(xs)) .. floor(u(xe - 1)) + 1.
+            const int ua = std::max(u0, ifloor(a * xs + b));
+            const int ub = std::min(u1, ifloor(a * (xe - 1) + b) + 2);
+            if (ua >= ub) return;
+            for (int uu = ua; uu < ub; ++uu) row[uu] = convert(first[uu - run_u]);
+            spans.push_back({xs, xe, ua, ub});
+        });
     }
 }
 
@@ -482,24 +502,18 @@ inline bool footprint(double u, int n, int& u0, float& fu) {
     return true;
 }
 
-// One classified voxel, opacity-corrected and shaded, weighted into acc (premultiplied).
-inline void accumulate(const ClassifiedVoxel& vx, float weight, const float* shade,
-                       const float* alpha_table, float acc[4]) {
-    if (vx.alpha == 0 || weight == 0.0f) return;
+// One classified voxel, opacity-corrected and shaded (premultiplied colour).
+inline Shaded shade_voxel(const ClassifiedVoxel& vx, const float* shade, const float* alpha_table) {
     const float x = vx.alpha * kAlphaScale;
     const int i = static_cast<int>(x);
-    float a = alpha_table[i] + (x - i) * (alpha_table[i + 1] - alpha_table[i]);
-    a *= weight;
+    const float a = alpha_table[i] + (x - i) * (alpha_table[i + 1] - alpha_table[i]);
     const float* s = shade + 2 * vx.normal;
     const float k = s[0] * a * (1.0f / 255.0f), spec = s[1] * a;
-    acc[0] += vx.r * k + spec;
-    acc[1] += vx.g * k + spec;
-    acc[2] += vx.b * k + spec;
-    acc[3] += a;
+    return {vx.r * k + spec, vx.g * k + spec, vx.b * k + spec, a};
 }
 
 // Composite slice w into intermediate scanline Y (front-to-back over).
-void composite_scanline(const ShearWarp::Frame& fr, Scratch<ClassifiedVoxel>& sc, int w, int y,
+void composite_scanline(const ShearWarp::Frame& fr, Scratch<Shaded>& sc, int w, int y,
                         double a, double b, double c, int x_lo, int x_hi, float* img, int* links) {
     const ShearWarpFactorization& f = fr.f;
     const int nu = f.frame.n[0], nv = f.frame.n[1];
@@ -507,17 +521,29 @@ void composite_scanline(const ShearWarp::Frame& fr, Scratch<ClassifiedVoxel>& sc
     float fv;
     if (!footprint(a * y + c, nv, v0, fv)) return;
     const RleSlice<ClassifiedVoxel>& slice = fr.crle->slices[static_cast<std::size_t>(w)];
-    auto live = [&](int x0, int x1) { return find_live(links, x0) < x1; };
+    const std::size_t v_end = std::min<std::size_t>(static_cast<std::size_t>(v0) + 2, nv);
+    if (slice.row_runs[static_cast<std::size_t>(v0)] == slice.row_runs[v_end]) return;  // empty
+    auto live = [&](int x0, int x1, auto&& fn) {
+        // Stretches of live pixels: from a live pixel up to the next opaque one.
+        int xs = find_live(links, x0);
+        while (xs < x1) {
+            int xe = xs + 1;
+            while (xe < x1 && links[xe] == xe) ++xe;
+            fn(xs, xe);
+            xs = xe < x1 ? find_live(links, xe) : x1;
+        }
+    };
     for (int s = 0; s < 2; ++s) {
         sc.spans[s].clear();
         const int v = v0 + s;
         int ul = 0, uh = nu - 1;
         if (v >= nv || (fr.clip->active && !fr.clip->row(f.frame, v, w, ul, uh))) continue;
-        gather_row(slice, v, ul, uh, a, b, x_lo, x_hi, sc.row[s].data(), sc.spans[s], live);
+        gather_row(slice, v, ul, uh, a, b, x_lo, x_hi, sc.row[s].data(), sc.spans[s], live,
+                   [&](const ClassifiedVoxel& vx) { return shade_voxel(vx, fr.shade, fr.alpha); });
     }
     merge_spans(sc.spans[0], sc.spans[1], sc.merged);
-    const ClassifiedVoxel* r0 = sc.row[0].data();
-    const ClassifiedVoxel* r1 = sc.row[1].data();
+    const Shaded* r0 = sc.row[0].data();
+    const Shaded* r1 = sc.row[1].data();
     const float max_opacity = fr.max_opacity;
     for (const Span& span : sc.merged) {
         for (int x = find_live(links, span.x0); x < span.x1; x = find_live(links, x + 1)) {
@@ -525,11 +551,16 @@ void composite_scanline(const ShearWarp::Frame& fr, Scratch<ClassifiedVoxel>& sc
             float fu;
             if (!footprint(a * x + b, nu, u0, fu)) continue;
             // Bilinear combination of the slice's 4 voxels around (u, v).
-            float acc[4] = {0.0f, 0.0f, 0.0f, 0.0f};
-            accumulate(r0[u0], (1 - fu) * (1 - fv), fr.shade, fr.alpha, acc);
-            accumulate(r0[u0 + 1], fu * (1 - fv), fr.shade, fr.alpha, acc);
-            accumulate(r1[u0], (1 - fu) * fv, fr.shade, fr.alpha, acc);
-            accumulate(r1[u0 + 1], fu * fv, fr.shade, fr.alpha, acc);
+            const float w00 = (1 - fu) * (1 - fv), w10 = fu * (1 - fv), w01 = (1 - fu) * fv,
+                        w11 = fu * fv;
+            const Shaded& s00 = r0[u0];
+            const Shaded& s10 = r0[u0 + 1];
+            const Shaded& s01 = r1[u0];
+            const Shaded& s11 = r1[u0 + 1];
+            const float acc[4] = {w00 * s00.r + w10 * s10.r + w01 * s01.r + w11 * s11.r,
+                                  w00 * s00.g + w10 * s10.g + w01 * s01.g + w11 * s11.g,
+                                  w00 * s00.b + w10 * s10.b + w01 * s01.b + w11 * s11.b,
+                                  w00 * s00.a + w10 * s10.a + w01 * s01.a + w11 * s11.a};
             if (acc[3] <= 0.0f) continue;
             float* p = img + 4 * static_cast<std::size_t>(x);
             const float t = 1.0f - p[3];
@@ -544,7 +575,7 @@ void composite_scanline(const ShearWarp::Frame& fr, Scratch<ClassifiedVoxel>& sc
     // Restore the scratch rows to transparent.
     for (int s = 0; s < 2; ++s) {
         for (const Span& span : sc.spans[s]) {
-            std::fill(sc.row[s].begin() + span.u0, sc.row[s].begin() + span.u1, ClassifiedVoxel{});
+            std::fill(sc.row[s].begin() + span.u0, sc.row[s].begin() + span.u1, Shaded{});
         }
     }
 }
@@ -559,13 +590,16 @@ void extremum_scanline(const ShearWarp::Frame& fr, Scratch<std::uint16_t>& sc, i
     float fv;
     if (!footprint(a * y + c, nv, v0, fv)) return;
     const RleSlice<std::uint16_t>& slice = fr.vrle->slices[static_cast<std::size_t>(w)];
-    auto live = [](int, int) { return true; };
+    const std::size_t v_end = std::min<std::size_t>(static_cast<std::size_t>(v0) + 2, nv);
+    if (slice.row_runs[static_cast<std::size_t>(v0)] == slice.row_runs[v_end]) return;  // empty
+    auto live = [](int x0, int x1, auto&& fn) { fn(x0, x1); };
     for (int s = 0; s < 2; ++s) {
         sc.spans[s].clear();
         const int v = v0 + s;
         int ul = 0, uh = nu - 1;
         if (v >= nv || (fr.clip->active && !fr.clip->row(f.frame, v, w, ul, uh))) continue;
-        gather_row(slice, v, ul, uh, a, b, x_lo, x_hi, sc.row[s].data(), sc.spans[s], live);
+        gather_row(slice, v, ul, uh, a, b, x_lo, x_hi, sc.row[s].data(), sc.spans[s], live,
+                   [](std::uint16_t q) { return q; });
     }
     merge_spans(sc.spans[0], sc.spans[1], sc.merged);
     const std::uint16_t* r0 = sc.row[0].data();
@@ -672,14 +706,14 @@ void ShearWarp::render(const ViewSpec& view, const RenderParams& params,
             int* l = links.data() + static_cast<std::size_t>(y) * (iw + 1);
             for (int x = 0; x <= iw; ++x) l[x] = x;
         }
-        std::vector<Scratch<ClassifiedVoxel>> scratch(static_cast<std::size_t>(threads));
+        std::vector<Scratch<Shaded>> scratch(static_cast<std::size_t>(threads));
         for (auto& s : scratch) {
-            s.row[0].assign(static_cast<std::size_t>(nu) + 1, ClassifiedVoxel{});
-            s.row[1].assign(static_cast<std::size_t>(nu) + 1, ClassifiedVoxel{});
+            s.row[0].assign(static_cast<std::size_t>(nu) + 1, Shaded{});
+            s.row[1].assign(static_cast<std::size_t>(nu) + 1, Shaded{});
         }
         const long bands = (ih + kBand - 1) / kBand;
         parallel_for(bands, threads, [&](long band, int worker) {
-            Scratch<ClassifiedVoxel>& sc = scratch[static_cast<std::size_t>(worker)];
+            Scratch<Shaded>& sc = scratch[static_cast<std::size_t>(worker)];
             const int y0 = static_cast<int>(band) * kBand, y1 = std::min(ih, y0 + kBand);
             bool done[kBand] = {false, false, false, false};
             for (int step = 0; step < nw; ++step) {

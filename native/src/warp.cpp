@@ -11,12 +11,21 @@ namespace shearcast {
 namespace {
 
 // Bilinear tap of a premultiplied RGBA image, zero outside it.
-inline void bilinear(const float* src, int w, int h, double x, double y, float out[4]) {
-    const double fx0 = std::floor(x), fy0 = std::floor(y);
-    if (fx0 < -1.0 || fy0 < -1.0 || fx0 >= w || fy0 >= h) return;
+inline void bilinear(const float* src, int w, int h, float x, float y, float out[4]) {
+    const float fx0 = std::floor(x), fy0 = std::floor(y);
+    if (!(fx0 >= -1.0f && fy0 >= -1.0f && fx0 < w && fy0 < h)) return;
     const int x0 = static_cast<int>(fx0), y0 = static_cast<int>(fy0);
-    const float fx = static_cast<float>(x - fx0), fy = static_cast<float>(y - fy0);
+    const float fx = x - fx0, fy = y - fy0;
     const float wts[4] = {(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy};
+    if (x0 >= 0 && y0 >= 0 && x0 + 1 < w && y0 + 1 < h) {
+        // Interior: all four neighbours exist.
+        const float* p = src + 4 * (static_cast<std::size_t>(y0) * w + x0);
+        const float* q = p + 4 * static_cast<std::size_t>(w);
+        for (int k = 0; k < 4; ++k) {
+            out[k] += wts[0] * p[k] + wts[1] * p[k + 4] + wts[2] * q[k] + wts[3] * q[k + 4];
+        }
+        return;
+    }
     for (int c = 0; c < 4; ++c) {
         const int xx = x0 + (c & 1), yy = y0 + (c >> 1);
         if (xx < 0 || yy < 0 || xx >= w || yy >= h) continue;
@@ -52,21 +61,37 @@ void warp_image(const float* src, int src_w, int src_h, const Homography& g, flo
     int tx = 1, ty = 1;
     if (prefilter) warp_taps(g, dst_w, dst_h, 8, tx, ty);
     const float norm = 1.0f / static_cast<float>(tx * ty);
+    const bool affine = g.m[2][0] == 0.0 && g.m[2][1] == 0.0 && g.m[2][2] == 1.0;
     parallel_for(dst_h, threads, [&](long row, int) {
         const int py = static_cast<int>(row);
         float* out = dst + 4 * static_cast<std::size_t>(py) * dst_w;
-        for (int px = 0; px < dst_w; ++px, out += 4) {
-            float acc[4] = {0.0f, 0.0f, 0.0f, 0.0f};
-            // Taps at the centres of a tx x ty grid over the pixel [px - .5, px + .5]^2.
-            for (int sy = 0; sy < ty; ++sy) {
-                const double oy = py + (sy + 0.5) / ty - 0.5;
-                for (int sx = 0; sx < tx; ++sx) {
-                    const double ox = px + (sx + 0.5) / tx - 0.5;
-                    double x, y;
-                    if (g.apply(ox, oy, x, y)) bilinear(src, src_w, src_h, x, y, acc);
+        std::fill(out, out + 4 * static_cast<std::size_t>(dst_w), 0.0f);
+        // Taps at the centres of a tx x ty grid over the pixel [px - .5, px + .5]^2.
+        for (int sy = 0; sy < ty; ++sy) {
+            const double oy = py + (sy + 0.5) / ty - 0.5;
+            for (int sx = 0; sx < tx; ++sx) {
+                const double ox = (sx + 0.5) / tx - 0.5;
+                if (affine) {
+                    // Parallel projection: the source point moves by a constant step per pixel.
+                    const double x0 = g.m[0][0] * ox + g.m[0][1] * oy + g.m[0][2];
+                    const double y0 = g.m[1][0] * ox + g.m[1][1] * oy + g.m[1][2];
+                    for (int px = 0; px < dst_w; ++px) {
+                        bilinear(src, src_w, src_h, static_cast<float>(x0 + px * g.m[0][0]),
+                                 static_cast<float>(y0 + px * g.m[1][0]), out + 4 * px);
+                    }
+                } else {
+                    for (int px = 0; px < dst_w; ++px) {
+                        double x, y;
+                        if (g.apply(px + ox, oy, x, y)) {
+                            bilinear(src, src_w, src_h, static_cast<float>(x),
+                                     static_cast<float>(y), out + 4 * px);
+                        }
+                    }
                 }
             }
-            for (int k = 0; k < 4; ++k) out[k] = acc[k] * norm;
+        }
+        if (tx * ty > 1) {
+            for (int n = 0; n < 4 * dst_w; ++n) out[n] *= norm;
         }
     });
 }

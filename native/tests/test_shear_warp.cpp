@@ -1,0 +1,228 @@
+// SPDX-License-Identifier: BSD-3-Clause
+// Unit tests of the shear-warp renderer (plain asserts; run under ASan + UBSan by
+// `make sanitize`): the run-length encoding decodes to the classified volume exactly,
+// thread-count determinism, the analytic transmittance of axis-aligned and oblique slabs,
+// typed errors for bad parameters.
+#undef NDEBUG
+#include <cassert>
+#include <cmath>
+#include <cstdio>
+#include <vector>
+
+#include "shearcast/error.hpp"
+#include "shearcast/rle.hpp"
+#include "shearcast/shear_warp.hpp"
+
+using namespace shearcast;
+
+namespace {
+
+// Eye rows for a camera rotated by azimuth `az` about z and elevation `el` about x (degrees),
+// centred on the volume, parallel projection with `pixel` mm per pixel.
+ViewSpec make_view(const VolumeGrid& g, const Affine3& affine, double az, double el, int size,
+                   double pixel, bool perspective = false) {
+    const double a = az * M_PI / 180.0, e = el * M_PI / 180.0;
+    Mat3 rz = Mat3::identity(), rx = Mat3::identity(), base;
+    rz.m[0][0] = std::cos(a), rz.m[0][1] = -std::sin(a), rz.m[1][0] = std::sin(a), rz.m[1][1] = std::cos(a);
+    rx.m[1][1] = std::cos(e), rx.m[1][2] = -std::sin(e), rx.m[2][1] = std::sin(e), rx.m[2][2] = std::cos(e);
+    base.m[0][0] = 1.0, base.m[1][2] = -1.0, base.m[2][1] = 1.0;  // anterior view
+    const Mat3 r = rx * base * rz;
+    const Vec3 centre = affine.apply({0.5 * (g.nx - 1), 0.5 * (g.ny - 1), 0.5 * (g.nz - 1)});
+    Affine3 world_to_eye;
+    world_to_eye.linear = r;
+    world_to_eye.offset = -1.0 * (r * centre);
+    ViewSpec v;
+    v.width = v.height = size;
+    v.pixel_size = pixel;
+    if (perspective) {
+        v.projection = Projection::perspective;
+        v.focal = size;
+        world_to_eye.offset.z += 3.0 * size * pixel;
+    }
+    v.index_to_eye = world_to_eye * affine;
+    return v;
+}
+
+TransferTable ramp_table(double q_max, float lo, float hi, float alpha_max) {
+    std::vector<float> rgba(4 * 256);
+    for (int e = 0; e < 256; ++e) {
+        const float x = e / 255.0f;
+        rgba[4 * e + 0] = x;
+        rgba[4 * e + 1] = 0.5f;
+        rgba[4 * e + 2] = 1.0f - x;
+        rgba[4 * e + 3] = alpha_max * std::min(1.0f, std::max(0.0f, (x - lo) / (hi - lo)));
+    }
+    return TransferTable(rgba.data(), 256, q_max, 1.0);
+}
+
+void test_round_trip() {
+    const int nx = 23, ny = 17, nz = 11;
+    std::vector<std::uint16_t> q(static_cast<std::size_t>(nx) * ny * nz);
+    for (int k = 0; k < nz; ++k)
+        for (int j = 0; j < ny; ++j)
+            for (int i = 0; i < nx; ++i) {
+                const double r = std::hypot(std::hypot(i - 11.0, j - 8.0), (k - 5.0) * 1.7);
+                q[(static_cast<std::size_t>(k) * ny + j) * nx + i] =
+                    static_cast<std::uint16_t>(std::max(0.0, 1000.0 - 90.0 * r) + ((i * 7 + j * 3 + k) % 5) * 20);
+            }
+    const VolumeGrid g{q.data(), nx, ny, nz};
+    Affine3 affine;
+    affine.linear.m[0][0] = 0.8, affine.linear.m[1][1] = 0.9, affine.linear.m[2][2] = 2.5;
+    affine.linear.m[1][2] = 0.3;  // an uncorrected tilt
+    ShearWarp sw(g, affine, 1.0, 2);
+    TransferTable t = ramp_table(1100.0, 0.3f, 0.7f, 0.8f);
+    const float factors[3] = {0.2f, 1.0f, 1.0f};
+    t.set_gradient_opacity(factors, 3, 200.0);
+    sw.set_transfer(t);
+    const std::vector<ClassifiedVoxel> dense = sw.classify_dense_volume();
+    std::size_t stored = 0;
+    for (const auto& v : dense) stored += v.alpha != 0;
+    assert(stored > 0 && stored < dense.size());
+    for (int axis = 0; axis < 3; ++axis) {
+        const std::vector<ClassifiedVoxel> decoded = sw.decode_classified(axis);
+        assert(decoded.size() == dense.size());
+        for (std::size_t n = 0; n < dense.size(); ++n) assert(decoded[n] == dense[n]);
+        assert(sw.encoding_bytes(axis) > 0);
+    }
+    // Value encodings hold the true value of every voxel they store, and store every voxel
+    // within one voxel (3x3x3) of a hot one.
+    for (int max = 0; max < 2; ++max) {
+        const std::vector<std::uint8_t> mask = sw.value_mask(max != 0);
+        for (int axis = 0; axis < 3; ++axis) {
+            const std::vector<std::uint16_t> vals = sw.decode_values(axis, max != 0, 65535);
+            for (std::size_t n = 0; n < q.size(); ++n) {
+                assert(vals[n] == (mask[n] ? q[n] : 65535));
+            }
+        }
+    }
+    // Normal quantization: decoding a cell centre and encoding it again gives the cell.
+    for (int n = 0; n < kZeroNormal; n += 37) {
+        float d[3];
+        decode_normal(n, d);
+        assert(encode_normal(d[0], d[1], d[2]) == n);
+    }
+    assert(encode_normal(0.0f, 0.0f, 0.0f) == kZeroNormal);
+    std::printf("round trip: %zu of %zu voxels stored\n", stored, dense.size());
+}
+
+void test_threads_and_slab() {
+    // A slab of constant value between k = 4 and k = 11 in a 32^3 volume.
+    const int n = 32;
+    std::vector<std::uint16_t> q(static_cast<std::size_t>(n) * n * n, 0);
+    for (int k = 4; k <= 11; ++k)
+        for (int j = 0; j < n; ++j)
+            for (int i = 0; i < n; ++i) q[(static_cast<std::size_t>(k) * n + j) * n + i] = 100;
+    const VolumeGrid g{q.data(), n, n, n};
+    Affine3 affine;  // 1 mm isotropic
+    ShearWarp sw(g, affine, 1.0, 1);
+    std::vector<float> rgba(4 * 2);
+    rgba[0] = rgba[1] = rgba[2] = 1.0f, rgba[3] = 0.0f;
+    rgba[4] = rgba[5] = rgba[6] = 1.0f, rgba[7] = 0.1f;
+    sw.set_transfer(TransferTable(rgba.data(), 2, 100.0, 1.0));
+    RenderParams p;
+    p.lighting.enabled = false;
+    p.max_ray_opacity = 1.0;
+
+    // Looking along +z: the rays cross the slab's 8 voxel centres (7 mm between the first and
+    // the last sample, 8 samples at 1 mm): alpha = 1 - 0.9^8. The view (elevation -90 looks
+    // down the k axis).
+    for (double el : {-90.0, 90.0}) {
+        const ViewSpec v = make_view(g, affine, 0.0, el, 16, 1.0);
+        std::vector<float> img(4 * 16 * 16);
+        sw.render(v, p, img.data());
+        const float a = img[4 * (8 * 16 + 8) + 3];
+        std::printf("slab along z (elevation %g): alpha %.6f, expected %.6f\n", el, a,
+                    1.0 - std::pow(0.9, 8));
+        assert(std::fabs(a - (1.0 - std::pow(0.9, 8))) < 2e-3);
+    }
+    // Oblique: 30 degrees off the slab normal the path through each voxel layer is 1/cos(30)
+    // mm; the opacity correction makes the transmittance 0.9^(8 / cos 30).
+    {
+        const ViewSpec v = make_view(g, affine, 0.0, -60.0, 16, 1.0);
+        std::vector<float> img(4 * 16 * 16);
+        sw.render(v, p, img.data());
+        const float a = img[4 * (8 * 16 + 8) + 3];
+        const double expected = 1.0 - std::pow(0.9, 8.0 / std::cos(M_PI / 6));
+        std::printf("oblique slab: alpha %.6f, expected %.6f\n", a, expected);
+        assert(std::fabs(a - expected) < 5e-3);
+    }
+
+    // Thread determinism: 1, 2 and 5 threads give bit-identical images, every mode, both
+    // projections.
+    sw.set_transfer(ramp_table(100.0, 0.2f, 0.9f, 0.3f));
+    for (Mode mode : {Mode::composite, Mode::mip, Mode::minip}) {
+        for (bool persp : {false, true}) {
+            const ViewSpec v = make_view(g, affine, 33.0, 21.0, 40, 1.3, persp);
+            std::vector<float> ref(4 * 40 * 40), img(4 * 40 * 40);
+            p.mode = mode;
+            p.lighting.enabled = true;
+            p.max_ray_opacity = 0.95;
+            p.threads = 1;
+            sw.render(v, p, ref.data());
+            for (int t : {2, 5}) {
+                p.threads = t;
+                sw.render(v, p, img.data());
+                for (std::size_t k = 0; k < img.size(); ++k) assert(img[k] == ref[k]);
+            }
+        }
+    }
+    std::printf("threads: deterministic\n");
+}
+
+template <typename E, typename Fn>
+void expect_throw(Fn&& fn, const char* what) {
+    try {
+        fn();
+    } catch (const E&) {
+        return;
+    }
+    std::printf("expected an exception: %s\n", what);
+    assert(false);
+}
+
+void test_errors() {
+    std::vector<std::uint16_t> q(8 * 8 * 8, 10);
+    const VolumeGrid g{q.data(), 8, 8, 8};
+    Affine3 affine;
+    expect_throw<ParameterError>([&] { ShearWarp(g, affine, 0.0); }, "value_scale 0");
+    Affine3 singular;
+    singular.linear.m[2][2] = 0.0;
+    expect_throw<VolumeError>([&] { ShearWarp(g, singular, 1.0); }, "singular affine");
+    expect_throw<VolumeError>([&] { ShearWarp(VolumeGrid{nullptr, 8, 8, 8}, affine, 1.0); },
+                              "null data");
+    ShearWarp sw(g, affine, 1.0);
+    std::vector<float> img(4 * 16 * 16);
+    ViewSpec v = make_view(g, affine, 10.0, 10.0, 16, 1.0);
+    RenderParams p;
+    expect_throw<RenderError>([&] { sw.render(v, p, img.data()); }, "no transfer table");
+    sw.set_transfer(ramp_table(10.0, 0.0f, 1.0f, 0.5f));
+    sw.render(v, p, img.data());
+    p.mode = Mode::average;
+    expect_throw<ParameterError>([&] { sw.render(v, p, img.data()); }, "mode average");
+    p.mode = Mode::isosurface;
+    expect_throw<ParameterError>([&] { sw.render(v, p, img.data()); }, "mode isosurface");
+    p.mode = Mode::composite;
+    p.max_ray_opacity = 0.0;
+    expect_throw<ParameterError>([&] { sw.render(v, p, img.data()); }, "max_ray_opacity 0");
+    p.max_ray_opacity = 0.95;
+    expect_throw<ParameterError>([&] { sw.set_supersample(-1.0); }, "supersample -1");
+    expect_throw<ParameterError>([&] { sw.set_supersample(std::nan("")); }, "supersample NaN");
+    v.width = 0;
+    expect_throw<ParameterError>([&] { sw.render(v, p, img.data()); }, "width 0");
+    v = make_view(g, affine, 10.0, 10.0, 16, 1.0, true);
+    v.index_to_eye.offset = {0.0, 0.0, 0.0};  // the eye at the volume's centre
+    v.index_to_eye.offset = -1.0 * (v.index_to_eye.linear * Vec3{3.5, 3.5, 3.5});
+    expect_throw<ParameterError>([&] { sw.render(v, p, img.data()); }, "eye inside the volume");
+    expect_throw<ParameterError>([&] { sw.decode_classified(3); }, "axis 3");
+    std::printf("errors: typed\n");
+}
+
+}  // namespace
+
+int main() {
+    test_round_trip();
+    test_threads_and_slab();
+    test_errors();
+    std::printf("test_shear_warp: ok\n");
+    return 0;
+}
