@@ -66,13 +66,12 @@ def _trilinear(field: np.ndarray, idx: np.ndarray) -> np.ndarray:
     si = 1 if shape[2] > 1 else 0
     sj = 1 if shape[1] > 1 else 0
     sk = 1 if shape[0] > 1 else 0
-    extra = (slice(None),) * (field.ndim - 3)
     result = np.zeros((idx.shape[0], *field.shape[3:]))
     for dk, wk in ((0, 1.0 - fk), (sk, fk)):
         for dj, wj in ((0, 1.0 - fj), (sj, fj)):
             for di, wi in ((0, 1.0 - fi), (si, fi)):
                 w = wk * wj * wi
-                vals = field[(bk + dk, bj + dj, bi + di, *extra)]
+                vals = field[bk + dk, bj + dj, bi + di]
                 result += vals * (w if field.ndim == 3 else w[:, None])
     return result
 
