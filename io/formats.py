@@ -308,11 +308,35 @@ def read_sitk_image(
         volume = volume_from_sitk_image(image, meta=meta)
     except FormatError as exc:
         raise FormatError(f"{str(p)!r}: {exc}") from None
-    if nifti is not None and (nifti["scl_slope"] not in (0.0, 1.0) or nifti["scl_inter"] != 0):
-        array = _integral_rescale(volume.array, nifti)
+    if nifti is None:
+        return volume
+    array, affine = volume.array, volume.affine
+    if nifti["scl_slope"] not in (0.0, 1.0) or nifti["scl_inter"] != 0:
+        array = _integral_rescale(array, nifti)
         meta["rescale"] = {"slope": nifti["scl_slope"], "intercept": nifti["scl_inter"]}
-        volume = Volume(array=array, affine=volume.affine, meta=meta)
-    return volume
+    sform = _sheared_sform_lps(nifti["sform_ras"])
+    if sform is not None:
+        # ITK takes the qform when the sform is not orthogonal (dcm2niix writes the shear of
+        # an uncorrected gantry tilt into the sform only); the NIfTI standard ranks the sform
+        # first, and Volume carries shear, so keep it.
+        affine = sform
+        meta["nifti_transform"] = "sform (sheared; SimpleITK reported the qform)"
+    return Volume(array=array, affine=affine, meta=meta)  # no copy: a view of the array
+
+
+def _sheared_sform_lps(sform_ras: np.ndarray | None) -> np.ndarray | None:
+    """The sform in LPS when it is valid and sheared, else None."""
+    if sform_ras is None or not np.all(np.isfinite(sform_ras)):
+        return None
+    lps: np.ndarray = np.diag([-1.0, -1.0, 1.0, 1.0]) @ sform_ras  # RAS -> LPS: negate x, y
+    linear = lps[:3, :3]
+    norms = np.linalg.norm(linear, axis=0)
+    if np.any(norms == 0) or abs(np.linalg.det(linear)) < 1e-12 * float(np.prod(norms)):
+        return None
+    unit = linear / norms
+    if np.max(np.abs(unit.T @ unit - np.eye(3))) <= 1e-4:
+        return None  # orthogonal: ITK used it as it is
+    return lps
 
 
 # NIfTI datatype codes of integer types (NIfTI-1 header, nifti1.h).
@@ -323,10 +347,13 @@ def _nifti_header(header: bytes, path: Path) -> dict[str, Any]:
     """The fields of a single-file NIfTI header that the reader checks.
 
     NIfTI-1 (348 bytes): ``datatype`` int16 at byte 70, ``dim`` int16[8] at 40, ``bitpix``
-    int16 at 72, ``vox_offset`` float32 at 108, ``scl_slope``/``scl_inter`` float32 at 112.
-    NIfTI-2 (540 bytes): ``datatype`` at 12, ``bitpix`` at 14, ``dim`` int64[8] at 16,
-    ``vox_offset`` int64 at 168, ``scl_slope``/``scl_inter`` float64 at 176. Either byte
-    order (``sizeof_hdr`` tells). ``expected_size`` is ``vox_offset`` plus the voxel bytes.
+    int16 at 72, ``vox_offset`` float32 at 108, ``scl_slope``/``scl_inter`` float32 at 112,
+    ``sform_code`` int16 at 254, ``srow_x/y/z`` float32[4] each at 280. NIfTI-2 (540 bytes):
+    ``datatype`` at 12, ``bitpix`` at 14, ``dim`` int64[8] at 16, ``vox_offset`` int64 at
+    168, ``scl_slope``/``scl_inter`` float64 at 176, ``sform_code`` int32 at 348, ``srow``
+    float64 at 400. Either byte order (``sizeof_hdr`` tells). ``expected_size`` is
+    ``vox_offset`` plus the voxel bytes; ``sform_ras`` the 4x4 sform (RAS) when
+    ``sform_code > 0``.
     """
     for order in "<>":
         if len(header) >= 348 and struct.unpack(order + "i", header[:4])[0] == 348:
@@ -334,12 +361,16 @@ def _nifti_header(header: bytes, path: Path) -> dict[str, Any]:
             dims = struct.unpack(order + "8h", header[40:56])
             offset = max(352, int(struct.unpack(order + "f", header[108:112])[0]))
             slope, inter = struct.unpack(order + "2f", header[112:120])
+            sform_code = struct.unpack(order + "h", header[254:256])[0]
+            srow = struct.unpack(order + "12f", header[280:328])
             break
         if len(header) >= 540 and struct.unpack(order + "i", header[:4])[0] == 540:
             datatype, bitpix = struct.unpack(order + "2h", header[12:16])
             dims = struct.unpack(order + "8q", header[16:80])
             offset = max(544, struct.unpack(order + "q", header[168:176])[0])
             slope, inter = struct.unpack(order + "2d", header[176:192])
+            sform_code = struct.unpack(order + "i", header[348:352])[0]
+            srow = struct.unpack(order + "12d", header[400:496])
             break
     else:
         raise FormatError(f"{str(path)!r} is not a NIfTI-1 or NIfTI-2 file (bad sizeof_hdr)")
@@ -347,9 +378,13 @@ def _nifti_header(header: bytes, path: Path) -> dict[str, Any]:
     if not 1 <= ndim <= 7 or min(dims[1 : ndim + 1]) < 1 or bitpix < 1:
         raise FormatError(f"{str(path)!r} has an invalid NIfTI header: dim {dims}, bitpix {bitpix}")
     voxels = int(np.prod(dims[1 : ndim + 1], dtype=np.int64))
+    sform = None
+    if sform_code > 0:
+        sform = np.eye(4)
+        sform[:3] = np.reshape(srow, (3, 4))
     return {
         "datatype": datatype, "scl_slope": float(slope), "scl_inter": float(inter),
-        "expected_size": int(offset) + voxels * bitpix // 8,
+        "expected_size": int(offset) + voxels * bitpix // 8, "sform_ras": sform,
     }  # fmt: skip
 
 

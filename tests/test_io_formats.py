@@ -352,3 +352,19 @@ def test_nifti_integer_rescale_stays_integer(
     assert vol.dtype == dtype
     np.testing.assert_array_equal(vol.array, stored * slope + inter)
     assert vol.meta["rescale"] == {"slope": slope, "intercept": inter}
+
+
+def test_nifti_sheared_sform_is_kept(tmp_path: Path) -> None:
+    # dcm2niix puts an uncorrected tilt's shear into the sform only; ITK would report the
+    # orthogonal qform, the reader keeps the sform (the NIfTI standard ranks it first).
+    path = formats.save_volume(_volume(), tmp_path / "tilt.nii")
+    sform_ras = np.array([[-0.45, 0, 0, 120.5], [0, 0.7, 0, -30.25], [0, 0.25, 2.5, 700.0]])
+    data = bytearray(path.read_bytes())
+    data[254:256] = struct.pack("<h", 1)  # sform_code: scanner anatomical
+    data[280:328] = struct.pack("<12f", *sform_ras.ravel())
+    path.write_bytes(bytes(data))
+    vol = formats.read_sitk_image(path)
+    expected = np.vstack([np.diag([-1.0, -1.0, 1.0]) @ sform_ras, [0, 0, 0, 1]])
+    np.testing.assert_allclose(vol.affine, expected, atol=1e-5)
+    assert vol.is_sheared and vol.meta["nifti_transform"].startswith("sform")
+    np.testing.assert_array_equal(vol.array, _volume().array)
