@@ -4,11 +4,12 @@
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 from typing import Any
 
 from shearcast.errors import ParameterError
 
-__all__ = ["add_slice_options", "register", "run", "slice_options"]
+__all__ = ["add_slice_options", "int_at_least", "register", "run", "slice_options"]
 
 _EPILOG = """\
 examples:
@@ -44,14 +45,19 @@ def parse_size(text: str) -> tuple[int, int]:
     return w, h
 
 
-def _positive_int(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return n
+def int_at_least(minimum: int) -> Callable[[str], int]:
+    """An argparse ``type`` accepting integers ``>= minimum``."""
+
+    def parse(text: str) -> int:
+        try:
+            n = int(text)
+        except ValueError:
+            n = minimum - 1
+        if n < minimum:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {minimum}, got {text!r}")
+        return n
+
+    return parse
 
 
 def add_slice_options(parser: argparse.ArgumentParser, *, prefix: str = "") -> None:
@@ -74,7 +80,7 @@ def add_slice_options(parser: argparse.ArgumentParser, *, prefix: str = "") -> N
     add(group, "preset", choices=(*WINDOW_PRESETS, "auto"),
         help="named window; 'auto' (default) uses the file's own window, "
         "else the 1st..99th percentile")  # fmt: skip
-    add(parser, "every", type=_positive_int, default=1, metavar="N",
+    add(parser, "every", type=int_at_least(1), default=1, metavar="N",
         help="keep every N-th plane (default: 1)")  # fmt: skip
     add(parser, "format", choices=FORMATS, default="png", help="image format (default: png)")
     add(parser, "size", type=parse_size, metavar="WxH",
