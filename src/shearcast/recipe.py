@@ -31,7 +31,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from shearcast._atomic import atomic_path, write_text_atomic
+from shearcast._atomic import write_text_atomic
 from shearcast._validate import finite
 from shearcast.camera import Camera, validate_size
 from shearcast.errors import ParameterError, SeriesNotFoundError
@@ -50,7 +50,6 @@ __all__ = [
     "Turntable",
     "load_for_recipe",
     "run_recipe",
-    "save_rgba",
     "select_series",
 ]
 
@@ -477,29 +476,6 @@ def load_for_recipe(recipe: Recipe, path: str | os.PathLike[str]) -> Volume:
     return load_series(select_series(result.series, recipe.series))
 
 
-def save_rgba(rgba: np.ndarray, path: str | os.PathLike[str], *, format: str | None = None) -> Path:
-    """Write a straight RGBA uint8 image atomically (JPEG drops the alpha channel)."""
-    from PIL import Image
-
-    target = Path(path)
-    fmt = format or target.suffix[1:].lower()
-    if fmt not in IMAGE_FORMATS:
-        raise ParameterError(f"format must be one of {', '.join(IMAGE_FORMATS)}; got {fmt!r}")
-    arr = np.ascontiguousarray(rgba, dtype=np.uint8)
-    image = (
-        Image.fromarray(arr, "RGBA")
-        if arr.ndim == 3 and arr.shape[2] == 4
-        else Image.fromarray(arr)
-    )
-    options: dict[str, Any] = {}
-    if fmt == "jpg":
-        image = image.convert("RGB")
-        options["quality"] = 95
-    with atomic_path(target) as tmp:
-        image.save(tmp, format={"png": "PNG", "jpg": "JPEG", "tiff": "TIFF"}[fmt], **options)
-    return target
-
-
 def run_recipe(
     recipe: Recipe,
     volume_or_path: Volume | str | os.PathLike[str],
@@ -534,8 +510,13 @@ def run_recipe(
         if isinstance(volume_or_path, Volume)
         else load_for_recipe(recipe, volume_or_path)
     )
+    from shearcast.image import save_image
+
     out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    # JPEG has no alpha: composite over the recipe's background, as the renderer did.
+    background = recipe.background[:3]
     return [
-        save_rgba(rgba, out / f"{name}.{recipe.format}", format=recipe.format)
+        save_image(rgba, out / f"{name}.{recipe.format}", background=background)
         for name, rgba in recipe.images(volume, threads=threads)
     ]
