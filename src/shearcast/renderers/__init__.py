@@ -50,6 +50,7 @@ ENTRY_POINT_GROUP = "shearcast.renderers"
 #: Built-in algorithms: name -> "module:Class", imported on first use.
 BUILTIN_RENDERERS: dict[str, str] = {
     "ray-cast": "shearcast.renderers.raycast:RayCastBackend",
+    "shear-warp": "shearcast.renderers.shear_warp:ShearWarpBackend",
 }
 
 _NAME = re.compile(r"^[a-z0-9][a-z0-9_.-]*$")

@@ -1,0 +1,288 @@
+# SPDX-License-Identifier: BSD-3-Clause
+"""The shear-warp renderer against independent references: the ray caster over a sweep of
+view directions (all three principal axes, the 45-degree boundaries between them and views
+from behind), no jump at principal-axis switches, the analytic transmittance of oblique slabs,
+the run-length encoding's exact round trip, thread determinism and typed errors."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import shearcast
+from shearcast import Camera, ParameterError, Renderer, TransferFunction, Volume
+
+OUT = Path(__file__).resolve().parents[1] / "build" / "test-output" / "shear_warp"
+
+
+def _phantom() -> Volume:
+    """A soft ellipsoid with a denser bar and a small cube, non-cubic, anisotropic spacing."""
+    nz, ny, nx = 44, 52, 60
+    z, y, x = np.mgrid[0:nz, 0:ny, 0:nx].astype(np.float64)
+    r = np.sqrt(((x - 29.5) / 26) ** 2 + ((y - 25.5) / 22) ** 2 + ((z - 21.5) / 19) ** 2)
+    q = np.clip(1.0 - r, 0.0, None) * 900.0
+    q += 500.0 * ((np.abs(x - 38) < 3) & (np.abs(y - 25) < 12) & (r < 0.9))
+    q += 700.0 * ((np.abs(x - 18) < 4) & (np.abs(y - 16) < 4) & (np.abs(z - 30) < 4))
+    return Volume.from_array(q.astype(np.int16), spacing=(1.2, 1.0, 0.9))
+
+
+def _tilted(volume: Volume) -> Volume:
+    """The same data with an uncorrected gantry tilt (a shear of z into y) and a direction."""
+    aff = np.array(volume.affine)
+    aff[1, 2] = 0.35 * aff[2, 2]
+    c, s = math.cos(0.3), math.sin(0.3)
+    rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    aff[:3, :3] = rot @ aff[:3, :3]
+    return Volume(volume.array, aff)
+
+
+TF = TransferFunction(
+    opacity=[(150.0, 0.0), (500.0, 0.25), (1400.0, 0.6)],
+    color=[(150.0, (0.9, 0.5, 0.3)), (800.0, (1.0, 0.9, 0.8)), (1400.0, (0.6, 0.7, 1.0))],
+)
+MIP_TF = TransferFunction(
+    opacity=[(100.0, 0.0), (1400.0, 1.0)],
+    color=[(100.0, (1.0, 1.0, 1.0)), (1400.0, (1.0, 1.0, 1.0))],
+)
+SIZE = (80, 80)
+
+
+def _index_direction_view(volume: Volume, d_index: np.ndarray) -> tuple[float, float]:
+    """Camera (azimuth, elevation) whose view direction is index-space direction d_index."""
+    d = np.asarray(volume.affine)[:3, :3] @ d_index
+    d = d / np.linalg.norm(d)
+    # Camera view direction: (sin az cos el, cos az cos el, -sin el) in LPS (azimuth 0 looks
+    # along +y, elevation raises the camera towards superior so it looks down).
+    el = -math.degrees(math.asin(max(-1.0, min(1.0, d[2]))))
+    az = math.degrees(math.atan2(d[0], d[1]))
+    return az, el
+
+
+def _sweep(volume: Volume) -> list[tuple[float, float]]:
+    """>= 50 views: along each index axis both ways, on the 45-degree boundaries between
+    principal axes (in index space), the triple corners, and a spiral of directions."""
+    views: list[tuple[float, float]] = []
+    for axis in range(3):
+        for sign in (1.0, -1.0):
+            d = np.zeros(3)
+            d[axis] = sign
+            views.append(_index_direction_view(volume, d))
+    for a, b in ((0, 1), (0, 2), (1, 2)):
+        for sa in (1.0, -1.0):
+            for sb in (1.0, -1.0):
+                d = np.zeros(3)
+                d[a], d[b] = sa, sb
+                views.append(_index_direction_view(volume, d))
+    for sx in (1.0, -1.0):
+        for sy in (1.0, -1.0):
+            views.append(_index_direction_view(volume, np.array([sx, sy, 1.0])))
+    n = 30
+    for k in range(n):
+        el = math.degrees(math.asin(1.0 - 2.0 * (k + 0.5) / n))
+        views.append(((k * 137.508) % 360.0 - 180.0, el))
+    return [(az, max(-90.0, min(90.0, el))) for az, el in views]
+
+
+def _camera(az: float, el: float, projection: str) -> Camera:
+    return Camera(azimuth=az, elevation=el, projection=projection, fov=30.0)
+
+
+def _psnr(a: np.ndarray, b: np.ndarray) -> float:
+    mse = float(np.mean((a.astype(np.float64) - b.astype(np.float64)) ** 2))
+    return 99.0 if mse == 0.0 else 10.0 * math.log10(1.0 / mse)
+
+
+def _dump(name: str, a: np.ndarray, b: np.ndarray) -> None:
+    OUT.mkdir(parents=True, exist_ok=True)
+    np.save(OUT / f"{name}_shear_warp.npy", a)
+    np.save(OUT / f"{name}_ray_cast.npy", b)
+    np.save(OUT / f"{name}_diff.npy", a - b)
+
+
+@pytest.fixture(scope="module")
+def phantom() -> Volume:
+    return _phantom()
+
+
+@pytest.mark.parametrize("projection", ["parallel", "perspective"])
+@pytest.mark.parametrize("mode", ["composite", "mip"])
+@pytest.mark.parametrize("tilted", [False, True])
+def test_agrees_with_ray_caster(phantom: Volume, mode: str, projection: str, tilted: bool) -> None:
+    volume = _tilted(phantom) if tilted else phantom
+    tf = TF if mode == "composite" else MIP_TF
+    views = _sweep(volume)
+    if tilted:
+        views = views[::4]
+    else:
+        assert len(views) >= 50
+    sw = Renderer(volume, tf, algorithm="shear-warp")
+    rc = Renderer(volume, tf, algorithm="ray-cast")
+    axes = set()
+    worst = (99.0, (0.0, 0.0))
+    for az, el in views:
+        cam = _camera(az, el, projection)
+        a = sw.render_float(cam, size=SIZE, mode=mode, step=0.25)
+        b = rc.render_float(cam, size=SIZE, mode=mode, step=0.25)
+        view = cam.view_spec(volume, SIZE).to_native()
+        axes.add(sw.backend._native.factorization(view)["axis"])  # type: ignore[attr-defined]
+        p = _psnr(a, b)
+        if p < worst[0]:
+            worst = (p, (az, el))
+            worst_images = (a, b)
+    print(
+        f"\n{mode} {projection} tilted={tilted}: worst PSNR {worst[0]:.1f} dB at "
+        f"azimuth {worst[1][0]:.1f}, elevation {worst[1][1]:.1f} over {len(views)} views"
+    )
+    if not tilted:
+        assert axes == {0, 1, 2}
+    if worst[0] < 30.0:
+        _dump(f"{mode}_{projection}_{tilted}", *worst_images)
+    assert worst[0] >= 30.0
+
+
+def test_no_jump_at_principal_axis_switch(phantom: Volume) -> None:
+    sw = Renderer(phantom, TF, algorithm="shear-warp")
+    az_b, el_b = _index_direction_view(phantom, np.array([1.0, 1.0, 0.0]))
+
+    def image(az: float) -> tuple[np.ndarray, int]:
+        cam = _camera(az, el_b, "parallel")
+        view = cam.view_spec(phantom, SIZE).to_native()
+        axis = sw.backend._native.factorization(view)["axis"]  # type: ignore[attr-defined]
+        return sw.render_float(cam, size=SIZE), axis
+
+    (left, axis_l), (right, axis_r) = image(az_b - 0.5), image(az_b + 0.5)
+    assert axis_l != axis_r  # the pair straddles the switch
+    across = float(np.sqrt(np.mean((left - right) ** 2)))
+    within = []
+    for az in (az_b - 20.0, az_b - 10.0, az_b + 10.0, az_b + 20.0):
+        (x, ax), (y, ay) = image(az - 0.5), image(az + 0.5)
+        assert ax == ay
+        within.append(float(np.sqrt(np.mean((x - y) ** 2))))
+    print(f"\nRMS difference 1 degree apart: across the switch {across:.4f}, elsewhere {within}")
+    assert across <= 1.5 * max(within) + 1e-3
+
+
+@pytest.mark.parametrize("tilt_deg", [0.0, 20.0, 40.0])
+def test_oblique_slab_transmittance(tilt_deg: float) -> None:
+    # A slab of 6 voxel layers along z, 2 mm apart (reference length = 0.8 mm, the smallest
+    # spacing), alpha 0.1 per reference length: seen at angle t from its normal every slice is
+    # one sample, 2 / cos t mm apart, so the alpha is 1 - 0.9^(6 * 2 / (0.8 cos t)).
+    q = np.zeros((20, 40, 40), np.int16)
+    q[7:13] = 100
+    vol = Volume.from_array(q, spacing=(2.0, 0.8, 0.8))
+    tf = TransferFunction(opacity=[(0.0, 0.0), (100.0, 0.1)], color=[(0.0, (1.0, 1.0, 1.0))])
+    sw = Renderer(vol, tf, algorithm="shear-warp")
+    # Elevation -90 + t looks down the z axis tilted by t towards +y.
+    cam = Camera(elevation=-90.0 + tilt_deg)
+    img = sw.render_float(cam, size=(33, 33), shading=False, max_ray_opacity=1.0)
+    alpha = float(img[16, 16, 3])
+    expected = 1.0 - 0.9 ** (6 * 2.0 / (0.8 * math.cos(math.radians(tilt_deg))))
+    print(f"\ntilt {tilt_deg}: alpha {alpha:.5f}, analytic {expected:.5f}")
+    assert alpha == pytest.approx(expected, abs=3e-3)
+
+
+def test_rle_round_trip(phantom: Volume) -> None:
+    sw = Renderer(phantom, TF, algorithm="shear-warp")
+    native = sw.backend._native  # type: ignore[attr-defined]
+    dense = native.classified()
+    assert 0 < np.count_nonzero(dense["alpha"]) < dense["alpha"].size
+    for axis in range(3):
+        decoded = native.decode(axis)
+        for key in ("alpha", "normal", "rgb", "gmag"):
+            np.testing.assert_array_equal(decoded[key], dense[key])
+    assert all(b > 0 for b in native.encoding_bytes)
+    assert native.memory_bytes > sum(native.encoding_bytes)
+
+
+@pytest.mark.parametrize("mode", ["composite", "mip", "minip"])
+@pytest.mark.parametrize("projection", ["parallel", "perspective"])
+def test_thread_determinism(phantom: Volume, mode: str, projection: str) -> None:
+    sw = Renderer(phantom, TF, algorithm="shear-warp")
+    cam = _camera(33.0, 21.0, projection)
+    ref = sw.render_float(cam, size=(64, 48), mode=mode, threads=1)
+    for threads in (2, 3, 7):
+        img = sw.render_float(cam, size=(64, 48), mode=mode, threads=threads)
+        assert np.array_equal(img, ref)
+
+
+def test_transfer_function_change_rebuilds_encodings(phantom: Volume) -> None:
+    sw = Renderer(phantom, TF, algorithm="shear-warp")
+    a = sw.render_float(Camera(azimuth=10.0), size=SIZE)
+    sw.transfer_function = MIP_TF
+    b = sw.render_float(Camera(azimuth=10.0), size=SIZE)
+    assert not np.array_equal(a, b)
+    assert np.array_equal(
+        b,
+        Renderer(phantom, MIP_TF, algorithm="shear-warp").render_float(
+            Camera(azimuth=10.0), size=SIZE
+        ),
+    )
+
+
+def test_clip_plane_and_crop_are_honoured(phantom: Volume) -> None:
+    sw = Renderer(phantom, TF, algorithm="shear-warp")
+    rc = Renderer(phantom, TF, algorithm="ray-cast")
+    full = sw.render_float(Camera(azimuth=30.0), size=SIZE)
+    centre = np.asarray(phantom.affine)[:3, :3] @ (np.array(phantom.shape[::-1]) - 1) / 2
+    centre = centre + np.asarray(phantom.affine)[:3, 3]
+    # Keep x >= centre x (LPS, plane (nx, ny, nz, d): n . p + d >= 0 is kept) and crop z.
+    z_hi = centre[2] + 8.0
+    clip = {"clip_plane": (1.0, 0.0, 0.0, -centre[0]), "crop": (-1e3, 1e3, -1e3, 1e3, -1e3, z_hi)}
+    a = sw.render_float(Camera(azimuth=30.0), size=SIZE, **clip)
+    b = rc.render_float(Camera(azimuth=30.0), size=SIZE, step=0.25, **clip)
+    assert not np.array_equal(a, full)
+    assert _psnr(a, b) >= 28.0
+
+
+def test_typed_errors(phantom: Volume) -> None:
+    sw = Renderer(phantom, TF, algorithm="shear-warp")
+    with pytest.raises(ParameterError, match="average"):
+        sw.render_float(Camera(), size=SIZE, mode="average")
+    with pytest.raises(ParameterError, match="isosurface"):
+        sw.render_float(Camera(), size=SIZE, mode="isosurface", iso_value=500.0)
+    backend = sw.backend
+    with pytest.raises(ParameterError, match="supersample"):
+        backend.supersample = -2.0  # type: ignore[attr-defined]
+    with pytest.raises(ParameterError, match="supersample"):
+        backend.supersample = float("nan")  # type: ignore[attr-defined]
+    native = backend._native  # type: ignore[attr-defined]
+    with pytest.raises(ParameterError, match="axis"):
+        native.decode(3)
+    with pytest.raises(shearcast.VolumeError):
+        shearcast._native.ShearWarp(np.zeros((4, 4, 4), np.float32), np.eye(4), 1.0)
+    with pytest.raises(ParameterError):
+        shearcast._native.ShearWarp(np.zeros((4, 4, 4), np.uint16), np.eye(4), 0.0)
+
+
+def test_supersample_and_prefilter(phantom: Volume) -> None:
+    sw = Renderer(phantom, TF, algorithm="shear-warp")
+    rc = Renderer(phantom, TF, algorithm="ray-cast")
+    cam = Camera(azimuth=25.0, elevation=10.0)
+    big = (200, 200)
+    ref = rc.render_float(cam, size=big, step=0.25)
+    plain = sw.render_float(cam, size=big)
+    sw.backend.supersample = 0.0  # type: ignore[attr-defined]  # automatic
+    fine = sw.render_float(cam, size=big)
+    print(
+        f"\n200^2 from a 60-voxel volume: PSNR {_psnr(plain, ref):.1f} dB at supersample 1, "
+        f"{_psnr(fine, ref):.1f} dB automatic"
+    )
+    assert _psnr(fine, ref) >= _psnr(plain, ref)
+    # A small output from a large intermediate image: the prefilter averages the footprint.
+    sw.backend.supersample = 4.0  # type: ignore[attr-defined]
+    small = sw.render_float(cam, size=(24, 24))
+    sw.backend.prefilter = False  # type: ignore[attr-defined]
+    aliased = sw.render_float(cam, size=(24, 24))
+    ref_small = rc.render_float(cam, size=(96, 96), step=0.25).reshape(24, 4, 24, 4, 4).mean((1, 3))
+    good, bad = _psnr(small, ref_small), _psnr(aliased, ref_small)
+    print(f"24^2: PSNR prefiltered {good:.1f}, plain {bad:.1f}")
+    assert good > bad
+
+
+def test_registered() -> None:
+    assert "shear-warp" in shearcast.available_renderers()
+    img = shearcast.render(_phantom(), TF, size=(32, 32), algorithm="shear-warp")
+    assert img.shape == (32, 32, 4) and img.dtype == np.uint8
