@@ -21,7 +21,8 @@ $(STAMP): $(PY) $(SOURCES)
 install: $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/shearcast info sample_data/ct_head_phantom_philips/dicom
+	$(VENV)/bin/shearcast render sample_data/ct_head_phantom_philips/dicom -o demo.png --preset ct-bone \
+	    --azimuth 30 --elevation 10 --zoom 1.5
 
 test: $(STAMP)
 	QT_QPA_PLATFORM=offscreen $(VENV)/bin/pytest $(PYTEST_ARGS)

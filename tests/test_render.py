@@ -373,3 +373,14 @@ def test_empty_transfer_function_and_nan_volume() -> None:
         render(Volume.from_array(np.full((3, 3, 3), np.nan)), TF)
     with pytest.raises(shearcast.ShearcastError):
         Lighting(ambient=-1.0)
+
+
+def test_import_shearcast_stays_light() -> None:
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, shearcast; heavy = [m for m in sys.modules if m.split('.')[0] in "
+        "('PySide6', 'pydicom', 'SimpleITK', 'PIL', 'imageio')]; print(heavy); assert not heavy"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, cwd="/")

@@ -28,6 +28,7 @@ from shearcast.errors import (
     ShearcastError,
     VolumeError,
 )
+from shearcast.image import load_image, save_image
 from shearcast.lighting import Lighting
 from shearcast.render import PreparedVolume, Renderer, RenderTiming, render
 from shearcast.renderers import available_renderers, get_renderer, register_renderer
@@ -54,8 +55,10 @@ __all__ = [
     "available_renderers",
     "get_renderer",
     "load",
+    "load_image",
     "register_renderer",
     "render",
+    "save_image",
 ]
 
 
