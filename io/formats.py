@@ -14,7 +14,6 @@ than its header promises raises :class:`~shearcast.errors.FormatError` naming bo
 
 from __future__ import annotations
 
-import errno
 import os
 import struct
 from collections.abc import Mapping, Sequence
@@ -23,7 +22,13 @@ from typing import Any
 
 import numpy as np
 
-from shearcast.errors import FormatError, MemoryBudgetError, ParameterError, VolumeError
+from shearcast.errors import (
+    FormatError,
+    MemoryBudgetError,
+    ParameterError,
+    PathNotFoundError,
+    VolumeError,
+)
 from shearcast.volume import Volume
 
 __all__ = [
@@ -60,17 +65,6 @@ _PathLike = str | os.PathLike[str]
 
 
 # -- shared helpers ----------------------------------------------------------------------
-
-
-class PathNotFoundError(FormatError, FileNotFoundError):
-    """The path handed to a loader does not exist.
-
-    A :class:`~shearcast.errors.FormatError` (so a :class:`~shearcast.errors.ShearcastError`)
-    that is also a :class:`FileNotFoundError` with ``errno`` ``ENOENT`` and ``filename`` set.
-    """
-
-    def __init__(self, path: _PathLike) -> None:
-        super().__init__(errno.ENOENT, "no such file or folder", os.fspath(path))
 
 
 def require_exists(path: _PathLike) -> Path:

@@ -9,11 +9,15 @@ for callers that do not know shearcast. The native core mirrors these types one 
 
 from __future__ import annotations
 
+import errno
+import os
+
 __all__ = [
     "DicomSeriesError",
     "FormatError",
     "MemoryBudgetError",
     "ParameterError",
+    "PathNotFoundError",
     "RenderError",
     "SeriesNotFoundError",
     "ShearcastError",
@@ -43,6 +47,17 @@ class SeriesNotFoundError(DicomSeriesError, LookupError):
 
 class FormatError(ShearcastError, OSError):
     """A file is not in a format shearcast can read, or is corrupt or truncated."""
+
+
+class PathNotFoundError(FormatError, FileNotFoundError):
+    """The path handed to a loader does not exist.
+
+    A :class:`FormatError` that is also a :class:`FileNotFoundError` with ``errno``
+    ``ENOENT`` and ``filename`` set.
+    """
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        super().__init__(errno.ENOENT, "no such file or folder", os.fspath(path))
 
 
 class MemoryBudgetError(ShearcastError, MemoryError):
