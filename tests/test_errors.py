@@ -18,6 +18,7 @@ from shearcast import _native, errors
         (errors.DicomSeriesError, OSError),
         (errors.SeriesNotFoundError, LookupError),
         (errors.FormatError, OSError),
+        (errors.PathNotFoundError, FileNotFoundError),
         (errors.MemoryBudgetError, MemoryError),
         (errors.RenderError, RuntimeError),
     ],
