@@ -13,7 +13,9 @@ N = 72
 def letter(ch: str) -> np.ndarray:
     """A 40x40 boolean mask of a letter, row 0 at the top."""
     img = Image.new("L", (40, 40), 0)
-    ImageDraw.Draw(img).text((20, 20), ch, fill=255, anchor="mm", font=ImageFont.load_default(size=36))
+    ImageDraw.Draw(img).text(
+        (20, 20), ch, fill=255, anchor="mm", font=ImageFont.load_default(size=36)
+    )
     return np.asarray(img) > 128
 
 
@@ -21,7 +23,14 @@ arr = np.zeros((N, N, N), np.int16)  # (k, j, i) = (z, y, x); x -> L, y -> P, z 
 arr[8:-8, 8:-8, 8:-8] = 100
 lo, hi = 16, 56  # the 40-voxel square each letter occupies on its face
 rows = np.arange(40)
-for ch, axis, side in [("L", 0, +1), ("R", 0, -1), ("P", 1, +1), ("A", 1, -1), ("S", 2, +1), ("I", 2, -1)]:
+for ch, axis, side in [
+    ("L", 0, +1),
+    ("R", 0, -1),
+    ("P", 1, +1),
+    ("A", 1, -1),
+    ("S", 2, +1),
+    ("I", 2, -1),
+]:
     m = letter(ch)
     slab = slice(N - 8, N - 2) if side > 0 else slice(2, 8)
     r, c = np.nonzero(m)
@@ -51,9 +60,12 @@ for name in ["anterior", "posterior", "left", "right", "superior", "inferior"]:
     cam = sc.Camera.standard(name, zoom=1.25)
     img = Image.fromarray(r.render(cam, size=(220, 220), step=0.5, background=(1, 1, 1)))
     ImageDraw.Draw(img).text(
-        (6, 4), f"{name}: azimuth {cam.azimuth:g}, elevation {cam.elevation:g}",
+        (6, 4),
+        f"{name}: azimuth {cam.azimuth:g}, elevation {cam.elevation:g}",
         fill=(0, 0, 0),
     )
     tiles.append(np.asarray(img))
-sheet = np.concatenate([np.concatenate(tiles[:3], axis=1), np.concatenate(tiles[3:], axis=1)], axis=0)
+sheet = np.concatenate(
+    [np.concatenate(tiles[:3], axis=1), np.concatenate(tiles[3:], axis=1)], axis=0
+)
 sc.save_image(sheet, "docs/images/camera_views.png")
