@@ -19,7 +19,7 @@ from shearcast.errors import ShearcastError
 __all__ = ["main"]
 
 #: Subcommand modules, in the order ``--help`` lists them.
-COMMANDS: tuple[str, ...] = ("info", "render", "turntable", "slices", "view", "batch")
+COMMANDS: tuple[str, ...] = ("info", "render", "turntable", "compare", "slices", "batch", "view")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -193,16 +193,19 @@ def camera_from_args(args: argparse.Namespace) -> Camera:
 # -- render keywords --------------------------------------------------------------------------
 
 
-def add_render_options(parser: argparse.ArgumentParser, *, default_size: str = "512x512") -> None:
-    """``--algorithm``, ``--mode``, ``--size``, ``--step``, ``--iso-value``, ``--no-shading``,
-    lighting coefficients, ``--background``, ``--threads``."""
+def add_render_options(
+    parser: argparse.ArgumentParser, *, default_size: str = "512x512", algorithm: bool = True
+) -> None:
+    """``--algorithm`` (unless ``algorithm=False``), ``--mode``, ``--size``, ``--step``,
+    ``--iso-value``, ``--no-shading``, lighting coefficients, ``--background``, ``--threads``."""
     group = parser.add_argument_group("rendering")
-    group.add_argument(
-        "--algorithm",
-        default="ray-cast",
-        metavar="NAME",
-        help="rendering algorithm: " + ", ".join(available_renderers()),
-    )
+    if algorithm:
+        group.add_argument(
+            "--algorithm",
+            default="ray-cast",
+            metavar="NAME",
+            help="rendering algorithm: " + ", ".join(available_renderers()),
+        )
     group.add_argument(
         "--mode", choices=MODES, default="composite", help="compositing mode (default composite)"
     )
