@@ -35,9 +35,10 @@ sanitize: $(PY)
 	$(VENV)/bin/cmake --build build/sanitize
 	cd build/sanitize && ../../$(VENV)/bin/ctest --output-on-failure
 
+# mypy runs outside the repo root: there the io/ folder would shadow the standard library.
 lint: $(STAMP)
 	$(VENV)/bin/ruff check src io viewer tests bench
-	$(VENV)/bin/mypy -p shearcast
+	mkdir -p build && cd build && ../$(VENV)/bin/mypy -p shearcast --config-file ../pyproject.toml
 
 bench: $(STAMP)
 	$(PY) bench/run_all.py
