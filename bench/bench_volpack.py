@@ -209,13 +209,25 @@ class Shearcast:
         """Render view ``i`` of a sweep, keeping the image for the PSNR."""
         self.images[alg][i] = self.render(alg, azimuth, size)
 
-    def preprocess(self, alg: str, size: int, azimuths: tuple[float, ...]) -> tuple[float, float]:
-        """(preprocessing ms, first-frame wall ms) of a fresh renderer: its first frame does
-        the view-independent work, which ``last_timing.preprocess_ms`` reports."""
+    def preprocess(self, alg: str) -> tuple[float, int | None]:
+        """(preprocessing ms, encoding bytes) of the fresh ``alg`` renderer.
+
+        The view-independent work is done by the first frames: quantization, the backend's
+        construction (gradients), the classification tables and, for shear-warp, the
+        run-length encodings, which are built lazily per principal axis. VolPack builds all
+        three axes at classification, so three tiny frames, one along each axis, build all
+        three of ours too; ``last_timing.preprocess_ms`` plus the backend's encoding time
+        is the total (the frames' own rendering is not counted).
+        """
         r = self.renderers[alg]
-        first = common.timed_ms(lambda: self.render(alg, azimuths[0], size))[0]
-        pre = float(r.last_timing.preprocess_ms)
-        return pre, first
+        for az, el in ((0.0, 0.0), (90.0, 0.0), (0.0, 90.0)):
+            r.render(self.sc.Camera(azimuth=az, elevation=el), size=(8, 8),
+                     lighting=self.lighting, max_ray_opacity=MAX_RAY_OPACITY)
+        total = float(r.last_timing.preprocess_ms)
+        backend = r.backend
+        total += float(getattr(backend, "preprocessing_ms", 0.0))
+        enc = getattr(backend, "encoding_bytes", None)
+        return total, (int(sum(enc)) if enc is not None else None)
 
 
 def gray(image: np.ndarray) -> np.ndarray:
@@ -272,14 +284,13 @@ def main(argv: list[str] | None = None) -> int:
                     ramp = RAMPS[ramp_name]
                     cls = vp.classify(ramp)
                     ours = Shearcast(array, ramp, algorithms) if algorithms else None
-                    pre: dict[str, tuple[float, float]] = {}
+                    pre = ({alg: ours.preprocess(alg) for alg in algorithms}
+                           if ours is not None else {})
                     for size in SIZES:
                         vp.set_size(size)
                         if ours is not None:
                             for alg in algorithms:
                                 ours.images[alg] = [np.empty(0)] * len(azimuths)
-                                if alg not in pre:
-                                    pre[alg] = ours.preprocess(alg, size, azimuths)
                         frames: dict[str, common.Frame] = {
                             "volpack": lambda i: vp.render(azimuths[i], ELEVATION)}
                         for alg in algorithms:
@@ -318,17 +329,18 @@ def main(argv: list[str] | None = None) -> int:
                                 else:
                                     shown.append((f"VolPack, {label}", vimg))
                     vp_pre = normals_ms + cls["classify_ms"]
-                    sw_pre = pre.get("shear-warp", (float("nan"),) * 2)[0]
+                    sw_pre, sw_enc = pre.get("shear-warp", (float("nan"), None))
                     sw_mem = (ours.renderers["shear-warp"].memory_bytes
                               if ours is not None and "shear-warp" in algorithms else None)
                     prep_rows.append([ramp_name, vname, normals_ms, cls["classify_ms"], vp_pre,
                                       sw_pre, sw_pre / vp_pre, common.fmt_mb(cls["bytes"]),
-                                      common.fmt_mb(sw_mem)])
+                                      common.fmt_mb(sw_enc), common.fmt_mb(sw_mem)])
                     results.append({"ramp": ramp_name, "volume": vname,
                                     "volpack_normals_ms": normals_ms,
                                     "volpack_classify_ms": cls["classify_ms"],
                                     "volpack_encoding_bytes": cls["bytes"],
                                     "shearcast_preprocess_ms": pre,
+                                    "shearcast_encoding_bytes": sw_enc,
                                     "shearcast_memory_bytes": sw_mem})
         finally:
             vp.close()
@@ -343,7 +355,8 @@ def main(argv: list[str] | None = None) -> int:
     print("Preprocessing (ms; ratio = shearcast / VolPack, target <= 0.5) and encoding memory")
     common.print_table(
         ["ramp", "volume", "VolPack normals", "VolPack classify", "VolPack total",
-         "shearcast total", "ratio", "VolPack encodings", "shearcast renderer"], prep_rows)
+         "shearcast total", "ratio", "VolPack encodings", "shearcast encodings",
+         "shearcast renderer"], prep_rows)
     if speed_rows and "shear-warp" in algorithms:
         worst = max(r[7] for r in speed_rows)
         worst_pre = max(r[6] for r in prep_rows)
