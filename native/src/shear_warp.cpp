@@ -492,13 +492,14 @@ inline void merge_spans(const std::vector<Span>& s0, const std::vector<Span>& s1
 }
 
 // Bilinear footprint of a sample at u in a scanline of n voxels: the left voxel and the
-// weight of the right one (clamped at the last voxel, as the ray caster's box [0, n - 1]).
+// weight of the right one. At u = n - 1 the right voxel is the scratch row's padding entry
+// (index n) with weight 0, so no clamp is needed inside the box [0, n - 1].
 inline bool footprint(double u, int n, int& u0, float& fu) {
     if (u < -kEdge || u > n - 1 + kEdge) return false;
-    u = std::min(std::max(u, 0.0), n - 1.0);
-    u0 = static_cast<int>(u);
-    if (u0 >= n - 1) u0 = std::max(0, n - 2);
+    u0 = ifloor(u);
+    u0 = u0 < 0 ? 0 : (u0 > n - 1 ? n - 1 : u0);
     fu = static_cast<float>(u - u0);
+    fu = fu < 0.0f ? 0.0f : (fu > 1.0f ? 1.0f : fu);
     return true;
 }
 
@@ -623,6 +624,16 @@ void extremum_scanline(const ShearWarp::Frame& fr, Scratch<std::uint16_t>& sc, i
     }
 }
 
+// Unit directions of the quantized normals' cell centres (computed once).
+const std::vector<float>& normal_directions() {
+    static const std::vector<float> units = [] {
+        std::vector<float> u(3 * static_cast<std::size_t>(kZeroNormal));
+        for (int n = 0; n < kZeroNormal; ++n) decode_normal(n, u.data() + 3 * n);
+        return u;
+    }();
+    return units;
+}
+
 // Range of intermediate pixels x whose sample u = a x + b lies in [0, n - 1].
 inline void pixel_range(double a, double b, int n, int width, int& x_lo, int& x_hi) {
     x_lo = std::max(0, static_cast<int>(std::ceil((-kEdge - b) / a)));
@@ -674,6 +685,11 @@ void ShearWarp::render(const ViewSpec& view, const RenderParams& params,
         // Shading table over the quantized normals (shading.hpp's model, two-sided).
         if (!shade_valid_ || !same_lighting(shade_lighting_, params.lighting)) {
             const ShadingSetup sh(params.lighting);
+            // Below this |n.h| the specular term is < 1e-5 (invisible in 8 bits): skip pow().
+            const float spec_cut = sh.ks > 0.0f && sh.shininess > 0.0f
+                                       ? std::pow(1e-5f / sh.ks, 1.0f / sh.shininess)
+                                       : 0.0f;
+            const std::vector<float>& units = normal_directions();
             shade_table_.resize(2 * static_cast<std::size_t>(kNormalCount));
             parallel_for((kNormalCount + 1023) / 1024, threads, [&](long item, int) {
                 const int n1 = std::min<int>(kNormalCount, static_cast<int>(item + 1) * 1024);
@@ -682,12 +698,13 @@ void ShearWarp::render(const ViewSpec& view, const RenderParams& params,
                     if (sh.enabled) {
                         k = sh.ka + sh.kd;
                         if (n < kZeroNormal) {
-                            float nn[3];
-                            decode_normal(n, nn);
+                            const float* nn = units.data() + 3 * n;
                             const float ndotl = std::fabs(nn[0] * sh.l[0] + nn[1] * sh.l[1] + nn[2] * sh.l[2]);
                             const float ndoth = std::fabs(nn[0] * sh.h[0] + nn[1] * sh.h[1] + nn[2] * sh.h[2]);
                             k = sh.ka + sh.kd * ndotl;
-                            spec = sh.ks > 0.0f ? sh.ks * std::pow(ndoth, sh.shininess) : 0.0f;
+                            spec = sh.ks > 0.0f && ndoth >= spec_cut
+                                       ? sh.ks * std::pow(ndoth, sh.shininess)
+                                       : 0.0f;
                         }
                     }
                     shade_table_[2 * n] = k;

@@ -75,7 +75,22 @@ void warp_image(const float* src, int src_w, int src_h, const Homography& g, flo
                     // Parallel projection: the source point moves by a constant step per pixel.
                     const double x0 = g.m[0][0] * ox + g.m[0][1] * oy + g.m[0][2];
                     const double y0 = g.m[1][0] * ox + g.m[1][1] * oy + g.m[1][2];
-                    for (int px = 0; px < dst_w; ++px) {
+                    // Only the pixels whose tap falls within (-1, w) x (-1, h) can be non-zero.
+                    double lo = 0.0, hi = dst_w;
+                    const double bounds[2][3] = {{x0, g.m[0][0], static_cast<double>(src_w)},
+                                                 {y0, g.m[1][0], static_cast<double>(src_h)}};
+                    for (const auto& bd : bounds) {
+                        if (bd[1] == 0.0) {
+                            if (!(bd[0] > -1.0 && bd[0] < bd[2])) hi = lo;
+                        } else {
+                            const double t0 = (-1.0 - bd[0]) / bd[1], t1 = (bd[2] - bd[0]) / bd[1];
+                            lo = std::max(lo, std::min(t0, t1));
+                            hi = std::min(hi, std::max(t0, t1));
+                        }
+                    }
+                    const int p0 = std::max(0, static_cast<int>(std::floor(lo)));
+                    const int p1 = std::min(dst_w, static_cast<int>(std::ceil(hi)) + 1);
+                    for (int px = p0; px < p1; ++px) {
                         bilinear(src, src_w, src_h, static_cast<float>(x0 + px * g.m[0][0]),
                                  static_cast<float>(y0 + px * g.m[1][0]), out + 4 * px);
                     }
