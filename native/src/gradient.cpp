@@ -8,6 +8,10 @@
 #include "shearcast/error.hpp"
 #include "shearcast/parallel.hpp"
 
+#if defined(__linux__)
+#include <sys/mman.h>
+#endif
+
 namespace shearcast {
 
 GradientField compute_gradients(const VolumeGrid& grid, const Mat3& index_to_world,
@@ -38,6 +42,17 @@ GradientField compute_gradients(const VolumeGrid& grid, const Mat3& index_to_wor
     field.ny = grid.ny;
     field.nz = grid.nz;
     field.scale = static_cast<float>(bound / 32767.0);
+    // Ask for transparent huge pages before the zero fill touches the pages: renderers read
+    // this field at random, and 4 KiB pages make most of those reads TLB misses.
+    field.g.reserve(3 * count);
+#if defined(__linux__) && defined(MADV_HUGEPAGE)
+    {
+        const std::uintptr_t huge = std::uintptr_t{1} << 21;
+        const auto begin = (reinterpret_cast<std::uintptr_t>(field.g.data()) + huge - 1) & ~(huge - 1);
+        const auto end = reinterpret_cast<std::uintptr_t>(field.g.data() + 3 * count) & ~(huge - 1);
+        if (end > begin) madvise(reinterpret_cast<void*>(begin), end - begin, MADV_HUGEPAGE);
+    }
+#endif
     field.g.resize(3 * count);
 
     float mf[3][3];
@@ -74,7 +89,9 @@ GradientField compute_gradients(const VolumeGrid& grid, const Mat3& index_to_wor
                 for (int r = 0; r < 3; ++r) {
                     const float g = mf[r][0] * d[0] + mf[r][1] * d[1] + mf[r][2] * d[2];
                     len2 += g * g;
-                    out[3 * i + r] = static_cast<std::int16_t>(std::lround(g * inv_scale));
+                    // Round half away from zero, as lround, without the libm call per component.
+                    const float s = g * inv_scale;
+                    out[3 * i + r] = static_cast<std::int16_t>(s + (s >= 0.0f ? 0.5f : -0.5f));
                 }
                 local_max = std::max(local_max, len2);
             }

@@ -23,6 +23,9 @@ constexpr float kSkipMargin = 1e-3f;
 // Samples within this fraction of a step outside the ray interval are still taken, so a
 // sample lying exactly on a face of the volume is never lost to rounding; the sampler clamps.
 constexpr double kLatticeSlack = 1e-6;
+// Prefetch the cell this many samples ahead: marching is bound by memory latency (a frame's
+// samples touch fresh cache lines), and the positions of the next samples are known.
+constexpr float kPrefetch = 2.0f;
 
 // A trilinear interpolation cell: the index of its lowest corner and the fractions.
 struct Cell {
@@ -30,7 +33,14 @@ struct Cell {
     float fx, fy, fz;
 };
 
-inline float lerp(float a, float b, float t) { return a + t * (b - a); }
+// The per-sample helpers must inline into the march (GCC otherwise keeps some out of line).
+#if defined(__GNUC__)
+#define SHEARCAST_HOT inline __attribute__((always_inline))
+#else
+#define SHEARCAST_HOT inline
+#endif
+
+SHEARCAST_HOT float lerp(float a, float b, float t) { return a + t * (b - a); }
 
 // Trilinear sampling of the uint16 volume and of the int16 x 3 gradient field. Base indices
 // are clamped to [0, n - 2] so a position rounded just past the last voxel centre stays in
@@ -53,7 +63,7 @@ struct Sampler {
           oz(g.nz > 1 ? sz : 0) {}
     Sampler() = default;
 
-    inline Cell cell(float x, float y, float z) const {
+    SHEARCAST_HOT Cell cell(float x, float y, float z) const {
         const int i = std::min(std::max(static_cast<int>(x), 0), hx);
         const int j = std::min(std::max(static_cast<int>(y), 0), hy);
         const int k = std::min(std::max(static_cast<int>(z), 0), hz);
@@ -61,7 +71,27 @@ struct Sampler {
                 z - static_cast<float>(k)};
     }
 
-    inline float value(const Cell& c) const {
+    // Prefetch the cache lines a cell reads (the volume's, and the gradients' when g is set).
+    SHEARCAST_HOT void prefetch(const Cell& c, const std::int16_t* g) const {
+        const std::uint16_t* p = q + c.base;
+#if defined(__GNUC__)
+        __builtin_prefetch(p);
+        __builtin_prefetch(p + oy);
+        __builtin_prefetch(p + oz);
+        __builtin_prefetch(p + oz + oy);
+        if (g) {
+            const std::int16_t* h = g + 3 * c.base;
+            __builtin_prefetch(h);
+            __builtin_prefetch(h + 3 * oy);
+            __builtin_prefetch(h + 3 * oz);
+            __builtin_prefetch(h + 3 * (oz + oy));
+        }
+#else
+        (void)c, (void)g;
+#endif
+    }
+
+    SHEARCAST_HOT float value(const Cell& c) const {
         const std::uint16_t* p = q + c.base;
         const float c00 = lerp(p[0], p[ox], c.fx);
         const float c10 = lerp(p[oy], p[oy + ox], c.fx);
@@ -71,7 +101,7 @@ struct Sampler {
     }
 
     // Interpolated gradient (value units per mm) from the field g with scale `scale`.
-    inline void gradient(const Cell& c, const std::int16_t* g, float scale, float out[3]) const {
+    SHEARCAST_HOT void gradient(const Cell& c, const std::int16_t* g, float scale, float out[3]) const {
         const std::int16_t* p = g + 3 * c.base;
         const std::ptrdiff_t x = 3 * ox, y = 3 * oy, z = 3 * oz;
         for (int r = 0; r < 3; ++r) {
@@ -189,14 +219,14 @@ bool setup_ray(const Frame& f, int px, int py, Ray& ray) {
 // The block holding sample position p and how many samples from p on (at least 1) stay in
 // the safe region of the cube of blocks within `radius` of it: [(b - radius) * kBlock - 1,
 // (b + radius + 1) * kBlock) per axis (see raycast.hpp).
-inline int block_of(const Frame& f, const float p[3], int b[3]) {
+SHEARCAST_HOT int block_of(const Frame& f, const float p[3], int b[3]) {
     b[0] = std::min(static_cast<int>(std::max(p[0], 0.0f) * kInvBlock), f.bx - 1);
     b[1] = std::min(static_cast<int>(std::max(p[1], 0.0f) * kInvBlock), f.by - 1);
     b[2] = std::min(static_cast<int>(std::max(p[2], 0.0f) * kInvBlock), f.bz - 1);
     return (b[2] * f.by + b[1]) * f.bx + b[0];
 }
 
-inline int block_run(const Ray& r, const float p[3], const int b[3], int radius, int limit) {
+SHEARCAST_HOT int block_run(const Ray& r, const float p[3], const int b[3], int radius, int limit) {
     float s = static_cast<float>(limit);
     for (int a = 0; a < 3; ++a) {
         if (r.d[a] > 0.0f) {
@@ -355,6 +385,10 @@ void march(const Frame& f, const Ray& r, float out[4]) {
             const float pm = static_cast<float>(m);
             const Cell cell =
                 f.sampler.cell(r.o[0] + pm * r.d[0], r.o[1] + pm * r.d[1], r.o[2] + pm * r.d[2]);
+            const float pn = pm + kPrefetch;
+            f.sampler.prefetch(
+                f.sampler.cell(r.o[0] + pn * r.d[0], r.o[1] + pn * r.d[1], r.o[2] + pn * r.d[2]),
+                f.gradients);
             if (state.add(f, r, cell, f.sampler.value(cell), m)) {
                 state.finish(f, r, out);
                 return;
