@@ -187,3 +187,44 @@ def test_jpeg_output_drops_alpha(tmp_path: Path, ct: shearcast.Volume) -> None:
         assert im.format == "JPEG" and im.mode == "RGB" and im.size == (32, 32)
     with pytest.raises(ParameterError, match="Recipe"):
         run_recipe({"size": [32, 32]}, ct, tmp_path)  # type: ignore[arg-type]
+
+
+def test_cli_render_recipe_gives_the_api_pixels(
+    tmp_path: Path, two_series: Path, ct: shearcast.Volume, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from shearcast.cli import main
+
+    recipe = _full_recipe()
+    recipe_file = recipe.save(tmp_path / "recipe.json")
+    # The folder holds CT and MR; the recipe's "largest CT" picks the CT.
+    assert (
+        main(["render", str(two_series), "--recipe", str(recipe_file), "-o", str(tmp_path / "cli")])
+        == 0
+    )
+    assert "wrote 5 images" in capsys.readouterr().out
+    api = run_recipe(recipe, ct, tmp_path / "api")
+    for path in api:
+        assert (tmp_path / "cli" / path.name).read_bytes() == path.read_bytes()
+    # --series overrides the selector.
+    from shearcast.io.dicom import scan
+
+    mr_uid = next(s.uid for s in scan(two_series).series if s.modality == "MR")
+    mip = Recipe(transfer_function="mip", mode="mip", size=SIZE, cameras=None)
+    mip_file = mip.save(tmp_path / "mip.json")
+    argv = [
+        "render",
+        str(two_series),
+        "--recipe",
+        str(mip_file),
+        "--series",
+        mr_uid,
+        "-o",
+        str(tmp_path / "mr"),
+    ]
+    assert main(argv) == 0
+    mr = shearcast.load(two_series, series=mr_uid)
+    (expected,) = run_recipe(mip, mr, tmp_path / "mr_api")
+    assert (tmp_path / "mr" / "anterior.png").read_bytes() == expected.read_bytes()
+    assert (
+        main(["render", str(two_series), "--recipe", str(tmp_path / "none.json"), "-o", "x"]) == 1
+    )

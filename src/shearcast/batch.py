@@ -438,9 +438,10 @@ def _run_serial(tasks: Sequence[SeriesTask]) -> Iterator[SeriesResult]:
 
 
 def _worker_died(task: SeriesTask, exc: BaseException) -> SeriesResult:
+    """The result of a task whose worker failed (not the series)."""
     # No marker: a series whose worker died is retried by the next run.
     return SeriesResult(key=task.key, uid=task.uid, source=task.source, status="error",
-                        error=f"worker process died: {_one_line(exc)}", this_run="failed",
+                        error=f"worker failed: {_one_line(exc)}", this_run="failed",
                         config_hash=task.config_hash)  # fmt: skip
 
 
@@ -485,6 +486,8 @@ def _run_pool(tasks: Sequence[SeriesTask], workers: int) -> Iterator[SeriesResul
                         retry.append(task)
                     else:
                         yield _worker_died(task, exc)
+                except Exception as exc:  # the task could not run there (e.g. an import failed)
+                    yield _worker_died(task, exc)
         except BaseException:
             _terminate(executor)
             raise

@@ -16,6 +16,7 @@ from shearcast.cli._options import (
     render_kwargs,
     transfer_function_from_args,
 )
+from shearcast.cli._recipe import add_recipe_option, run_recipe_command
 
 __all__ = ["register", "run"]
 
@@ -46,11 +47,14 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     add_transfer_options(parser)
     add_view_options(parser)
     add_render_options(parser)
+    add_recipe_option(parser)
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     """Load, render, save; print what was rendered and how long it took."""
+    if args.recipe:
+        return run_recipe_command(args)
     from shearcast.image import IMAGE_FORMATS, save_image
     from shearcast.render import Renderer
 
