@@ -7,6 +7,7 @@ import argparse
 from collections.abc import Callable
 from typing import Any
 
+from shearcast.cli._options import parse_size
 from shearcast.errors import ParameterError
 
 __all__ = ["add_slice_options", "int_at_least", "register", "run", "slice_options"]
@@ -32,17 +33,6 @@ def parse_window(text: str) -> tuple[float, float]:
             f"expected CENTER,WIDTH (e.g. 40,80), got {text!r}"
         ) from None
     return c, w
-
-
-def parse_size(text: str) -> tuple[int, int]:
-    """``"WxH"`` -> ``(width, height)``."""
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected WxH (e.g. 512x512), got {text!r}") from None
-    if w <= 0 or h <= 0:
-        raise argparse.ArgumentTypeError(f"width and height must be positive, got {text!r}")
-    return w, h
 
 
 def int_at_least(minimum: int) -> Callable[[str], int]:
