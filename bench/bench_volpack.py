@@ -308,8 +308,10 @@ def main(argv: list[str] | None = None) -> int:
                         else:
                             p_med = p_min = float("nan")
                         ratio = sw.median / v.median if sw.ms else float("nan")
+                        rc_sw = rc.median / sw.median if sw.ms and rc.ms else float("nan")
                         speed_rows.append([ramp_name, vname, f"{size}^2", v.median, v.min,
-                                           sw.median, sw.min, ratio, rc.median, p_med, p_min])
+                                           sw.median, sw.min, ratio, rc.median, rc_sw, p_med,
+                                           p_min])
                         results.append({"ramp": ramp_name, "volume": vname, "size": size,
                                         "volpack": v, "shear_warp": sw, "ray_cast": rc,
                                         "psnr_sw_rc_median": p_med, "psnr_sw_rc_min": p_min})
@@ -347,10 +349,12 @@ def main(argv: list[str] | None = None) -> int:
 
     print()
     print("Frame time, ms/frame over the sweep (ratio = shear-warp / VolPack, target <= 0.5); "
-          "PSNR = shear-warp vs ray-cast (dB)")
+          "ray-cast on the same views (rc/sw = ray-cast / shear-warp time); PSNR = shear-warp "
+          "vs ray-cast (dB, median and worst view)")
     common.print_table(
         ["ramp", "volume", "image", "VolPack median", "VolPack min", "shear-warp median",
-         "shear-warp min", "ratio", "ray-cast median", "PSNR median", "PSNR worst"], speed_rows)
+         "shear-warp min", "ratio", "ray-cast median", "rc/sw", "PSNR median", "PSNR worst"],
+        speed_rows)
     print()
     print("Preprocessing (ms; ratio = shearcast / VolPack, target <= 0.5) and encoding memory")
     common.print_table(
