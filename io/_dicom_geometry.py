@@ -207,17 +207,27 @@ def analyse_stack(
     )
 
 
-def shift_plane(src: np.ndarray, di: float, dj: float, out: np.ndarray, fill: float) -> None:
+def shift_plane(
+    src: np.ndarray,
+    di: float,
+    dj: float,
+    out: np.ndarray,
+    fill: float,
+    scratch: tuple[np.ndarray, np.ndarray] | None = None,
+) -> None:
     """``out[J, I] = src(J - dj, I - di)`` with bilinear interpolation; outside is ``fill``.
 
     ``(di, dj)`` is where the source slice's pixel ``(0, 0)`` lands in the output grid,
     in output pixels. Works on float64 ``out``; the four shifted copies are accumulated
-    with their weights, so the cost is four passes over the slice.
+    with their weights, so the cost is four passes over the slice. ``scratch``: two
+    float64 planes of ``out``'s shape (products and weight sums), so that repeated calls
+    allocate nothing plane-sized.
     """
     ny, nx = src.shape
     oy, ox = out.shape
+    prod, weight_total = scratch if scratch is not None else (np.empty_like(out),) * 2
     out.fill(0.0)
-    weight_total = np.zeros_like(out) if fill != 0.0 else None
+    weight_total.fill(0.0)
     i0, fi = math.floor(di), di - math.floor(di)
     j0, fj = math.floor(dj), dj - math.floor(dj)
     # Output pixel J takes src[J - j0 - 1] * fj + src[J - j0] * (1 - fj) (likewise in i).
@@ -235,69 +245,100 @@ def shift_plane(src: np.ndarray, di: float, dj: float, out: np.ndarray, fill: fl
             if ya >= yb or xa >= xb:
                 continue
             block = src[ya - y0 : yb - y0, xa - x0 : xb - x0]
-            out[ya:yb, xa:xb] += w * block
-            if weight_total is not None:
-                weight_total[ya:yb, xa:xb] += w
-    if weight_total is not None:
+            window = prod[ya:yb, xa:xb]
+            np.multiply(block, w, out=window)
+            out[ya:yb, xa:xb] += window
+            weight_total[ya:yb, xa:xb] += w
+    if fill != 0.0:
         # Pixels (partly) outside the source blend with the fill value.
-        out += (1.0 - weight_total) * fill
+        np.subtract(1.0, weight_total, out=weight_total)
+        weight_total *= fill
+        out += weight_total
+
+
+def _bracket(s: np.ndarray, st: float) -> tuple[int, int, float]:
+    """Raw slices ``a <= b`` around normal position ``st`` and the weight of ``b``."""
+    if len(s) == 1:
+        return 0, 0, 0.0
+    b = int(np.searchsorted(s, st, side="left"))
+    b = min(max(b, 1), len(s) - 1)
+    a = b - 1
+    span = s[b] - s[a]
+    w = float((st - s[a]) / span) if span > 0 else 0.0
+    return a, b, min(max(w, 0.0), 1.0)
 
 
 def resample_slices(
     geom: StackGeometry,
-    get_slice: Callable[[int], np.ndarray],
+    get_slice: Callable[[int], np.ndarray | None],
     out: np.ndarray,
     *,
     fill: float,
     prefetch: Callable[[Sequence[int]], None] | None = None,
-) -> None:
+) -> list[int]:
     """Fill ``out`` (shape ``geom.grid_shape``) from the raw sorted slices.
 
-    ``get_slice(q)`` returns raw sorted slice ``q`` (2D, modality values). Work goes one
-    output slice at a time, so only two raw slices and two float64 planes are alive;
-    ``prefetch(qs)`` (optional) is told which raw slices come next so that they can be
-    decoded ahead on a thread pool.
+    ``get_slice(q)`` returns raw sorted slice ``q`` (2D, modality values), or None when
+    it could not be decoded: such a slice is treated as missing, i.e. the output slices
+    around it are interpolated between the nearest decoded neighbours (or take the
+    nearest one at the ends of the stack). Work goes one output slice at a time, so only
+    a few raw slices and five float64 planes are alive; ``prefetch(qs)`` (optional) is
+    told which raw slices come next so that they can be decoded ahead on a thread pool.
+
+    Returns the raw slices that were missing (sorted).
     """
     nz2, ny2, nx2 = geom.grid_shape
     s = geom.along_normal
+    n = len(s)
     plane_a = np.empty((ny2, nx2), np.float64)
     plane_b = np.empty((ny2, nx2), np.float64)
-    is_int = out.dtype.kind in "iu"
-    info = np.iinfo(out.dtype) if is_int else None
-    # Integer output is rounded and clamped to its range (planes allocated once).
-    lo_plane = np.full_like(plane_a, info.min if info else 0)
-    hi_plane = np.full_like(plane_a, info.max if info else 0)
+    scratch = (np.empty((ny2, nx2), np.float64), np.empty((ny2, nx2), np.float64))
+    info = np.iinfo(out.dtype) if out.dtype.kind in "iu" else None
+    bad: set[int] = set()
+
+    def good(q: int, direction: int) -> tuple[int, np.ndarray] | None:
+        # The nearest decodable raw slice from q on, walking in ``direction``.
+        while 0 <= q < n:
+            if q not in bad:
+                plane = get_slice(q)
+                if plane is not None:
+                    return q, plane
+                bad.add(q)
+            q += direction
+        return None
+
     # Which raw slices each output slice needs, computed up front for prefetching.
-    plan: list[tuple[int, int, float]] = []
-    for t in range(nz2):
-        st = geom.grid_positions[t]
-        if len(s) == 1:
-            plan.append((0, 0, 0.0))
-            continue
-        b = int(np.searchsorted(s, st, side="left"))
-        b = min(max(b, 1), len(s) - 1)
-        a = b - 1
-        span = s[b] - s[a]
-        w = float((st - s[a]) / span) if span > 0 else 0.0
-        w = min(max(w, 0.0), 1.0)
-        plan.append((a, b, w))
-    chunk = 8
+    plan = [_bracket(s, float(geom.grid_positions[t])) for t in range(nz2)]
+    chunk = 4
     for t0 in range(0, nz2, chunk):
         if prefetch is not None:
-            need = sorted({q for a, b, w in plan[t0 : t0 + 2 * chunk] for q in (a, b)})
+            need = sorted({q for a, b, _ in plan[t0 : t0 + 2 * chunk] for q in (a, b)})
             prefetch(need)
         for t in range(t0, min(nz2, t0 + chunk)):
             a, b, w = plan[t]
-            # Linear interpolation along the normal between raw slices a and b, each
+            lower = good(a, -1)
+            upper = good(b, +1) if b != a else lower
+            # Beyond the last decoded slice on one side: take the nearest one.
+            lower = lower or upper
+            upper = upper or lower
+            if lower is None or upper is None:
+                raise ValueError("no raw slice could be decoded")
+            (qa, src_a), (qb, src_b) = lower, upper
+            if qb != qa:
+                st = float(geom.grid_positions[t])
+                w = min(max(float((st - s[qa]) / (s[qb] - s[qa])), 0.0), 1.0)
+            # Linear interpolation along the normal between raw slices qa and qb, each
             # shifted in its plane by its tilt offset.
-            oa, ob = geom.offsets[a], geom.offsets[b]
-            shift_plane(get_slice(a), float(oa[0]), float(oa[1]), plane_a, fill)
-            if w > 1e-9 and b != a:
-                shift_plane(get_slice(b), float(ob[0]), float(ob[1]), plane_b, fill)
+            oa, ob = geom.offsets[qa], geom.offsets[qb]
+            shift_plane(src_a, float(oa[0]), float(oa[1]), plane_a, fill, scratch)
+            if w > 1e-9 and qb != qa:
+                shift_plane(src_b, float(ob[0]), float(ob[1]), plane_b, fill, scratch)
                 plane_a *= 1.0 - w
-                plane_a += w * plane_b
+                plane_b *= w
+                plane_a += plane_b
             if info is not None:
+                # Integer output is rounded and clamped to its range.
                 np.rint(plane_a, out=plane_a)
-                np.maximum(plane_a, lo_plane, out=plane_a)
-                np.minimum(plane_a, hi_plane, out=plane_a)
+                np.clip(plane_a, info.min, info.max, out=plane_a)
             out[t] = plane_a
+    return sorted(bad)

@@ -19,6 +19,7 @@ into series:
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -96,6 +97,10 @@ class FrameRecord:
     pixel_offset: int | None  # file offset of the (7FE0,0010) element header, native only
     pixel_length: int | None  # declared value length of Pixel Data (None: encapsulated)
     file_size: int
+    # Siemens mosaic: this record is tile ``mosaic_tile`` (0-based, row by row) of a stored
+    # image of ``mosaic_size`` (Rows, Columns); ``rows`` x ``columns`` is then the tile.
+    mosaic_tile: int | None = None
+    mosaic_size: tuple[int, int] | None = None
 
     @property
     def is_native(self) -> bool:
@@ -103,13 +108,26 @@ class FrameRecord:
         return bool(NATIVE_SYNTAXES.get(self.transfer_syntax)) and self.pixel_length is not None
 
     @property
+    def stored_rows(self) -> int:
+        """Rows of the stored frame (the whole mosaic for a mosaic tile)."""
+        return self.mosaic_size[0] if self.mosaic_size else self.rows
+
+    @property
+    def stored_columns(self) -> int:
+        """Columns of the stored frame (the whole mosaic for a mosaic tile)."""
+        return self.mosaic_size[1] if self.mosaic_size else self.columns
+
+    @property
     def frame_bytes(self) -> int:
-        """Bytes of one decoded frame."""
-        return self.rows * self.columns * self.samples_per_pixel * max(self.bits_allocated, 8) // 8
+        """Bytes of one stored frame."""
+        pixels = self.stored_rows * self.stored_columns * self.samples_per_pixel
+        return pixels * max(self.bits_allocated, 8) // 8
 
     @property
     def label(self) -> str:
-        """File name plus frame number, for messages."""
+        """File name plus frame or mosaic tile number, for messages."""
+        if self.mosaic_tile is not None:
+            return f"{self.path} [mosaic tile {self.mosaic_tile + 1}]"
         return self.path if self.frame is None else f"{self.path} [frame {self.frame + 1}]"
 
 
@@ -222,6 +240,127 @@ def _pixel_element(fp: Any, ts: str) -> tuple[int | None, int | None, bool]:
     return offset, length, True
 
 
+#: Largest tag and item counts a Siemens CSA header may declare before it is taken as junk.
+_CSA_MAX_TAGS = 1000
+_CSA_MAX_ITEMS = 1000
+
+
+def _private_element(ds: Dataset, group: int, creator: str, offset: int) -> Any:
+    """Value of private element ``offset`` of ``creator``'s block in ``group`` (PS3.5 7.8.1)."""
+    for block in range(0x10, 0x100):
+        owner = ds.get((group, block))
+        if owner is None:
+            continue
+        if str(owner.value).strip() == creator:
+            elem = ds.get((group, (block << 8) | offset))
+            return elem.value if elem is not None else None
+    return None
+
+
+def parse_csa(data: Any) -> dict[str, list[str]]:
+    """Siemens CSA header (``SV10``, "CSA2"): element name -> its non-empty values.
+
+    Layout (as nibabel's ``csareader`` and dcm2niix read it): ``SV10``, 4 bytes,
+    ``n_tags`` (uint32 LE), 4 bytes; then per tag a 64-byte NUL-terminated name, VM
+    (int32), VR (4 bytes), SyngoDT, ``n_items`` and one more int32; per item four int32
+    (the second is the value length) and the value, padded to a multiple of 4 bytes. The
+    older "CSA1" layout has no ``SV10`` and starts at ``n_tags``. Anything inconsistent
+    (counts out of range, lengths past the end) ends the parse and returns what was read:
+    a damaged private header must never stop an image from loading.
+    """
+    if not isinstance(data, (bytes, bytearray)) or len(data) < 16:
+        return {}
+    buf = bytes(data)
+    pos = 8 if buf[:4] == b"SV10" else 0
+    n_tags = int.from_bytes(buf[pos : pos + 4], "little")
+    pos += 8
+    out: dict[str, list[str]] = {}
+    if not 0 < n_tags <= _CSA_MAX_TAGS:
+        return out
+    for _ in range(n_tags):
+        if pos + 84 > len(buf):
+            break
+        name = buf[pos : pos + 64].split(b"\0", 1)[0].decode("latin-1")
+        n_items = int.from_bytes(buf[pos + 76 : pos + 80], "little", signed=True)
+        pos += 84
+        if not 0 <= n_items <= _CSA_MAX_ITEMS:
+            break
+        values: list[str] = []
+        for _ in range(n_items):
+            if pos + 16 > len(buf):
+                return out
+            length = int.from_bytes(buf[pos + 4 : pos + 8], "little", signed=True)
+            pos += 16
+            if length < 0 or pos + length > len(buf):
+                return out
+            if length:
+                text = buf[pos : pos + length].split(b"\0", 1)[0].decode("latin-1").strip()
+                if text:
+                    values.append(text)
+            pos += length + (-length % 4)
+        out[name] = values
+    return out
+
+
+def _mosaic_records(ds: Dataset, base: dict[str, Any]) -> list[FrameRecord] | None:
+    """The tiles of a Siemens mosaic as slice records, or None when it is not one.
+
+    NumberOfImagesInMosaic comes from the CSA Image Header Info (0029,xx10 of "SIEMENS CSA
+    HEADER"), else from (0019,xx0A) of "SIEMENS MR HEADER". dcm2niix's rule: the mosaic
+    is ``ceil(sqrt(n))`` tiles on a side, so a tile is ``Rows / ceil(sqrt(n))`` square
+    (nibabel "dicom_mosaic" and dcm2niix ``nii_dicom.c``). ImagePositionPatient is that of
+    the mosaic's top-left pixel as if the mosaic were one slice; the first tile's position
+    is ``IPP + R dx (Columns - tile columns) / 2 + C dy (Rows - tile rows) / 2``. Tiles
+    follow each other along CSA SliceNormalVector (its sign; the axis is R x C) at
+    SpacingBetweenSlices (else SliceThickness).
+    """
+    csa = parse_csa(_private_element(ds, 0x0029, "SIEMENS CSA HEADER", 0x10))
+    n = _int(next(iter(csa.get("NumberOfImagesInMosaic", [])), None))
+    if not n:
+        n = _int(_private_element(ds, 0x0019, "SIEMENS MR HEADER", 0x0A))
+    if not n:
+        elem = ds.get((0x0019, 0x100A))  # no private creator: the usual slot
+        n = _int(elem.value) if elem is not None else None
+    rows, cols = base["rows"], base["columns"]
+    if not n or n < 1 or rows <= 0 or cols <= 0:
+        return None
+    per_side = math.ceil(math.sqrt(n))
+    t_rows, t_cols = rows // per_side, cols // per_side
+    if t_rows * per_side != rows or t_cols * per_side != cols:
+        return None  # not a square grid of whole tiles: leave the image as it is
+    iop, ipp = base["orientation"], base["position"]
+    positions: list[tuple[float, float, float] | None] = [None] * n
+    if iop is not None and ipp is not None:
+        r, c = np.asarray(iop[:3]), np.asarray(iop[3:6])
+        normal = np.cross(r, c)
+        normal /= np.linalg.norm(normal) or 1.0
+        snv = _vector(csa.get("SliceNormalVector"), 3)
+        if snv is not None and float(np.dot(snv, normal)) < 0:
+            normal = -normal
+        dy, dx = base["pixel_spacing"] or (1.0, 1.0)
+        first = np.asarray(ipp) + r * dx * (cols - t_cols) / 2.0 + c * dy * (rows - t_rows) / 2.0
+        step = base["spacing_between_slices"] or base["slice_thickness"] or 1.0
+        positions = [
+            (float(p[0]), float(p[1]), float(p[2]))
+            for p in (first + normal * step * k for k in range(n))
+        ]
+    return [
+        FrameRecord(
+            frame=None,
+            **{
+                **base,
+                "rows": t_rows,
+                "columns": t_cols,
+                "position": positions[k],
+                "mosaic_images": n,
+                "mosaic_tile": k,
+                "mosaic_size": (rows, cols),
+            },
+        )
+        for k in range(n)
+    ]
+
+
 def _records_from_dataset(
     ds: Dataset, path: str, ts: str, offset: int | None, length: int | None, size: int
 ) -> list[FrameRecord]:
@@ -229,11 +368,7 @@ def _records_from_dataset(
     n_frames = _int(ds.get("NumberOfFrames")) or 1
     shared = _first(ds, "SharedFunctionalGroupsSequence")
     per_frame = getattr(ds, "PerFrameFunctionalGroupsSequence", None)
-    mosaic = None
     image_type = tuple(str(v) for v in (ds.get("ImageType") or ()))
-    if "MOSAIC" in image_type:
-        elem = ds.get((0x0019, 0x100A))
-        mosaic = _int(elem.value) if elem is not None else None
     window_c = _floats(ds.get("WindowCenter"))
     window_w = _floats(ds.get("WindowWidth"))
     common: dict[str, Any] = {
@@ -262,7 +397,7 @@ def _records_from_dataset(
         "padding_value": _int(ds.get("PixelPaddingValue")),
         "padding_limit": _int(ds.get("PixelPaddingRangeLimit")),
         "patient_position": str(ds.get("PatientPosition", "") or ""),
-        "mosaic_images": mosaic,
+        "mosaic_images": None,
         "pixel_offset": offset,
         "pixel_length": length,
         "file_size": size,
@@ -285,6 +420,10 @@ def _records_from_dataset(
             "window_widths": window_w,
         }
         if n_frames == 1:
+            if "MOSAIC" in image_type:
+                tiles = _mosaic_records(ds, base)
+                if tiles:
+                    return tiles
             return [FrameRecord(frame=None, **base)]
         # A multi-frame object without functional groups: IPP is given once, for frame 1;
         # frames follow along the normal at SpacingBetweenSlices (else SliceThickness).
@@ -521,7 +660,14 @@ _DUPLICATE_KEYS: tuple[tuple[str, Callable[[FrameRecord], Any]], ...] = (
     ("stack", lambda r: r.stack_id),
     ("acquisition number", lambda r: r.acquisition_number),
     ("series number", lambda r: r.series_number),
-    ("file", lambda r: (r.sop_instance_uid or r.path) if r.frame is not None else None),
+    (
+        "file",
+        lambda r: (
+            (r.sop_instance_uid or r.path)
+            if r.frame is not None or r.mosaic_tile is not None
+            else None
+        ),
+    ),
 )
 
 

@@ -41,11 +41,20 @@ from shearcast.errors import (
 from shearcast.volume import Volume
 
 from ._dicom_geometry import StackGeometry, analyse_stack, resample_slices
-from ._dicom_pixels import PixelPlan, decode_frames, modality_values, plan_pixels
+from ._dicom_pixels import (
+    LUMA_WEIGHTS,
+    FileDecoder,
+    PixelPlan,
+    RangeOverflow,
+    modality_values,
+    native_truncation,
+    plan_pixels,
+)
 from ._dicom_scan import FrameRecord, ScanCounts, expand_inputs, group_records, scan_files
 
 __all__ = [
     "DEFAULT_MEMORY_BUDGET",
+    "ColourImageWarning",
     "FrameInfo",
     "GeometryWarning",
     "PartialSeriesWarning",
@@ -80,6 +89,10 @@ class SeriesSelectionWarning(UserWarning):
 
 class PartialSeriesWarning(UserWarning):
     """Some images of a series could not be decoded; the rest was loaded without them."""
+
+
+class ColourImageWarning(UserWarning):
+    """Colour images were reduced to one value per pixel (luma) to make a scalar volume."""
 
 
 # -- reports --------------------------------------------------------------------------------
@@ -363,11 +376,20 @@ def _planned_actions(
         )
     if plan.invert:
         actions.append("invert MONOCHROME1 so that larger values are brighter")
-    if plan.dtype.kind == "f":
-        actions.append("rescale to float32 (non-integral slope/intercept or out of int16 range)")
-    if r0.mosaic_images:
+    if plan.colour:
+        actions.append(f"reduce {r0.photometric} colour to luma (ITU-R BT.601; ColourImageWarning)")
+    elif plan.dtype.kind == "f":
+        actions.append("rescale to float32 (non-integral slope/intercept)")
+    elif plan.check_range:
         actions.append(
-            f"keep Siemens mosaic of {r0.mosaic_images} images as one 2D image (not un-mosaiced)"
+            f"rescale to int16, checked per image (the declared range "
+            f"{_fmt(plan.declared_min)}..{_fmt(plan.declared_max)} exceeds int16; float32 "
+            "if the values do)"
+        )
+    if r0.mosaic_tile is not None and r0.mosaic_size is not None:
+        actions.append(
+            f"un-mosaic Siemens mosaic: {r0.mosaic_images} tiles of {r0.rows}x{r0.columns} "
+            f"from each {r0.mosaic_size[0]}x{r0.mosaic_size[1]} image"
         )
     return actions
 
@@ -415,7 +437,7 @@ def _make_series_info(uid: str, records: Sequence[FrameRecord], split_reason: st
         shape=(len(ordered), r0.rows, r0.columns),
         spacing=(abs(geom.slice_step), geom.dy, geom.dx),
         files=tuple(dict.fromkeys(r.path for r in ordered)),
-        positions=tuple(tuple(float(v) for v in p) for p in geom.positions),  # type: ignore[misc]
+        positions=tuple((float(p[0]), float(p[1]), float(p[2])) for p in geom.positions),
         orientation=r0.orientation,
         slice_gaps=spacing_report,
         tilt_deg=round(geom.tilt_deg, 4),
@@ -678,93 +700,82 @@ def _geometry_warning(info: SeriesInfo, correct: bool) -> None:
     )
 
 
-def _decode_float(rec: FrameRecord, plan: PixelPlan) -> tuple[np.ndarray, np.ndarray | None, float]:
-    """One image in modality values as float64: (plane, padding mask, min non-padding)."""
-    stored = decode_frames(rec, [rec.frame or 0])[0]
-    out = np.empty((rec.rows, rec.columns), np.float64)
-    mask, vmin = modality_values(
-        stored, rec, dataclasses.replace(plan, dtype=np.dtype(np.float64)), out
+def _warn_colour(info: SeriesInfo, meta: dict[str, Any], actions: list[str]) -> None:
+    # Colour is not a scalar volume: keep it usable, but never silently (docs/loading.md).
+    weights = ", ".join(f"{w:g}" for w in LUMA_WEIGHTS)
+    warnings.warn(
+        f"series {info.uid}: {info.photometric} colour images reduced to one value per pixel "
+        f"(luma, ITU-R BT.601 weights {weights}); the volume is float32 grey",
+        ColourImageWarning,
+        stacklevel=5,
     )
-    return out, mask, vmin
+    meta["colour_to_luma"] = {"photometric": info.photometric, "weights": list(LUMA_WEIGHTS)}
+    actions.append(f"reduced {info.photometric} colour to luma (ITU-R BT.601)")
 
 
-class _SliceSource:
-    """Decode raw sorted slices on demand (with read-ahead) for resampling."""
+@dataclasses.dataclass
+class _Pass:
+    """What one decoding pass found, keyed by slot (index into the records decoded)."""
 
-    def __init__(
-        self, info: SeriesInfo, plan: PixelPlan, pool: ThreadPoolExecutor, pad_value: float | None
-    ) -> None:
-        self.info = info
-        self.plan = plan
-        self.pool = pool
-        self.pad_value = pad_value
-        self.cache: dict[int, Future[np.ndarray]] = {}
-        self.lock = threading.Lock()
+    failed: dict[int, Exception] = dataclasses.field(default_factory=dict)
+    overflow: list[int] = dataclasses.field(default_factory=list)
+    masks: list[tuple[int, np.ndarray]] = dataclasses.field(default_factory=list)
+    vmin: float = math.inf
 
-    def _decode(self, q: int) -> np.ndarray:
-        out, mask, _ = _decode_float(self.info.records[q], self.plan)
-        if mask is not None and self.pad_value is not None:
-            out[mask] = self.pad_value
-        return out
-
-    def prefetch(self, qs: Sequence[int]) -> None:
-        with self.lock:
-            for q in list(self.cache):
-                if q < min(qs):
-                    del self.cache[q]  # sorted access: slices behind are done
-            for q in qs:
-                if q not in self.cache:
-                    self.cache[q] = self.pool.submit(self._decode, q)
-
-    def __call__(self, q: int) -> np.ndarray:
-        with self.lock:
-            fut = self.cache.get(q)
-            if fut is None:
-                fut = self.cache[q] = self.pool.submit(self._decode, q)
-        return fut.result()
+    def merge(self, other: _Pass) -> None:
+        self.failed.update(other.failed)
+        self.overflow.extend(other.overflow)
+        self.masks.extend(other.masks)
+        self.vmin = min(self.vmin, other.vmin)
 
 
 def _decode_into(
-    info: SeriesInfo, plan: PixelPlan, out: np.ndarray, pool: ThreadPoolExecutor
-) -> tuple[list[tuple[int, Exception]], list[tuple[int, np.ndarray]], float]:
-    """Decode every image of ``info`` into ``out[k]``; one task per file.
+    records: Sequence[FrameRecord],
+    plan: PixelPlan,
+    out: np.ndarray | None,
+    pool: ThreadPoolExecutor,
+    slots: Iterable[int],
+) -> _Pass:
+    """Decode ``records[k]`` into ``out[k]`` for every k in ``slots``; one task per file.
 
-    Returns (failures, padding masks (packed bits), smallest non-padding value).
+    Each file is parsed and each stored frame decoded once (a mosaic is cut into its
+    tiles). Nothing is retried: images that fail are recorded, and so are images whose
+    values overflow an int16 plan. With ``out=None`` the values go to a per-task scratch
+    plane and only the findings are kept (the padding pre-pass).
     """
     by_file: dict[str, list[int]] = {}
-    for k, rec in enumerate(info.records):
-        by_file.setdefault(rec.path, []).append(k)
+    for k in slots:
+        by_file.setdefault(records[k].path, []).append(k)
 
-    def task(
-        slots: list[int],
-    ) -> tuple[list[tuple[int, Exception]], list[tuple[int, np.ndarray]], float]:
-        recs = [info.records[k] for k in slots]
-        fails: list[tuple[int, Exception]] = []
-        masks: list[tuple[int, np.ndarray]] = []
-        vmin = math.inf
-        try:
-            arrays = decode_frames(recs[0], [r.frame or 0 for r in recs])
-        except (ShearcastError, OSError, ValueError) as exc:
-            return [(k, exc) for k in slots], [], vmin
-        for k, rec, stored in zip(slots, recs, arrays, strict=True):
+    def task(file_slots: list[int]) -> _Pass:
+        found = _Pass()
+        decoder = FileDecoder([records[k] for k in file_slots])
+        scratch = None
+        for k in file_slots:
+            rec = records[k]
+            if out is not None:
+                target = out[k]
+            else:
+                if scratch is None:
+                    scratch = np.empty((rec.rows, rec.columns), plan.dtype)
+                target = scratch
             try:
-                mask, m = modality_values(stored, rec, plan, out[k])
-            except (ShearcastError, ValueError) as exc:
-                fails.append((k, exc))
+                mask, vmin = modality_values(decoder.stored(rec), rec, plan, target)
+            except RangeOverflow:
+                found.overflow.append(k)
                 continue
-            vmin = min(vmin, m)
-            if mask is not None:
-                masks.append((k, np.packbits(mask, axis=None)))
-        return fails, masks, vmin
+            except (ShearcastError, OSError, ValueError) as exc:
+                found.failed[k] = exc
+                continue
+            found.vmin = min(found.vmin, vmin)
+            if mask is not None and out is not None:
+                found.masks.append((k, np.packbits(mask, axis=None)))
+        return found
 
-    failures: list[tuple[int, Exception]] = []
-    masks: list[tuple[int, np.ndarray]] = []
-    vmin = math.inf
-    for fails, ms, m in pool.map(task, by_file.values()):
-        failures.extend(fails)
-        masks.extend(ms)
-        vmin = min(vmin, m)
-    return failures, masks, vmin
+    result = _Pass()
+    for found in pool.map(task, by_file.values()):
+        result.merge(found)
+    return result
 
 
 def _apply_padding(out: np.ndarray, masks: list[tuple[int, np.ndarray]], value: float) -> int:
@@ -777,6 +788,261 @@ def _apply_padding(out: np.ndarray, masks: list[tuple[int, np.ndarray]], value: 
     return n
 
 
+def _float_plan(plan: PixelPlan) -> PixelPlan:
+    return dataclasses.replace(plan, dtype=np.dtype(np.float32), check_range=False)
+
+
+class _SliceSource:
+    """Raw sorted slices decoded on demand (with read-ahead on the pool) for resampling.
+
+    Each slice is decoded once, in the plan's dtype, with padding already replaced; a
+    slice that cannot be decoded is recorded in ``failed`` and handed out as None, which
+    the resampler treats as a missing slice. RangeOverflow propagates.
+    """
+
+    def __init__(
+        self,
+        records: Sequence[FrameRecord],
+        plan: PixelPlan,
+        pool: ThreadPoolExecutor,
+        pad_value: float | None,
+    ) -> None:
+        self.records = records
+        self.plan = plan
+        self.pool = pool
+        self.pad_value = pad_value
+        self.cache: dict[int, Future[np.ndarray | None]] = {}
+        self.failed: dict[int, Exception] = {}
+        self.lock = threading.Lock()
+        by_file: dict[str, list[FrameRecord]] = {}
+        for rec in records:
+            by_file.setdefault(rec.path, []).append(rec)
+        self.decoders = {path: FileDecoder(recs) for path, recs in by_file.items()}
+
+    def _decode(self, q: int) -> np.ndarray | None:
+        rec = self.records[q]
+        out = np.empty((rec.rows, rec.columns), self.plan.dtype)
+        try:
+            stored = self.decoders[rec.path].stored(rec)
+            mask, _ = modality_values(stored, rec, self.plan, out)
+        except RangeOverflow:
+            raise
+        except (ShearcastError, OSError, ValueError) as exc:
+            with self.lock:
+                self.failed[q] = exc
+            return None
+        if mask is not None and self.pad_value is not None:
+            out[mask] = self.pad_value
+        return out
+
+    def prefetch(self, qs: Sequence[int]) -> None:
+        with self.lock:
+            for q in list(self.cache):
+                # Sorted access: slices behind are done (two kept for a failed neighbour).
+                if q < min(qs) - 2:
+                    del self.cache[q]
+            for q in qs:
+                if q not in self.cache:
+                    self.cache[q] = self.pool.submit(self._decode, q)
+
+    def __call__(self, q: int) -> np.ndarray | None:
+        with self.lock:
+            fut = self.cache.get(q)
+            if fut is None:
+                fut = self.cache[q] = self.pool.submit(self._decode, q)
+        return fut.result()
+
+
+def _partial_info(info: SeriesInfo, failed: Iterable[FrameRecord]) -> SeriesInfo:
+    """``info`` without the images that failed (geometry, shape and reports redone)."""
+    gone = set(failed)
+    return _make_series_info(
+        info.uid, [r for r in info.records if r not in gone], info.split_reason
+    )
+
+
+def _all_failed(info: SeriesInfo, first: Exception) -> ShearcastError:
+    if isinstance(first, ShearcastError):
+        return first
+    return FormatError(f"series {info.uid}: no image could be decoded: {first}")
+
+
+def _report_failures(
+    info: SeriesInfo,
+    failed: Mapping[FrameRecord, Exception],
+    interpolated: Sequence[FrameRecord],
+    meta: dict[str, Any],
+    actions: list[str],
+) -> None:
+    """One loud PartialSeriesWarning and the meta entries for images left out."""
+    labels = [r.label for r in info.records if r in failed]
+    first = next(iter(failed.values()))
+    how = (
+        f"; {len(interpolated)} inside the stack were interpolated from their neighbours"
+        if interpolated
+        else ""
+    )
+    warnings.warn(
+        f"series {info.uid}: {len(failed)} of {info.n_images} images could not be decoded "
+        f"and were LEFT OUT ({first}){how}; the volume is built from the other "
+        f"{info.n_images - len(failed)}",
+        PartialSeriesWarning,
+        stacklevel=5,
+    )
+    meta["skipped_images"] = labels
+    meta["interpolated_images"] = [r.label for r in interpolated]
+    actions.insert(0, f"left out {len(failed)} undecodable image(s)")
+    if interpolated:
+        actions.insert(1, f"interpolated {len(interpolated)} left-out image(s) along the normal")
+
+
+def _fill_holes(
+    out: np.ndarray, along: np.ndarray, holes: Sequence[int], good: Sequence[int]
+) -> None:
+    """Replace ``out[k]`` for each hole by linear interpolation between decoded neighbours.
+
+    The same rule as :func:`resample_slices` for a missing slice (weights from the
+    positions along the normal; integer output rounded), done in place.
+    """
+    ok = np.asarray(good)
+    for k in holes:
+        b = int(ok[np.searchsorted(ok, k)])
+        a = int(ok[np.searchsorted(ok, k) - 1])
+        w = float((along[k] - along[a]) / (along[b] - along[a]))
+        plane = out[a].astype(np.float64)
+        plane *= 1.0 - w
+        plane += w * out[b]
+        if out.dtype.kind in "iu":
+            np.rint(plane, out=plane)
+        out[k] = plane
+
+
+def _load_raw(
+    info: SeriesInfo,
+    plan: PixelPlan,
+    pre_failed: dict[FrameRecord, Exception],
+    pool: ThreadPoolExecutor,
+    *,
+    correct: bool,
+    meta: dict[str, Any],
+) -> tuple[np.ndarray, np.ndarray, dict[FrameRecord, Exception], list[FrameRecord]]:
+    """Decode the raw stack in one pass: (array, affine, failed images, interpolated ones)."""
+    recs = info.records
+    n = info.n_images
+    skip = {k for k, r in enumerate(recs) if r in pre_failed}
+    out = np.empty(info.shape, plan.dtype)
+    found = _decode_into(recs, plan, out, pool, (k for k in range(n) if k not in skip))
+    if found.overflow:
+        # An image's values do not fit int16: the series becomes float32. The decoded
+        # int16 planes are exact, so they are converted plane by plane (peak: int16 +
+        # float32 = 1.5x the float32 result) and only the overflowing ones decoded again.
+        wide = np.empty(info.shape, np.float32)
+        for k in range(n):
+            if k not in found.overflow and k not in found.failed and k not in skip:
+                wide[k] = out[k]
+        del out
+        out = wide
+        plan = _float_plan(plan)
+        redo = found.overflow
+        found.overflow = []
+        found.merge(_decode_into(recs, plan, out, pool, redo))
+        meta["actions"].append("rescaled to float32: values exceed the int16 range")
+    if found.masks:
+        pad_value = (
+            found.vmin if math.isfinite(found.vmin) else _fill_value(info.modality, out.dtype)
+        )
+        n_pad = _apply_padding(out, found.masks, pad_value)
+        meta["padding"] = {"value": info.padding_value, "replaced_with": pad_value, "voxels": n_pad}
+        meta["actions"].append(
+            f"replaced {n_pad} padding voxels ({info.padding_value}) with {pad_value:g}"
+        )
+    failed = {**pre_failed, **{recs[k]: exc for k, exc in found.failed.items()}}
+    bad = skip | set(found.failed)
+    good = [k for k in range(n) if k not in bad]
+    if not good:
+        raise _all_failed(info, next(iter(failed.values())))
+    holes = [k for k in sorted(bad) if good[0] < k < good[-1]]
+    if holes and not correct:
+        names = ", ".join(recs[k].label for k in holes[:3])
+        raise DicomSeriesError(
+            f"series {info.uid}: {len(holes)} image(s) inside the stack could not be decoded "
+            f"({names}{', ...' if len(holes) > 3 else ''}); with resample='none' the stack "
+            "would have a hole. Load with resample='auto' to interpolate them from their "
+            "neighbours"
+        )
+    _fill_holes(out, info.geometry.along_normal, holes, good)
+    if (good[0], good[-1]) == (0, n - 1):
+        return out, info.geometry.raw_affine, failed, [recs[k] for k in holes]
+    # Undecodable end slices shorten the stack (a view: no copy of the rest).
+    kept = _make_series_info(info.uid, recs[good[0] : good[-1] + 1], info.split_reason)
+    return out[good[0] : good[-1] + 1], kept.geometry.raw_affine, failed, [recs[k] for k in holes]
+
+
+def _padding_prepass(
+    info: SeriesInfo, plan: PixelPlan, pool: ThreadPoolExecutor
+) -> tuple[float, dict[int, Exception], bool]:
+    """Smallest non-padding value of the series, the images that fail, and overflow.
+
+    Padding must be replaced before interpolation, by a value only known once every
+    image is seen: decodes each image once (into a scratch plane) and keeps none.
+    """
+    found = _decode_into(info.records, plan, None, pool, range(info.n_images))
+    vmin = found.vmin if math.isfinite(found.vmin) else _fill_value(info.modality, plan.dtype)
+    return vmin, found.failed, bool(found.overflow)
+
+
+def _load_resampled(
+    info: SeriesInfo,
+    plan: PixelPlan,
+    pre_failed: dict[FrameRecord, Exception],
+    pool: ThreadPoolExecutor,
+    *,
+    memory_budget: int | None,
+    meta: dict[str, Any],
+) -> tuple[np.ndarray, SeriesInfo, dict[FrameRecord, Exception]]:
+    """Correct tilt/spacing while decoding: (array, series it was built from, failed)."""
+    failed = dict(pre_failed)
+    work = _partial_info(info, failed) if failed else info
+    pad_value: float | None = None
+    if work.padding_value is not None:
+        pad_value, bad, overflow = _padding_prepass(work, plan, pool)
+        if overflow:
+            plan = _float_plan(plan)
+        if bad:
+            failed.update({work.records[k]: exc for k, exc in bad.items()})
+            if len(failed) == info.n_images:
+                raise _all_failed(info, next(iter(failed.values())))
+            work = _partial_info(info, failed)
+    geom = work.geometry
+    _check_budget(
+        geom.grid_shape,
+        4 if plan.check_range else plan.dtype.itemsize,
+        memory_budget,
+        f"series {info.uid}",
+    )
+    while True:
+        source = _SliceSource(work.records, plan, pool, pad_value)
+        out = np.empty(geom.grid_shape, plan.dtype)
+        fill = pad_value if pad_value is not None else _fill_value(info.modality, out.dtype)
+        try:
+            missing = resample_slices(geom, source, out, fill=fill, prefetch=source.prefetch)
+        except RangeOverflow:
+            # Values beyond int16: start again in float32 (the int16 grid is dropped first).
+            del out
+            plan = _float_plan(plan)
+            meta["actions"].append("rescaled to float32: values exceed the int16 range")
+            continue
+        except ValueError:
+            raise _all_failed(info, next(iter(source.failed.values()))) from None
+        break
+    failed.update({work.records[q]: source.failed[q] for q in missing if q in source.failed})
+    if pad_value is not None:
+        meta["padding"] = {"value": info.padding_value, "replaced_with": pad_value}
+        meta["actions"].append(f"replaced padding ({info.padding_value}) with {pad_value:g}")
+    meta["fill_value"] = fill
+    return out, work, failed
+
+
 def _load_series(
     info: SeriesInfo,
     *,
@@ -785,149 +1051,58 @@ def _load_series(
     threads: int,
     source: Any,
 ) -> Volume:
-    recs = info.records
-    plan = plan_pixels(recs)
-    meta = _base_meta(info, source)
-    actions: list[str] = meta["actions"]
+    plan = plan_pixels(info.records)
     geom = info.geometry
     resample = correct and geom.needs_resampling
     nz, ny, nx = geom.grid_shape if resample else info.shape
-    itemsize = 4 if (plan.dtype.kind == "f" or plan.check_range) else plan.dtype.itemsize
+    # check_range may end in float32: budget for it.
+    itemsize = 4 if plan.check_range else plan.dtype.itemsize
     _check_budget((nz, ny, nx), itemsize, memory_budget, f"series {info.uid}")
     _geometry_warning(info, correct)
-    pad_value: float | None = None
-
-    def retry(failures: list[tuple[int, Exception]]) -> Volume:
-        return _retry_without(
-            info,
-            failures,
-            correct=correct,
-            memory_budget=memory_budget,
-            threads=threads,
-            source=source,
-        )
-
+    # Native Pixel Data cut short is known from the header scan: never decoded.
+    pre_failed: dict[FrameRecord, Exception] = {
+        r: FormatError(why) for r in info.records if (why := native_truncation(r))
+    }
+    if len(pre_failed) == info.n_images:
+        raise next(iter(pre_failed.values()))
+    meta = _base_meta(info, source)
+    actions: list[str] = meta["actions"]
+    interpolated: list[FrameRecord] = []
     with ThreadPoolExecutor(max_workers=threads) as pool:
-        if not resample:
-            out_dtype = np.dtype(np.float32) if plan.check_range else plan.dtype
-            out = np.empty(info.shape, out_dtype)
-            failures, masks, vmin = _decode_into(
-                info, dataclasses.replace(plan, dtype=out_dtype), out, pool
+        if resample:
+            out, work, failed = _load_resampled(
+                info, plan, pre_failed, pool, memory_budget=memory_budget, meta=meta
             )
-            if failures:
-                return retry(failures)
-            if masks:
-                pad_value = vmin if math.isfinite(vmin) else _fill_value(info.modality, out.dtype)
-                n_pad = _apply_padding(out, masks, pad_value)
-                meta["padding"] = {
-                    "value": info.padding_value,
-                    "replaced_with": pad_value,
-                    "voxels": n_pad,
-                }
-                actions.append(
-                    f"replaced {n_pad} padding voxels ({info.padding_value}) with {pad_value:g}"
-                )
-            if plan.check_range:
-                out = _narrow_integral(out)
-            affine = geom.raw_affine
-        else:
-            out_dtype = np.dtype(np.float32) if plan.check_range else plan.dtype
-            if info.padding_value is not None:
-                pad_value = _padding_prepass(info, plan, pool)
-            source_slices = _SliceSource(info, plan, pool, pad_value)
-            out = np.empty((nz, ny, nx), out_dtype)
-            fill = pad_value if pad_value is not None else _fill_value(info.modality, out_dtype)
-            try:
-                resample_slices(
-                    geom, source_slices, out, fill=fill, prefetch=source_slices.prefetch
-                )
-            except (ShearcastError, OSError, ValueError) as exc:
-                failures = [(k, exc) for k in _failed_slices(info)]
-                if not failures:
-                    raise
-                return retry(failures)
-            if pad_value is not None:
-                meta["padding"] = {"value": info.padding_value, "replaced_with": pad_value}
-                actions.append(f"replaced padding ({info.padding_value}) with {pad_value:g}")
-            affine = geom.grid_affine
+            affine = work.geometry.grid_affine
             meta["resampled"] = True
-            meta["tilt_corrected"] = geom.sheared
+            meta["tilt_corrected"] = work.geometry.sheared
             meta["raw_shape"] = list(info.shape)
             meta["raw_affine"] = geom.raw_affine.tolist()
-            meta["fill_value"] = fill
-            actions.extend(a for a in info.planned_actions if a.startswith(("resample", "fill")))
+            actions.extend(a for a in work.planned_actions if a.startswith(("resample", "fill")))
+        else:
+            out, affine, failed, interpolated = _load_raw(
+                info, plan, pre_failed, pool, correct=correct, meta=meta
+            )
+    if failed:
+        _report_failures(info, failed, interpolated, meta, actions)
     if plan.invert:
         actions.append("inverted MONOCHROME1")
+    if plan.colour:
+        _warn_colour(info, meta, actions)
+    r0 = info.records[0]
+    if r0.mosaic_tile is not None and r0.mosaic_size is not None:
+        meta["mosaic"] = {
+            "images": r0.mosaic_images,
+            "tile": [r0.rows, r0.columns],
+            "mosaic": list(r0.mosaic_size),
+        }
+        actions.append(
+            f"un-mosaiced Siemens mosaic {r0.mosaic_size[0]}x{r0.mosaic_size[1]} into "
+            f"{r0.mosaic_images} slices of {r0.rows}x{r0.columns}"
+        )
     if not resample and geom.needs_resampling:
         actions.append("kept the raw stack (resample='none'); affine k column = mean slice step")
     return Volume(array=out, affine=affine, modality=info.modality, meta=meta)
-
-
-def _narrow_integral(out: np.ndarray) -> np.ndarray:
-    """float32 holding integers: int16 when the actual range fits, else keep float32."""
-    lo, hi = float(out.min()), float(out.max())
-    if -32768 <= lo and hi <= 32767:
-        narrow = np.empty(out.shape, np.int16)
-        for k in range(out.shape[0]):  # slice by slice: no second full-size temporary
-            narrow[k] = out[k]
-        return narrow
-    return out
-
-
-def _padding_prepass(info: SeriesInfo, plan: PixelPlan, pool: ThreadPoolExecutor) -> float:
-    """Smallest non-padding value of the series (decodes every slice once, keeps none)."""
-
-    def one(rec: FrameRecord) -> float:
-        return _decode_float(rec, plan)[2]
-
-    try:
-        vmin = min(pool.map(one, info.records))
-    except (ShearcastError, OSError, ValueError):
-        return _fill_value(info.modality, plan.dtype)
-    return vmin if math.isfinite(vmin) else _fill_value(info.modality, plan.dtype)
-
-
-def _failed_slices(info: SeriesInfo) -> list[int]:
-    bad = []
-    for k, rec in enumerate(info.records):
-        try:
-            decode_frames(rec, [rec.frame or 0])
-        except (ShearcastError, OSError, ValueError):
-            bad.append(k)
-    return bad
-
-
-def _retry_without(
-    info: SeriesInfo,
-    failures: list[tuple[int, Exception]],
-    *,
-    correct: bool,
-    memory_budget: int | None,
-    threads: int,
-    source: Any,
-) -> Volume:
-    bad = sorted({k for k, _ in failures})
-    first = failures[0][1]
-    if len(bad) >= info.n_images:
-        if isinstance(first, ShearcastError):
-            raise first
-        raise FormatError(f"series {info.uid}: no image could be decoded: {first}") from None
-    keep = [r for k, r in enumerate(info.records) if k not in set(bad)]
-    labels = [info.records[k].label for k in bad]
-    warnings.warn(
-        f"series {info.uid}: {len(bad)} of {info.n_images} images could not be decoded and were "
-        f"LEFT OUT ({first}); the volume is built from the other {len(keep)}",
-        PartialSeriesWarning,
-        stacklevel=4,
-    )
-    reduced = _make_series_info(info.uid, keep, info.split_reason)
-    vol = _load_series(
-        reduced, correct=correct, memory_budget=memory_budget, threads=threads, source=source
-    )
-    meta = dict(vol.meta)
-    meta["skipped_images"] = labels
-    meta["actions"] = [f"left out {len(bad)} undecodable image(s)", *meta["actions"]]
-    return Volume(array=vol.array, affine=vol.affine, modality=vol.modality, meta=meta)
 
 
 def load_dicom(

@@ -88,11 +88,13 @@ def write_series(
     name_prefix: str = "img",
     window: tuple[float, float] | None = (40.0, 400.0),
     seed: int = 0,
+    rgb: np.ndarray | None = None,
 ) -> Written:
     """Write a single-frame series; slice ``k`` sits at ``origin + k * step``.
 
     ``step`` defaults to 2.5 mm along the normal; ``gaps`` (n-1 values along the normal)
-    overrides it for irregular stacks.
+    overrides it for irregular stacks. ``rgb`` (n, rows, cols, 3) uint8 writes an 8-bit
+    RGB series instead (``stored`` then holds those values).
     """
     folder.mkdir(parents=True, exist_ok=True)
     iop = np.asarray(orientation, float)
@@ -103,10 +105,12 @@ def write_series(
     else:
         stepv = normal * 2.5 if step is None else np.asarray(step, float)
         positions = np.asarray(origin, float) + np.arange(n)[:, None] * stepv
-    if stored is None:
+    if rgb is not None:
+        stored = np.asarray(rgb, np.uint8)
+    elif stored is None:
         stored = ramp(n, rows, cols)
-    dtype = np.int16 if signed else np.uint16
-    stored = np.asarray(stored).astype(dtype)
+    dtype = np.uint8 if rgb is not None else np.int16 if signed else np.uint16
+    stored = np.asarray(stored).astype(dtype, copy=False)
     uid = series_uid or generate_uid()
     study = generate_uid()
     frame_ref = generate_uid()
@@ -150,6 +154,11 @@ def write_series(
         ds.BitsStored = bits_stored
         ds.HighBit = bits_stored - 1
         ds.PixelRepresentation = 1 if signed else 0
+        if rgb is not None:
+            ds.SamplesPerPixel = 3
+            ds.PhotometricInterpretation = "RGB"
+            ds.PlanarConfiguration = 0
+            ds.BitsAllocated, ds.BitsStored, ds.HighBit = 8, 8, 7
         if slope is not None:
             ds.RescaleSlope = slope
         if intercept is not None:
@@ -180,13 +189,18 @@ def write_enhanced(
     spacing: float = 3.0,
     origin: Sequence[float] = (0.0, 0.0, 0.0),
     shuffle_frames: bool = True,
+    gaps: Sequence[float] | None = None,
+    rle: bool = False,
 ) -> tuple[str, np.ndarray, list[int]]:
     """One Enhanced MR object: ``n`` positions x ``len(frame_types)`` frame types.
 
     Geometry only in the functional groups (PS3.3 C.7.6.16); per-frame rescale through
-    PixelValueTransformationSequence. Returns (SeriesInstanceUID, stored (t, n, rows,
-    cols) by type and position, the frame order written).
+    PixelValueTransformationSequence. Positions are ``spacing`` apart along z, or
+    ``gaps`` (n-1 values) apart; ``rle`` compresses the frames (RLE Lossless). Returns
+    (SeriesInstanceUID, stored (t, n, rows, cols) by type and position, the frame order
+    written).
     """
+    offsets = np.concatenate([[0.0], np.cumsum(gaps)]) if gaps else np.arange(n) * spacing
     path.parent.mkdir(parents=True, exist_ok=True)
     n_types = len(frame_types)
     stored = ramp(n_types * n, rows, cols, lo=10).reshape(n_types, n, rows, cols).astype(np.uint16)
@@ -231,7 +245,7 @@ def write_enhanced(
         pp.ImagePositionPatient = [
             float(origin[0]),
             float(origin[1]),
-            float(origin[2]) + k * spacing,
+            float(origin[2]) + float(offsets[k]),
         ]
         item.PlanePositionSequence = DicomSequence([pp])
         ft = Dataset()
@@ -245,6 +259,8 @@ def write_enhanced(
         per.append(item)
     ds.PerFrameFunctionalGroupsSequence = DicomSequence(per)
     ds.PixelData = np.stack([stored[t, k] for t, k in frames]).tobytes()
+    if rle:
+        ds.compress(RLELossless, encoding_plugin="pydicom")
     _save(ds, path)
     return uid, stored, [t * n + k for t, k in frames]
 

@@ -8,7 +8,10 @@ import shutil
 import subprocess
 import sys
 import time
+import tracemalloc
+import warnings
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -16,16 +19,6 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import dicom_factory as fac
-from shearcast.io.dicom import (
-    GeometryWarning,
-    PartialSeriesWarning,
-    SeriesSelectionWarning,
-    build_volume,
-    list_series,
-    load_dicom,
-    load_series,
-    scan,
-)
 
 from shearcast.errors import (
     DicomSeriesError,
@@ -35,6 +28,17 @@ from shearcast.errors import (
     SeriesNotFoundError,
     ShearcastError,
     VolumeError,
+)
+from shearcast.io.dicom import (
+    ColourImageWarning,
+    GeometryWarning,
+    PartialSeriesWarning,
+    SeriesSelectionWarning,
+    build_volume,
+    list_series,
+    load_dicom,
+    load_series,
+    scan,
 )
 
 DATASETS = [
@@ -170,6 +174,50 @@ def test_rle_compressed(tmp_path: Path) -> None:
     np.testing.assert_array_equal(vol.array, w.stored)
 
 
+def test_integral_rescale_wider_than_int16_stays_int16_when_values_fit(tmp_path: Path) -> None:
+    # 16-bit unsigned with intercept -1024: the header allows -1024..64511 (not int16),
+    # the values are 0..3999 - 1024: int16, exact, decided per image.
+    w = fac.write_series(tmp_path, bits_stored=16, slope=1, intercept=-1024)
+    vol = load_dicom(tmp_path)
+    assert vol.dtype == np.int16
+    np.testing.assert_array_equal(vol.array, w.stored.astype(np.int32) - 1024)
+    assert any(a.startswith("rescale to int16") for a in list_series(tmp_path)[0].planned_actions)
+
+
+@pytest.mark.parametrize("tilted", [False, True], ids=["raw", "resampled"])
+def test_values_beyond_int16_become_float32(tmp_path: Path, tilted: bool) -> None:
+    stored = fac.ramp(4, 6, 7).astype(np.uint16)
+    stored[2, 3, 3] = 60000  # 60000 - 1024 does not fit int16
+    step = (0.0, 0.6, 2.5) if tilted else None
+    w = fac.write_series(
+        tmp_path, n=4, stored=stored, bits_stored=16, intercept=-1024, slope=1, step=step
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", GeometryWarning)
+        vol = load_dicom(tmp_path)
+    assert vol.dtype == np.float32
+    assert "rescaled to float32: values exceed the int16 range" in vol.meta["actions"]
+    if not tilted:
+        np.testing.assert_array_equal(vol.array, w.stored.astype(np.float32) - 1024)
+    else:
+        assert float(vol.array.max()) > 20000  # the bright voxel is spread by the shift
+        assert vol.meta["resampled"] is True
+
+
+def test_colour_reduced_to_luma_with_warning(tmp_path: Path) -> None:
+    rgb = np.random.default_rng(3).integers(0, 256, (3, 6, 7, 3), dtype=np.uint8)
+    fac.write_series(tmp_path, n=3, rgb=rgb, modality="OT")
+    info = list_series(tmp_path)[0]
+    assert any("luma" in a for a in info.planned_actions)
+    with pytest.warns(ColourImageWarning, match="RGB colour images reduced"):
+        vol = load_dicom(tmp_path)
+    assert vol.dtype == np.float32
+    luma = rgb[..., 0] * 0.299 + rgb[..., 1] * 0.587 + rgb[..., 2] * 0.114
+    np.testing.assert_allclose(vol.array, luma, atol=1e-4)
+    assert vol.meta["colour_to_luma"]["photometric"] == "RGB"
+    assert "reduced RGB colour to luma (ITU-R BT.601)" in vol.meta["actions"]
+
+
 def test_enhanced_multiframe_split_by_frame_type(tmp_path: Path) -> None:
     uid, stored, _ = fac.write_enhanced(
         tmp_path / "enh.dcm",
@@ -195,6 +243,43 @@ def test_enhanced_multiframe_split_by_frame_type(tmp_path: Path) -> None:
     # The bare UID is ambiguous: the error says it was split and lists the parts.
     with pytest.raises(DicomSeriesError, match=r"split into 2 series.*#1.*#2"):
         load_dicom(tmp_path, series=uid)
+
+
+def _count_full_reads(monkeypatch: pytest.MonkeyPatch) -> dict[str, int]:
+    """Count dcmread calls that read pixel data (not header-only scans), per file."""
+    import pydicom
+
+    calls: dict[str, int] = {}
+    real = pydicom.dcmread
+
+    def counting(fp: Any, *args: Any, **kwargs: Any) -> Any:
+        if not kwargs.get("stop_before_pixels"):
+            calls[str(fp)] = calls.get(str(fp), 0) + 1
+        return real(fp, *args, **kwargs)
+
+    monkeypatch.setattr(pydicom, "dcmread", counting)
+    return calls
+
+
+@pytest.mark.parametrize("gaps", [None, [3.0, 3.0, 6.0, 3.0, 3.0]], ids=["regular", "missing"])
+def test_compressed_enhanced_parsed_once(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, gaps: list[float] | None
+) -> None:
+    path = tmp_path / "enh.dcm"
+    _, stored, _ = fac.write_enhanced(path, n=6, rows=8, cols=9, gaps=gaps, rle=True)
+    calls = _count_full_reads(monkeypatch)
+    if gaps is None:
+        vol = load_dicom(tmp_path)
+        np.testing.assert_array_equal(vol.array, stored[0])
+    else:
+        # Correction (one missing slice) reads each raw frame on demand: still one parse.
+        with pytest.warns(GeometryWarning, match="1 missing slice"):
+            vol = load_dicom(tmp_path)
+        assert vol.shape == (7, 8, 9)
+        np.testing.assert_array_equal(vol.array[[0, 1, 2, 4, 5, 6]], stored[0])
+        mean = (stored[0, 2].astype(float) + stored[0, 3]) / 2
+        np.testing.assert_array_equal(vol.array[3], np.rint(mean))
+    assert calls == {str(path): 1}
 
 
 def test_mixed_folder_counts_and_selection(tmp_path: Path) -> None:
@@ -369,6 +454,68 @@ def test_one_broken_slice_loads_the_rest_loudly(tmp_path: Path) -> None:
     assert vol.meta["skipped_images"] == [str(w.files[4])]
 
 
+def _spy_decodes(monkeypatch: pytest.MonkeyPatch) -> list[str]:
+    """Record every image the loader decodes (FileDecoder.stored), by label."""
+    import shearcast.io._dicom_pixels as px
+
+    seen: list[str] = []
+    real = px.FileDecoder.stored
+
+    def spy(self: Any, rec: Any) -> np.ndarray:
+        seen.append(rec.label)
+        result: np.ndarray = real(self, rec)
+        return result
+
+    monkeypatch.setattr(px.FileDecoder, "stored", spy)
+    return seen
+
+
+@pytest.mark.parametrize("rle", [False, True], ids=["native", "rle"])
+@pytest.mark.filterwarnings("ignore:End of file reached before delimiter:UserWarning")  # pydicom
+def test_broken_middle_slice_interpolated(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, rle: bool
+) -> None:
+    # Native: the header scan already knows the Pixel Data is short; RLE: found decoding.
+    stored = (np.arange(5)[:, None, None] * 100 + fac.ramp(1, 32, 32)).astype(np.uint16)
+    w = fac.write_series(tmp_path, n=5, rows=32, cols=32, stored=stored, rle=rle)
+    fac.truncate_pixel_data(w.files[2], 0.8 if not rle else 0.95)
+    seen = _spy_decodes(monkeypatch)
+    with pytest.warns(PartialSeriesWarning, match=r"1 of 5 images .* LEFT OUT.*interpolated"):
+        vol = load_dicom(tmp_path)
+    assert len(seen) == len(set(seen))  # one pass: nothing decoded twice
+    assert (str(w.files[2]) in seen) is rle
+    assert vol.shape == (5, 32, 32)
+    keep = [0, 1, 3, 4]
+    np.testing.assert_array_equal(vol.array[keep], w.stored[keep])
+    np.testing.assert_array_equal(vol.array[2], (w.stored[1] + w.stored[3].astype(int)) // 2)
+    assert vol.meta["skipped_images"] == [str(w.files[2])]
+    assert vol.meta["interpolated_images"] == [str(w.files[2])]
+    np.testing.assert_allclose(vol.affine, expected_affine(w, 2.5, 0.8, 0.6), atol=1e-9)
+    # Keeping the raw stack would leave a hole: refused, with the way out in the message.
+    with pytest.raises(DicomSeriesError, match=r"hole.*resample='auto'"):
+        load_dicom(tmp_path, resample="none")
+
+
+def test_broken_slice_in_tilted_stack(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    stored = (np.arange(6)[:, None, None] * 100 + np.zeros((6, 32, 32))).astype(np.uint16)
+    w = fac.write_series(
+        tmp_path, n=6, rows=32, cols=32, stored=stored, step=(0.0, 0.4, 2.5), modality="MR"
+    )
+    with pytest.warns(GeometryWarning):
+        whole = load_dicom(tmp_path)
+    fac.truncate_pixel_data(w.files[3], 0.8)
+    seen = _spy_decodes(monkeypatch)
+    with pytest.warns(GeometryWarning), pytest.warns(PartialSeriesWarning, match="LEFT OUT"):
+        vol = load_dicom(tmp_path)
+    assert len(seen) == len(set(seen)) == 5
+    assert vol.shape == whole.shape and vol.meta["tilt_corrected"] is True
+    np.testing.assert_allclose(vol.affine, whole.affine)
+    # Slice 3 (value 300) is gone: the corrected slice there is interpolated 200..400.
+    centre = vol.array[:, 16, 16]
+    np.testing.assert_array_equal(centre[[0, 1, 2, 4, 5]], whole.array[[0, 1, 2, 4, 5], 16, 16])
+    assert centre[3] == 300 and vol.meta["skipped_images"] == [str(w.files[3])]
+
+
 def test_no_pixel_data(tmp_path: Path) -> None:
     fac.write_no_pixels(tmp_path / "x.dcm")
     with pytest.raises(FormatError, match="without Pixel Data"):
@@ -411,6 +558,59 @@ def test_bad_options(tmp_path: Path) -> None:
 def test_errors_are_shearcast_errors() -> None:
     assert issubclass(SeriesNotFoundError, DicomSeriesError)
     assert issubclass(FormatError, ShearcastError) and issubclass(FormatError, OSError)
+
+
+# -- peak memory ----------------------------------------------------------------------------
+
+
+def _peak_ratio(folder: Path) -> tuple[Any, float]:
+    tracemalloc.start()  # numpy reports its buffers to tracemalloc
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", GeometryWarning)
+            vol = load_dicom(folder)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    return vol, peak / vol.array.nbytes
+
+
+@pytest.mark.parametrize(
+    ("n", "size", "step", "overflow"),
+    [(128, 512, None, False), (64, 512, (0.0, 0.5, 2.5), False), (32, 256, None, True)],
+    ids=["64MB-raw", "32MB-tilt", "promoted-to-float32"],
+)
+def test_peak_memory_signed_with_intercept(
+    tmp_path: Path, n: int, size: int, step: tuple[float, float, float] | None, overflow: bool
+) -> None:
+    # Signed 16-bit with intercept -1024: the header range does not fit int16, the values
+    # do (or, with ``overflow``, one image's do not: float32). The issue's budget is ~1.5x
+    # the final array; the loader decodes each image straight into it.
+    plane = np.arange(size * size, dtype=np.int32).reshape(size, size) % 3000
+    stored = np.empty((n, size, size), np.int16)
+    for k in range(n):
+        stored[k] = plane + k
+    if overflow:
+        stored[n // 2, 0, 0] = -32000  # -32000 - 1024 is below int16
+    fac.write_series(
+        tmp_path,
+        n=n,
+        rows=size,
+        cols=size,
+        stored=stored,
+        signed=True,
+        bits_stored=16,
+        intercept=-1024,
+        slope=1,
+        step=step,
+    )
+    vol, ratio = _peak_ratio(tmp_path)
+    assert vol.dtype == (np.float32 if overflow else np.int16)
+    assert vol.meta["resampled"] is (step is not None)
+    if step is None:
+        assert vol.array.nbytes == (64 << 20 if not overflow else n * size * size * 4)
+        np.testing.assert_array_equal(vol.array[::15], stored[::15].astype(np.int32) - 1024)
+    assert ratio <= 1.6, f"peak {ratio:.2f}x the final array"
 
 
 # -- real data ------------------------------------------------------------------------------
@@ -459,7 +659,12 @@ def test_shared_dataset_geometry(shared_data: Path, name: str) -> None:
         matching = [i for i in infos if i.number == entry["series_number"]]
         assert matching, f"series {entry['series_number']} not found"
         info = matching[0]
-        assert info.shape[1:] == (entry["rows"], entry["columns"])
+        r0 = info.records[0]
+        # A mosaic is stored as one image (the reference describes it); loaded as tiles.
+        assert (r0.stored_rows, r0.stored_columns) == (entry["rows"], entry["columns"])
+        if r0.mosaic_tile is not None:
+            assert info.shape == (35, 64, 64) and info.n_images == 35
+            continue
         assert info.modality == entry["modality"]
         if "positions_along_normal_mm" in entry and info.n_images == entry["n_files"]:
             along = np.asarray(info.positions) @ info.geometry.normal
@@ -500,15 +705,78 @@ def test_shared_dataset_geometry(shared_data: Path, name: str) -> None:
                 )
 
 
+def _mosaic_series(shared: Path) -> list[Any]:
+    return list(scan(shared / "transfer_syntaxes_siemens_mosaic" / "dicom").series)
+
+
 def test_transfer_syntaxes_decode_identically(shared_data: Path) -> None:
-    folder = shared_data / "transfer_syntaxes_siemens_mosaic" / "dicom"
-    result = scan(folder)
-    assert len(result.series) == 9  # one UID, same position: split by SeriesNumber
-    assert len({ts for s in result.series for ts in s.transfer_syntaxes}) == 7
-    arrays = [load_series(s).array for s in result.series]
+    series = _mosaic_series(shared_data)
+    assert len(series) == 9  # one UID, same positions: split by SeriesNumber
+    assert len({ts for s in series for ts in s.transfer_syntaxes}) == 7
+    arrays = [load_series(s).array for s in series]
     for a in arrays[1:]:
         np.testing.assert_array_equal(a, arrays[0])
-    assert arrays[0].shape == (1, 384, 384) and int(arrays[0].max()) == 2362
+    assert arrays[0].shape == (35, 64, 64) and int(arrays[0].max()) == 2362
+
+
+def _sitk_affine(image: Any) -> np.ndarray:
+    a = np.eye(4)
+    a[:3, :3] = np.asarray(image.GetDirection()).reshape(3, 3) * np.asarray(image.GetSpacing())
+    a[:3, 3] = image.GetOrigin()
+    return a
+
+
+def test_mosaic_matches_dcm2niix(shared_data: Path) -> None:
+    import SimpleITK as sitk
+
+    folder = shared_data / "transfer_syntaxes_siemens_mosaic"
+    info = next(s for s in _mosaic_series(shared_data) if s.number == 1)
+    assert info.shape == (35, 64, 64) and not info.needs_resampling
+    assert info.spacing == pytest.approx((3.6, 3.25, 3.25), abs=1e-6)
+    assert any(a.startswith("un-mosaic") for a in info.planned_actions)
+    vol = load_series(info)
+    assert vol.meta["mosaic"] == {"images": 35, "tile": [64, 64], "mosaic": [384, 384]}
+    # dcm2niix's NIfTI (RAS on disk; SimpleITK gives LPS): our index -> its index must be
+    # a signed axis permutation, and the voxels at the same place must be equal.
+    nii = sitk.ReadImage(str(folder / "reference" / "1.nii"))
+    ours_to_nii = np.linalg.inv(_sitk_affine(nii)) @ vol.affine
+    np.testing.assert_allclose(ours_to_nii, np.round(ours_to_nii), atol=2e-3)
+    m = np.round(ours_to_nii).astype(int)
+    ref = sitk.GetArrayFromImage(nii)  # (z, y, x) of the NIfTI grid
+    k, j, i = np.indices(vol.shape).reshape(3, -1)
+    nii_ijk = m[:3, :3] @ np.stack([i, j, k]) + m[:3, 3:4]
+    np.testing.assert_array_equal(
+        vol.array.reshape(-1), ref[nii_ijk[2], nii_ijk[1], nii_ijk[0]].reshape(-1)
+    )
+    geometry = _reference(shared_data, "transfer_syntaxes_siemens_mosaic")
+    dcm = geometry["dcm2niix_outputs"][0]  # type: ignore[index]
+    assert sorted(dcm["shape"]) == sorted(vol.shape)
+
+
+def test_mosaic_without_csa_uses_0019_100a(shared_data: Path, tmp_path: Path) -> None:
+    import pydicom
+
+    src = shared_data / "transfer_syntaxes_siemens_mosaic" / "dicom" / "1.dcm"
+    ds = pydicom.dcmread(src)
+    del ds[0x00291010]  # CSA Image Header Info gone: NumberOfImagesInMosaic from (0019,100A)
+    ds.save_as(tmp_path / "m.dcm")
+    vol = load_dicom(tmp_path)
+    np.testing.assert_array_equal(vol.array, load_dicom(src).array)
+
+
+def test_csa_parser_is_robust() -> None:
+    from shearcast.io._dicom_scan import parse_csa
+
+    assert parse_csa(None) == {} and parse_csa(b"SV10") == {}
+    assert parse_csa(b"SV10\4\3\2\1" + (10**6).to_bytes(4, "little") + bytes(100)) == {}
+    name = b"NumberOfImagesInMosaic".ljust(64, b"\0")
+    tag = name + (1).to_bytes(4, "little") + b"IS\0\0" + (6).to_bytes(4, "little")
+    tag += (1).to_bytes(4, "little") + (77).to_bytes(4, "little")
+    item = bytes(4) + (3).to_bytes(4, "little") + bytes(8)  # the 2nd int32: value length
+    good = b"SV10\4\3\2\1" + (1).to_bytes(4, "little") + (77).to_bytes(4, "little")
+    good += tag + item + b"35\0\0"
+    assert parse_csa(good) == {"NumberOfImagesInMosaic": ["35"]}
+    assert parse_csa(good[:-6]) == {}  # value cut off: nothing made up
 
 
 def test_enhanced_philips_per_frame_rescale(shared_data: Path) -> None:
@@ -618,4 +886,5 @@ def test_header_scan_reads_no_pixels(sample_ct_dir: Path, monkeypatch: pytest.Mo
         raise AssertionError("pixel decoding during the header scan")
 
     monkeypatch.setattr(px, "decode_frames", boom)
+    monkeypatch.setattr(px.FileDecoder, "stored", boom)
     assert list_series(sample_ct_dir)[0].n_images == 28
