@@ -707,7 +707,7 @@ def _warn_colour(info: SeriesInfo, meta: dict[str, Any], actions: list[str]) -> 
         f"series {info.uid}: {info.photometric} colour images reduced to one value per pixel "
         f"(luma, ITU-R BT.601 weights {weights}); the volume is float32 grey",
         ColourImageWarning,
-        stacklevel=5,
+        stacklevel=4,
     )
     meta["colour_to_luma"] = {"photometric": info.photometric, "weights": list(LUMA_WEIGHTS)}
     actions.append(f"reduced {info.photometric} colour to luma (ITU-R BT.601)")
@@ -887,7 +887,7 @@ def _report_failures(
         f"and were LEFT OUT ({first}){how}; the volume is built from the other "
         f"{info.n_images - len(failed)}",
         PartialSeriesWarning,
-        stacklevel=5,
+        stacklevel=4,
     )
     meta["skipped_images"] = labels
     meta["interpolated_images"] = [r.label for r in interpolated]
@@ -1033,6 +1033,8 @@ def _load_resampled(
             meta["actions"].append("rescaled to float32: values exceed the int16 range")
             continue
         except ValueError:
+            if not source.failed:
+                raise
             raise _all_failed(info, next(iter(source.failed.values()))) from None
         break
     failed.update({work.records[q]: source.failed[q] for q in missing if q in source.failed})
