@@ -40,8 +40,13 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check src io viewer tests bench
 	mkdir -p build && cd build && ../$(VENV)/bin/mypy -p shearcast --config-file ../pyproject.toml
 
+# The peer benchmarks; each prints ratios against peers measured in the same run.
 bench: $(STAMP)
-	$(PY) bench/run_all.py
+	$(PY) bench/bench_load.py
+	$(PY) bench/bench_raycast.py
+	$(PY) bench/bench_volpack.py
+	QT_QPA_PLATFORM=offscreen $(PY) bench/bench_viewer.py
+	$(PY) bench/bench_batch.py
 
 clean:
 	rm -rf build dist $(VENV) demo.png
