@@ -50,11 +50,17 @@ def test_integer_valued_floats_are_exact_and_wide_ranges_are_quantized() -> None
     assert not pw.exact and pw.to_values(pw.q)[1, 0, 0] == pytest.approx(200000.0)
 
 
-def test_constant_volume_and_reference_length() -> None:
-    p = PreparedVolume.from_volume(
-        Volume.from_array(np.full((3, 4, 5), 7.0), spacing=(3.0, 0.7, 1.2))
-    )
+@pytest.mark.parametrize("value", [7.0, 0.5, -1e-3])
+def test_constant_volume_and_reference_length(value: float) -> None:
+    vol = Volume.from_array(np.full((3, 4, 5), value, np.float32), spacing=(3.0, 0.7, 1.2))
+    p = PreparedVolume.from_volume(vol)
     assert p.q_max == 1.0 and p.reference_length == 0.7 and int(p.q.max()) == 0
+    assert p.to_values(np.zeros(1))[0] == pytest.approx(value)
+    # A constant, non-integral volume renders (the uniform block is seen head-on).
+    tf = TransferFunction(opacity=[(value - 1, 0.5), (value + 1, 0.5)])
+    for algorithm in shearcast.available_renderers():
+        image = shearcast.render(vol, tf, size=(16, 16), algorithm=algorithm)
+        assert image[8, 8, 3] > 0, algorithm
 
 
 def test_non_finite_voxels_raise_volume_error_with_the_count() -> None:

@@ -119,7 +119,11 @@ class PreparedVolume:
         integral = not is_float or bool(np.all(np.mod(a, np.float64(1.0)) == 0))
         q = np.empty(a.shape, dtype=np.uint16)
         chunk = max(1, (1 << 22) // max(1, a.shape[1] * a.shape[2]))
-        if integral and vmax - vmin <= _LEVELS:
+        if vmax == vmin:
+            # A constant volume (integral or not) is one level, exactly.
+            scale, exact = 1.0, True
+            q.fill(0)
+        elif integral and vmax - vmin <= _LEVELS:
             # Exact: one code per integer value.
             scale, exact = 1.0, True
             work = np.int64 if a.dtype.itemsize >= 4 or a.dtype.kind == "f" else np.int32
