@@ -130,6 +130,10 @@ def test_usage_errors_exit_2(
         (["--zoom", "-1"], "zoom"),
         (["--mode", "isosurface"], "iso_value"),
         (["--size", "20000x20000"], "size"),
+        (["--elevation", "200"], "--elevation must give an elevation in [-90, 90]"),
+        (["--view", "superior", "--elevation", "5"], "--view superior is at 90"),
+        (["--azimuth", "nan"], "--azimuth must be a finite number"),
+        (["--pan", "0,inf"], "--pan"),
     ],
 )
 def test_bad_values_exit_1_with_one_line(
@@ -140,6 +144,37 @@ def test_bad_values_exit_1_with_one_line(
     err = capsys.readouterr().err
     assert err.startswith("shearcast render: error:") and message in err
     assert not (tmp_path / "x.png").exists()
+
+
+def test_view_options_are_checked_before_loading(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # The path does not exist: a bad view option must be reported first, without loading.
+    missing = tmp_path / "nothing-here"
+    assert main(["render", str(missing), "-o", str(tmp_path / "x.png"), "--elevation", "91"]) == 1
+    assert "--elevation" in capsys.readouterr().err
+
+
+def test_warnings_are_one_line_without_source(
+    npy: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import warnings
+
+    import shearcast.cli.render as render_cli
+
+    real = render_cli.load_volume
+
+    def load_with_warning(args: object) -> Volume:
+        warnings.warn("slice 3 is broken and was skipped", UserWarning, stacklevel=1)
+        return real(args)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(render_cli, "load_volume", load_with_warning)
+    with warnings.catch_warnings():
+        warnings.simplefilter("default")
+        code = main(["render", str(npy), "--spacing", "1,1,1", "-o", str(tmp_path / "w.png")])
+    assert code == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["shearcast render: warning: slice 3 is broken and was skipped"]
 
 
 def test_bad_output_extension(

@@ -11,7 +11,9 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+import warnings
 from collections.abc import Sequence
+from typing import TextIO
 
 from shearcast._version import __version__
 from shearcast.errors import ShearcastError
@@ -41,18 +43,34 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; return the process exit code.
 
     Errors that shearcast raises on purpose are printed as one line on stderr with exit
-    code 1; usage errors exit with code 2 (argparse's convention).
+    code 1; usage errors exit with code 2 (argparse's convention). Warnings (a corrected
+    gantry tilt, a skipped broken slice, ...) are printed as one ``warning:`` line each,
+    without Python source lines.
     """
     parser = build_parser()
     args = parser.parse_args(list(argv) if argv is not None else None)
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    prefix = f"shearcast {args.command}"
+
+    def show(
+        message: Warning | str,
+        category: type[Warning],
+        filename: str,
+        lineno: int,
+        file: TextIO | None = None,
+        line: str | None = None,
+    ) -> None:
+        print(f"{prefix}: warning: {message}", file=file or sys.stderr)
+
     try:
-        return int(args.func(args))
+        with warnings.catch_warnings():
+            warnings.showwarning = show
+            return int(args.func(args))
     except ShearcastError as exc:
-        print(f"shearcast {args.command}: error: {exc}", file=sys.stderr)
+        print(f"{prefix}: error: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
-        print(f"shearcast {args.command}: interrupted", file=sys.stderr)
+        print(f"{prefix}: interrupted", file=sys.stderr)
         return 130

@@ -9,6 +9,7 @@ parsed namespace into public-API objects, so every command spells them the same 
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from typing import Any, TextIO
@@ -171,23 +172,47 @@ def add_view_options(parser: argparse.ArgumentParser, *, azimuth: bool = True) -
 
 
 def camera_from_args(args: argparse.Namespace) -> Camera:
-    """The :class:`Camera` of the view options."""
+    """The :class:`Camera` of the view options.
+
+    ``--azimuth`` and ``--elevation`` add to the angles of ``--view``; the result is checked
+    like any :class:`Camera` (an elevation outside [-90, 90] is an error, never clamped), and
+    errors name the option. Call it before loading, so bad options fail fast.
+    """
     az, el = 0.0, 0.0
     if getattr(args, "view", None):
         base = Camera.standard(args.view)
         az, el = base.azimuth, base.elevation
+    values = {
+        "--azimuth": getattr(args, "azimuth", 0.0),
+        "--elevation": args.elevation,
+        "--roll": args.roll,
+        "--zoom": args.zoom,
+        "--fov": args.fov,
+    }
+    for option, value in values.items():
+        if not math.isfinite(value):
+            raise ParameterError(f"{option} must be a finite number, got {value!r}")
     pan = tuple(args.pan)
-    if len(pan) != 2:
-        raise ParameterError(f"--pan must be DX,DY, got {args.pan!r}")
-    return Camera(
-        azimuth=az,
-        elevation=el,
-        roll=args.roll,
-        zoom=args.zoom,
-        pan=(pan[0], pan[1]),
-        projection="perspective" if args.perspective else "parallel",
-        fov=args.fov,
-    ).orbit(getattr(args, "azimuth", 0.0), args.elevation)
+    if len(pan) != 2 or not all(math.isfinite(v) for v in pan):
+        raise ParameterError(f"--pan must be two finite numbers DX,DY, got {args.pan!r}")
+    elevation = el + args.elevation
+    if not -90.0 <= elevation <= 90.0:
+        via = f" (--view {args.view} is at {el:g})" if getattr(args, "view", None) else ""
+        raise ParameterError(
+            f"--elevation must give an elevation in [-90, 90] degrees{via}, got {elevation:g}"
+        )
+    try:
+        return Camera(
+            azimuth=az + values["--azimuth"],
+            elevation=elevation,
+            roll=args.roll,
+            zoom=args.zoom,
+            pan=(pan[0], pan[1]),
+            projection="perspective" if args.perspective else "parallel",
+            fov=args.fov,
+        )
+    except ParameterError as exc:
+        raise ParameterError(f"view options: {exc}") from None
 
 
 # -- render keywords --------------------------------------------------------------------------

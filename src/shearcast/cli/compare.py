@@ -89,9 +89,9 @@ def run(args: argparse.Namespace) -> int:
         )
     if not (math.isfinite(args.diff_gain) and args.diff_gain > 0):
         raise ParameterError(f"--diff-gain must be finite and positive, got {args.diff_gain!r}")
+    camera = camera_from_args(args)
     volume = load_volume(args)
     tf, tf_label = transfer_function_from_args(args, volume)
-    camera = camera_from_args(args)
     kwargs = render_kwargs(args)
     size = kwargs.pop("size")
     result = compare(

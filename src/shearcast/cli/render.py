@@ -65,10 +65,10 @@ def run(args: argparse.Namespace) -> int:
         raise ParameterError(
             f"--output must end in one of {', '.join(IMAGE_FORMATS)}, got {args.output!r}"
         )
+    camera = camera_from_args(args)
     volume = load_volume(args)
     load_ms = (time.perf_counter() - t0) * 1e3
     tf, tf_label = transfer_function_from_args(args, volume)
-    camera = camera_from_args(args)
     kwargs = render_kwargs(args)
     renderer = Renderer(volume, tf, algorithm=args.algorithm)
     image = renderer.render(camera, **kwargs)

@@ -69,10 +69,10 @@ def run(args: argparse.Namespace) -> int:
         raise ParameterError(f"--frames must be in 1..3600, got {args.frames}")
     t0 = time.perf_counter()
     writer = AnimationWriter(args.output, fps=args.fps, background=args.background[:3])
-    volume = load_volume(args)
-    tf, tf_label = transfer_function_from_args(args, volume)
     args.azimuth = args.start
     camera = camera_from_args(args)
+    volume = load_volume(args)
+    tf, tf_label = transfer_function_from_args(args, volume)
     kwargs = render_kwargs(args)
     renderer = Renderer(volume, tf, algorithm=args.algorithm)
     frame_ms: list[float] = []
