@@ -435,8 +435,10 @@ class TransferFunction:
         return cls.from_dict(doc)
 
     def save(self, path: str | os.PathLike[str]) -> None:
-        """Write the JSON document to ``path``."""
-        Path(path).write_text(self.to_json() + "\n", encoding="utf-8")
+        """Write the JSON document to ``path`` (atomically: never a half-written file)."""
+        from shearcast._atomic import write_text_atomic
+
+        write_text_atomic(path, self.to_json() + "\n")
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> TransferFunction:
