@@ -31,6 +31,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import numpy.typing as npt
 
+from shearcast._atomic import write_text_atomic
 from shearcast._validate import finite as _finite
 from shearcast._validate import unit as _unit
 from shearcast.errors import ParameterError
@@ -436,8 +437,6 @@ class TransferFunction:
 
     def save(self, path: str | os.PathLike[str]) -> None:
         """Write the JSON document to ``path`` (atomically: never a half-written file)."""
-        from shearcast._atomic import write_text_atomic
-
         write_text_atomic(path, self.to_json() + "\n")
 
     @classmethod
