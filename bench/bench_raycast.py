@@ -221,11 +221,21 @@ def main(argv: list[str] | None = None) -> int:
     sizes = [256, 512]
 
     rows: list[list[Any]] = []
+    first_rows: list[list[Any]] = []
     results: list[dict[str, Any]] = []
     shown: dict[str, np.ndarray] = {}
     for name, array, spacing in volumes:
-        vtk_r = VtkRayCast(array, spacing, sizes[0])
+        # First frames: the view-independent work (gradients, min-max blocks; VTK's gradient
+        # encoding) happens here, outside the sweep.
+        vtk_setup, vtk_r = common.timed_ms(lambda a=array, s=spacing: VtkRayCast(a, s, sizes[0]))
+        vtk_first, _ = common.timed_ms(lambda v=vtk_r: v.render(azimuths[0], ELEVATION))
         ours = None if skip_ours else ShearcastRayCast(array, spacing)
+        our_first = float("nan")
+        if ours is not None:
+            our_first, _ = common.timed_ms(
+                lambda o=ours: o.render(azimuths[0], ELEVATION, sizes[0]))
+            our_first += ours.construct_ms
+        first_rows.append([name, f"{sizes[0]}^2", our_first, vtk_setup + vtk_first])
         for size in sizes:
             vtk_r.set_size(size)
             vtk_r.mapper_ms = []
@@ -257,6 +267,10 @@ def main(argv: list[str] | None = None) -> int:
     common.print_table(
         ["volume", "image", "shearcast median", "shearcast min", "VTK Render() median",
          "VTK mapper median", "ratio (Render)", "ratio (mapper)"], rows)
+    print()
+    print("First frame (ms, wall: renderer construction + the first render, which does the "
+          "view-independent work)")
+    common.print_table(["volume", "image", "shearcast", "VTK"], first_rows)
     if "shearcast" in shown:
         p = common.psnr(shown["shearcast"], shown["vtk"])
         print(f"\nPSNR shearcast vs VTK, {volumes[-1][0]}, azimuth {SHOWN_AZIMUTH:.0f}, "
@@ -270,7 +284,8 @@ def main(argv: list[str] | None = None) -> int:
         worst = min(r[7] for r in rows)
         print(f"target shearcast >= 3x faster than VTK's mapper: worst ratio {worst:.2f}x -> "
               f"{'met' if worst >= 3 else 'NOT met'}")
-    common.write_json(args.json, {"machine": info, "results": results})
+    common.write_json(args.json, {"machine": info, "results": results,
+                                  "first_frame_ms": first_rows})
     return 0
 
 
