@@ -209,25 +209,36 @@ class Shearcast:
         """Render view ``i`` of a sweep, keeping the image for the PSNR."""
         self.images[alg][i] = self.render(alg, azimuth, size)
 
-    def preprocess(self, alg: str) -> tuple[float, int | None]:
-        """(preprocessing ms, encoding bytes) of the fresh ``alg`` renderer.
+    def set_ramp(self, ramp: list[tuple[int, float]]) -> None:
+        """A new transfer function on the same renderers (re-classifies only, as VolPack)."""
+        self.tf = self.sc.TransferFunction(
+            opacity=[(float(x), float(y)) for x, y in ramp],
+            color=[(0.0, (1.0, 1.0, 1.0)), (255.0, (1.0, 1.0, 1.0))])
+        for r in self.renderers.values():
+            r.transfer_function = self.tf
 
-        The view-independent work is done by the first frames: quantization, the backend's
-        construction (gradients), the classification tables and, for shear-warp, the
-        run-length encodings, which are built lazily per principal axis. VolPack builds all
-        three axes at classification, so three tiny frames, one along each axis, build all
-        three of ours too; ``last_timing.preprocess_ms`` plus the backend's encoding time
-        is the total (the frames' own rendering is not counted).
+    def preprocess(self, alg: str) -> tuple[float, float, int | None]:
+        """(gradients ms, classification ms, encoding bytes) of the ``alg`` renderer.
+
+        The view-independent work is done by the first frames after construction or a
+        transfer-function change: quantization and the backend's construction (gradients),
+        then the classification tables and, for shear-warp, the run-length encodings, which
+        are built lazily per principal axis. VolPack builds all three axes at classification,
+        so three tiny frames, one along each axis, build all three of ours too. From
+        ``last_timing``: gradients = ``preprocess_ms - classify_ms`` (quantization + backend
+        construction), classification = ``classify_ms`` + the backend's encoding time (the
+        frames' own rendering is not counted).
         """
         r = self.renderers[alg]
         for az, el in ((0.0, 0.0), (90.0, 0.0), (0.0, 90.0)):
             r.render(self.sc.Camera(azimuth=az, elevation=el), size=(8, 8),
                      lighting=self.lighting, max_ray_opacity=MAX_RAY_OPACITY)
-        total = float(r.last_timing.preprocess_ms)
+        t = r.last_timing
         backend = r.backend
-        total += float(getattr(backend, "preprocessing_ms", 0.0))
+        classify = float(t.classify_ms) + float(getattr(backend, "preprocessing_ms", 0.0))
         enc = getattr(backend, "encoding_bytes", None)
-        return total, (int(sum(enc)) if enc is not None else None)
+        return float(t.preprocess_ms - t.classify_ms), classify, (
+            int(sum(enc)) if enc is not None else None)
 
 
 def gray(image: np.ndarray) -> np.ndarray:
@@ -280,10 +291,12 @@ def main(argv: list[str] | None = None) -> int:
                 array = common.brainsmall(shape)
                 vname = "x".join(str(n) for n in shape[::-1])
                 normals_ms = vp.load(array)
+                ours = Shearcast(array, RAMPS[ramps[0]], algorithms) if algorithms else None
                 for ramp_name in ramps:
                     ramp = RAMPS[ramp_name]
                     cls = vp.classify(ramp)
-                    ours = Shearcast(array, ramp, algorithms) if algorithms else None
+                    if ours is not None and ramp_name != ramps[0]:
+                        ours.set_ramp(ramp)
                     pre = ({alg: ours.preprocess(alg) for alg in algorithms}
                            if ours is not None else {})
                     for size in SIZES:
@@ -330,13 +343,14 @@ def main(argv: list[str] | None = None) -> int:
                                     shown.append((f"VolPack ({p:.1f} dB vs ours)", vimg))
                                 else:
                                     shown.append((f"VolPack, {label}", vimg))
-                    vp_pre = normals_ms + cls["classify_ms"]
-                    sw_pre, sw_enc = pre.get("shear-warp", (float("nan"), None))
+                    vp_cls = cls["classify_ms"]
+                    sw_grad, sw_cls, sw_enc = pre.get("shear-warp", (float("nan"),) * 2 + (None,))
                     sw_mem = (ours.renderers["shear-warp"].memory_bytes
                               if ours is not None and "shear-warp" in algorithms else None)
-                    prep_rows.append([ramp_name, vname, normals_ms, cls["classify_ms"], vp_pre,
-                                      sw_pre, sw_pre / vp_pre, common.fmt_mb(cls["bytes"]),
-                                      common.fmt_mb(sw_enc), common.fmt_mb(sw_mem)])
+                    prep_rows.append([ramp_name, vname, normals_ms, vp_cls, sw_grad, sw_cls,
+                                      (sw_grad + sw_cls) / (normals_ms + vp_cls), sw_cls / vp_cls,
+                                      common.fmt_mb(cls["bytes"]), common.fmt_mb(sw_enc),
+                                      common.fmt_mb(sw_mem)])
                     results.append({"ramp": ramp_name, "volume": vname,
                                     "volpack_normals_ms": normals_ms,
                                     "volpack_classify_ms": cls["classify_ms"],
@@ -356,14 +370,16 @@ def main(argv: list[str] | None = None) -> int:
          "shear-warp min", "ratio", "ray-cast median", "rc/sw", "PSNR median", "PSNR worst"],
         speed_rows)
     print()
-    print("Preprocessing (ms; ratio = shearcast / VolPack, target <= 0.5) and encoding memory")
+    print("Preprocessing (ms; ratios = shearcast / VolPack, target <= 0.5): normals / gradients "
+          "once per volume, then classification + encoding of all three axes per ramp (the "
+          "second ramp is a transfer-function change on the same renderer); encoding memory")
     common.print_table(
-        ["ramp", "volume", "VolPack normals", "VolPack classify", "VolPack total",
-         "shearcast total", "ratio", "VolPack encodings", "shearcast encodings",
-         "shearcast renderer"], prep_rows)
+        ["ramp", "volume", "VolPack normals", "VolPack classify", "shearcast gradients",
+         "shearcast classify", "ratio total", "ratio classify", "VolPack encodings",
+         "shearcast encodings", "shearcast renderer"], prep_rows)
     if speed_rows and "shear-warp" in algorithms:
         worst = max(r[7] for r in speed_rows)
-        worst_pre = max(r[6] for r in prep_rows)
+        worst_pre = max(max(r[6], r[7]) for r in prep_rows)
         print(f"targets: frame ratio worst {worst:.2f} ({'met' if worst <= 0.5 else 'NOT met'}), "
               f"preprocessing ratio worst {worst_pre:.2f} "
               f"({'met' if worst_pre <= 0.5 else 'NOT met'})")
