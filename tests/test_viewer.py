@@ -23,6 +23,7 @@ pytest.importorskip("pytestqt")
 from PySide6.QtCore import QEvent, QPoint, QPointF, QSettings, Qt
 from PySide6.QtGui import QMouseEvent
 from PySide6.QtWidgets import QApplication, QDialog, QMessageBox, QWidget
+
 from shearcast.viewer.loading import scan_with_thumbnails
 from shearcast.viewer.main_window import MainWindow
 from shearcast.viewer.model import CT_WINDOWS

@@ -9,13 +9,13 @@ import sys
 
 import numpy as np
 import pytest
-from shearcast.viewer.model import ViewState, default_preset, patient_axes
-from shearcast.viewer.projection import world_to_pixel
-from shearcast.viewer.rendering import RendererCache
 
 from shearcast.camera import Camera
 from shearcast.errors import ParameterError
 from shearcast.transfer import TransferFunction
+from shearcast.viewer.model import ViewState, default_preset, patient_axes
+from shearcast.viewer.projection import world_to_pixel
+from shearcast.viewer.rendering import RendererCache
 from shearcast.volume import Volume
 
 

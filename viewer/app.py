@@ -35,6 +35,7 @@ def run(
             os.environ["QT_QPA_PLATFORM"] = "offscreen"
     from PySide6.QtCore import QTimer, QtMsgType, qInstallMessageHandler
     from PySide6.QtWidgets import QApplication
+
     from shearcast.viewer.main_window import MainWindow
     from shearcast.viewer.rendering import RenderedFrame
     from shearcast.viewer.worker import RenderRequest

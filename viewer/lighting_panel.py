@@ -7,6 +7,7 @@ import dataclasses
 from typing import Any
 
 from PySide6.QtWidgets import QCheckBox, QDoubleSpinBox, QFormLayout, QWidget
+
 from shearcast.viewer.model import ViewState
 
 __all__ = ["LightingPanel"]

@@ -27,9 +27,9 @@ from typing import Any
 import numpy as np
 from PySide6.QtCore import QObject, Qt, QThread, Signal
 from PySide6.QtWidgets import QDialog, QProgressDialog, QWidget
-from shearcast.viewer.series_dialog import SeriesDialog
 
 import shearcast
+from shearcast.viewer.series_dialog import SeriesDialog
 from shearcast.volume import Volume
 
 __all__ = ["Loader", "Task", "is_dicom_input", "scan_with_thumbnails"]

@@ -36,6 +36,8 @@ from PySide6.QtWidgets import (
     QVBoxLayout,
     QWidget,
 )
+
+from shearcast._version import __version__
 from shearcast.viewer.lighting_panel import LightingPanel
 from shearcast.viewer.loading import Loader
 from shearcast.viewer.model import ALGORITHMS, MODES, STANDARD_VIEWS, ViewState
@@ -44,8 +46,6 @@ from shearcast.viewer.rendering import RenderedFrame, available_algorithms, supp
 from shearcast.viewer.tf_editor import TFEditor
 from shearcast.viewer.view3d import View3D, rgba_to_qimage
 from shearcast.viewer.worker import RenderRequest, RenderWorker
-
-from shearcast._version import __version__
 from shearcast.volume import Volume
 
 __all__ = ["MainWindow"]
@@ -547,8 +547,10 @@ class MainWindow(QMainWindow):
     def _on_comparison(self, algorithm: str, ms: float, serial: int) -> None:
         self.compare_ms[algorithm] = ms
         label = ALGORITHMS.get(algorithm, algorithm)
-        text = "n/a" if math.isnan(ms) else f"{ms:.0f} ms"
-        self.compare_label.setText(f"  |  {label} on the same view: {text}")
+        if math.isnan(ms):
+            self.compare_label.setText(f"  |  {label} does not render this view")
+        else:
+            self.compare_label.setText(f"  |  {label} on the same view: {ms:.0f} ms")
 
     def _on_render_failed(self, message: str) -> None:
         self.statusBar().showMessage(f"Render failed: {message}", 10000)

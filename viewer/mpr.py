@@ -27,8 +27,8 @@ from PySide6.QtWidgets import (
     QVBoxLayout,
     QWidget,
 )
-from shearcast.viewer.model import CT_WINDOWS, ViewState, patient_axes
 
+from shearcast.viewer.model import CT_WINDOWS, ViewState, patient_axes
 from shearcast.volume import Volume
 
 __all__ = ["PLANES", "MPRPanel", "PlaneAxes", "SliceView", "plane_axes", "plane_image"]

@@ -12,9 +12,9 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-from shearcast.viewer.model import FrameSettings
 
 from shearcast.render import Renderer
+from shearcast.viewer.model import FrameSettings
 from shearcast.volume import Volume
 
 __all__ = [
@@ -28,9 +28,8 @@ __all__ = [
 
 def available_algorithms() -> tuple[str, ...]:
     """The viewer's algorithms that the renderer registry can build right now."""
-    from shearcast.viewer.model import ALGORITHMS
-
     from shearcast.renderers import available_renderers
+    from shearcast.viewer.model import ALGORITHMS
 
     have = set(available_renderers())
     return tuple(a for a in ALGORITHMS if a in have)

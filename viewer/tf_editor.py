@@ -44,10 +44,10 @@ from PySide6.QtWidgets import (
     QVBoxLayout,
     QWidget,
 )
-from shearcast.viewer.model import ViewState
 
 from shearcast import _native
 from shearcast.transfer import TransferFunction
+from shearcast.viewer.model import ViewState
 
 __all__ = ["TFCanvas", "TFEditor", "volume_histogram"]
 

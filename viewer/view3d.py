@@ -23,6 +23,7 @@ from PySide6.QtGui import (
     QWheelEvent,
 )
 from PySide6.QtWidgets import QSizePolicy, QWidget
+
 from shearcast.viewer.model import RENDER_FIELDS, STANDARD_VIEWS, ViewState
 from shearcast.viewer.rendering import RenderedFrame
 from shearcast.viewer.worker import RenderRequest, RenderWorker

@@ -25,6 +25,7 @@ import traceback
 from collections.abc import Callable
 
 from PySide6.QtCore import QThread, Signal
+
 from shearcast.viewer.model import FrameSettings
 from shearcast.viewer.rendering import (
     RenderedFrame,
