@@ -47,12 +47,7 @@ def is_dicom_input(path: str | os.PathLike[str]) -> bool:
 
 
 def _list_series(path: str | os.PathLike[str]) -> list[Any]:
-    import shearcast.io
-
-    if hasattr(shearcast.io, "list_series"):
-        return list(shearcast.io.list_series(path))
-    # Until shearcast.io re-exports it (the function is the same).
-    from shearcast.io.dicom import list_series
+    from shearcast.io import list_series
 
     return list(list_series(path))
 
