@@ -14,8 +14,8 @@
 
 namespace shearcast {
 
-GradientField compute_gradients(const VolumeGrid& grid, const Mat3& index_to_world,
-                                double value_scale, int threads) {
+GradientSetup gradient_setup(const VolumeGrid& grid, const Mat3& index_to_world,
+                             double value_scale, int threads) {
     grid.validate();
     if (!std::isfinite(value_scale) || !(value_scale > 0.0)) {
         throw ParameterError("value_scale must be finite and positive");
@@ -23,19 +23,33 @@ GradientField compute_gradients(const VolumeGrid& grid, const Mat3& index_to_wor
     if (std::fabs(index_to_world.determinant()) < 1e-12) {
         throw VolumeError("the volume's affine is singular");
     }
+    GradientSetup setup;
     // grad_world = value_scale * L^-T d, d = index-space central differences.
     const Mat3 m = index_to_world.inverse().transposed();
+    for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 3; ++c) setup.m[r][c] = static_cast<float>(m.m[r][c] * value_scale);
 
     // Bound each world component: |d_c| <= q_range (one-sided differences at borders),
     // so |g_r| <= value_scale * q_range * sum_c |m[r][c]|. One scale for all components.
-    std::uint16_t qmax = 0;
-    const std::size_t count = grid.voxel_count();
-    for (std::size_t n = 0; n < count; ++n) qmax = std::max(qmax, grid.data[n]);
+    std::vector<std::uint16_t> slice_max(static_cast<std::size_t>(grid.nz), 0);
+    parallel_for(grid.nz, threads, [&](long k, int) {
+        const std::uint16_t* p = grid.data + static_cast<std::size_t>(k) * grid.stride_z();
+        slice_max[static_cast<std::size_t>(k)] = *std::max_element(p, p + grid.stride_z());
+    });
+    const std::uint16_t qmax = *std::max_element(slice_max.begin(), slice_max.end());
     double bound = 0.0;
     for (int r = 0; r < 3; ++r) {
         bound = std::max(bound, std::fabs(m.m[r][0]) + std::fabs(m.m[r][1]) + std::fabs(m.m[r][2]));
     }
-    bound *= value_scale * std::max<double>(qmax, 1.0);
+    setup.bound = bound * value_scale * std::max<double>(qmax, 1.0);
+    return setup;
+}
+
+GradientField compute_gradients(const VolumeGrid& grid, const Mat3& index_to_world,
+                                double value_scale, int threads) {
+    const GradientSetup setup = gradient_setup(grid, index_to_world, value_scale, threads);
+    const double bound = setup.bound;
+    const std::size_t count = grid.voxel_count();
 
     GradientField field;
     field.nx = grid.nx;
@@ -55,49 +69,26 @@ GradientField compute_gradients(const VolumeGrid& grid, const Mat3& index_to_wor
 #endif
     field.g.resize(3 * count);
 
-    float mf[3][3];
-    for (int r = 0; r < 3; ++r)
-        for (int c = 0; c < 3; ++c) mf[r][c] = static_cast<float>(m.m[r][c] * value_scale);
     const float inv_scale = 1.0f / field.scale;
-    const int nx = grid.nx, ny = grid.ny, nz = grid.nz;
-    const std::size_t sy = grid.stride_y(), sz = grid.stride_z();
+    std::int16_t* out = field.g.data();
 
-    // One item per slice; each thread keeps the largest magnitude of its slices.
-    std::vector<float> slice_max(static_cast<std::size_t>(nz), 0.0f);
-    parallel_for(nz, threads, [&](long kk, int) {
-        const int k = static_cast<int>(kk);
-        const int k0 = k > 0 ? k - 1 : k, k1 = k < nz - 1 ? k + 1 : k;
-        const float fk = (k1 - k0) == 2 ? 0.5f : 1.0f;
-        float local_max = 0.0f;
-        for (int j = 0; j < ny; ++j) {
-            const int j0 = j > 0 ? j - 1 : j, j1 = j < ny - 1 ? j + 1 : j;
-            const float fj = (j1 - j0) == 2 ? 0.5f : 1.0f;
-            const std::uint16_t* row = grid.data + k * sz + j * sy;
-            const std::uint16_t* row_j0 = grid.data + k * sz + j0 * sy;
-            const std::uint16_t* row_j1 = grid.data + k * sz + j1 * sy;
-            const std::uint16_t* row_k0 = grid.data + k0 * sz + j * sy;
-            const std::uint16_t* row_k1 = grid.data + k1 * sz + j * sy;
-            std::int16_t* out = field.g.data() + 3 * (k * sz + j * sy);
-            for (int i = 0; i < nx; ++i) {
-                const int i0 = i > 0 ? i - 1 : i, i1 = i < nx - 1 ? i + 1 : i;
-                const float fi = (i1 - i0) == 2 ? 0.5f : 1.0f;
-                float d[3];
-                d[0] = fi * (static_cast<float>(row[i1]) - static_cast<float>(row[i0]));
-                d[1] = fj * (static_cast<float>(row_j1[i]) - static_cast<float>(row_j0[i]));
-                d[2] = fk * (static_cast<float>(row_k1[i]) - static_cast<float>(row_k0[i]));
-                float len2 = 0.0f;
-                for (int r = 0; r < 3; ++r) {
-                    const float g = mf[r][0] * d[0] + mf[r][1] * d[1] + mf[r][2] * d[2];
-                    len2 += g * g;
-                    // Round half away from zero, as lround, without the libm call per component.
-                    const float s = g * inv_scale;
-                    out[3 * i + r] = static_cast<std::int16_t>(s + (s >= 0.0f ? 0.5f : -0.5f));
-                }
-                local_max = std::max(local_max, len2);
+    // Each slice is one worker's: it keeps the largest squared magnitude of its slice.
+    std::vector<float> slice_max(static_cast<std::size_t>(grid.nz), 0.0f);
+    const int nx = grid.nx;
+    for_each_gradient(grid, setup.m, threads, [&](int k, std::size_t first, const float* g) {
+        std::int16_t* o = out + 3 * first;
+        float mx = slice_max[static_cast<std::size_t>(k)];
+        for (int c = 0; c < 3 * nx; c += 3) {
+            // Round half away from zero, as lround, without the libm call per component.
+            for (int r = 0; r < 3; ++r) {
+                const float s = g[c + r] * inv_scale;
+                o[c + r] = static_cast<std::int16_t>(s + (s >= 0.0f ? 0.5f : -0.5f));
             }
+            mx = std::max(mx, g[c] * g[c] + g[c + 1] * g[c + 1] + g[c + 2] * g[c + 2]);
         }
-        slice_max[static_cast<std::size_t>(k)] = std::sqrt(local_max);
+        slice_max[static_cast<std::size_t>(k)] = mx;
     });
+    for (float& v : slice_max) v = std::sqrt(v);
     field.max_magnitude = *std::max_element(slice_max.begin(), slice_max.end());
     return field;
 }

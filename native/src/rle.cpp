@@ -59,9 +59,42 @@ AxisFrame AxisFrame::of(const VolumeGrid& grid, int axis) {
     return f;
 }
 
-Classifier::Classifier(const TransferTable& table, const GradientField& gradients,
-                       std::uint16_t q_top)
-    : table_(table), gradients_(gradients), gradient_opacity_(table.has_gradient_opacity()) {
+NormalField compute_normals(const VolumeGrid& grid, const Mat3& index_to_world, double value_scale,
+                            int threads) {
+    // grad_world = value_scale * L^-T d (gradient.hpp); a magnitude is at most sqrt(3) times
+    // the per-component bound, which sets the 16-bit magnitude scale.
+    const GradientSetup setup = gradient_setup(grid, index_to_world, value_scale, threads);
+    const double bound = std::sqrt(3.0) * setup.bound;
+    const std::size_t count = grid.voxel_count();
+
+    NormalField field;
+    field.magnitude_scale = static_cast<float>(bound / 65535.0);
+    const float inv_scale = 1.0f / field.magnitude_scale;
+    field.normal = std::vector<std::uint16_t>(count);
+    field.magnitude = std::vector<std::uint16_t>(count);
+    std::vector<float> slice_max(static_cast<std::size_t>(grid.nz), 0.0f);
+    const int nx = grid.nx;
+    for_each_gradient(grid, setup.m, threads, [&](int k, std::size_t first, const float* g) {
+        std::uint16_t* nrm = field.normal.data() + first;
+        std::uint16_t* mag = field.magnitude.data() + first;
+        float mx = 0.0f;
+        for (int i = 0; i < nx; ++i) {
+            const float gx = g[3 * i], gy = g[3 * i + 1], gz = g[3 * i + 2];
+            const float len = std::sqrt(gx * gx + gy * gy + gz * gz);
+            mx = std::max(mx, len);
+            nrm[i] = static_cast<std::uint16_t>(encode_normal(gx, gy, gz));
+            const float s = len * inv_scale + 0.5f;
+            mag[i] = static_cast<std::uint16_t>(s > 65535.0f ? 65535.0f : s);
+        }
+        float& smax = slice_max[static_cast<std::size_t>(k)];
+        smax = std::max(smax, mx);
+    });
+    field.max_magnitude = *std::max_element(slice_max.begin(), slice_max.end());
+    return field;
+}
+
+Classifier::Classifier(const TransferTable& table, const NormalField& normals, std::uint16_t q_top)
+    : table_(table), normals_(normals), gradient_opacity_(table.has_gradient_opacity()) {
     by_value_.resize(static_cast<std::size_t>(q_top) + 1);
     alpha_.resize(by_value_.size());
     for (std::size_t q = 0; q < by_value_.size(); ++q) {
@@ -74,7 +107,7 @@ Classifier::Classifier(const TransferTable& table, const GradientField& gradient
         v.b = static_cast<std::uint8_t>(rgba[2] * 255.0f + 0.5f);
         alpha_[q] = rgba[3];
     }
-    gmag_scale_ = gradients.max_magnitude > 0.0f ? 255.0f / gradients.max_magnitude : 0.0f;
+    gmag_scale_ = normals.max_magnitude > 0.0f ? 255.0f / normals.max_magnitude : 0.0f;
 }
 
 VisibleRange visible_range(const TransferTable& table) {
@@ -102,8 +135,11 @@ VisibleRange visible_range(const TransferTable& table) {
 namespace {
 
 // The skeleton shared by both encodings. `store(q, index, Voxel&)` says whether voxel `index`
-// is stored and fills its record. Slices are built in blocks of `block` consecutive w, with the
-// block innermost when w is the memory-contiguous axis (x), so every cache line read is used.
+// is stored and fills its record. Slices are built in blocks of consecutive w so that memory
+// is read in long contiguous stretches: for axis x (w is the memory-contiguous axis) the block
+// is innermost (64 slices: 128 contiguous bytes of q per voxel scanline); for axis y the rows
+// of `block` consecutive slices are contiguous in memory and are walked one after another;
+// z slices are contiguous already.
 template <typename Voxel, typename Store>
 RleVolume<Voxel> encode(const VolumeGrid& grid, int axis, int threads, Store&& store) {
     grid.validate();
@@ -114,7 +150,8 @@ RleVolume<Voxel> encode(const VolumeGrid& grid, int axis, int threads, Store&& s
     const std::size_t strides[3] = {1, grid.stride_y(), grid.stride_z()};
     const std::size_t su = strides[f.axes[0]], sv = strides[f.axes[1]], sw = strides[f.axes[2]];
     rle.slices.resize(static_cast<std::size_t>(nw));
-    const int block = axis == 0 ? 16 : 1;
+    constexpr int kBlockX = 64;
+    const int block = axis == 0 ? kBlockX : (axis == 1 ? 8 : 1);
     const long blocks = (nw + block - 1) / block;
 
     parallel_for(blocks, threads, [&](long item, int) {
@@ -127,39 +164,51 @@ RleVolume<Voxel> encode(const VolumeGrid& grid, int axis, int threads, Store&& s
             s.row_voxels.assign(static_cast<std::size_t>(nv) + 1, 0);
         }
         // Pending (skip, count) of the current row of each slice in the block.
-        std::uint16_t skip[16], count[16];
-        for (int v = 0; v < nv; ++v) {
-            for (int b = 0; b < nb; ++b) skip[b] = count[b] = 0;
-            for (int u = 0; u < nu; ++u) {
-                const std::size_t base = static_cast<std::size_t>(v) * sv + u * su;
-                for (int b = 0; b < nb; ++b) {
-                    const std::size_t index = base + static_cast<std::size_t>(w0 + b) * sw;
-                    RleSlice<Voxel>& s = rle.slices[static_cast<std::size_t>(w0 + b)];
-                    Voxel vox;
-                    if (store(grid.data[index], index, vox)) {
-                        s.voxels.push_back(vox);
-                        ++count[b];
-                    } else {
-                        // A transparent voxel closes the pending stored run.
-                        if (count[b] > 0) {
-                            s.runs.push_back(skip[b]);
-                            s.runs.push_back(count[b]);
-                            skip[b] = count[b] = 0;
-                        }
-                        ++skip[b];
-                    }
-                }
-            }
-            // Close each row: emit the last stored run, record where the next row starts.
-            for (int b = 0; b < nb; ++b) {
-                RleSlice<Voxel>& s = rle.slices[static_cast<std::size_t>(w0 + b)];
+        std::uint16_t skip[kBlockX], count[kBlockX];
+        auto visit = [&](int b, std::size_t index, RleSlice<Voxel>& s) {
+            Voxel vox;
+            if (store(grid.data[index], index, vox)) {
+                s.voxels.push_back(vox);
+                ++count[b];
+            } else {
+                // A transparent voxel closes the pending stored run.
                 if (count[b] > 0) {
                     s.runs.push_back(skip[b]);
                     s.runs.push_back(count[b]);
+                    skip[b] = count[b] = 0;
                 }
-                s.row_runs[static_cast<std::size_t>(v) + 1] = static_cast<std::uint32_t>(s.runs.size());
-                s.row_voxels[static_cast<std::size_t>(v) + 1] =
-                    static_cast<std::uint32_t>(s.voxels.size());
+                ++skip[b];
+            }
+        };
+        // Close row v of slice w0 + b: emit the last stored run, record where row v + 1 starts.
+        auto close = [&](int b, int v) {
+            RleSlice<Voxel>& s = rle.slices[static_cast<std::size_t>(w0 + b)];
+            if (count[b] > 0) {
+                s.runs.push_back(skip[b]);
+                s.runs.push_back(count[b]);
+            }
+            s.row_runs[static_cast<std::size_t>(v) + 1] = static_cast<std::uint32_t>(s.runs.size());
+            s.row_voxels[static_cast<std::size_t>(v) + 1] =
+                static_cast<std::uint32_t>(s.voxels.size());
+        };
+        for (int v = 0; v < nv; ++v) {
+            for (int b = 0; b < nb; ++b) skip[b] = count[b] = 0;
+            if (axis == 0) {
+                for (int u = 0; u < nu; ++u) {
+                    const std::size_t base = static_cast<std::size_t>(v) * sv + u * su + w0 * sw;
+                    for (int b = 0; b < nb; ++b) {
+                        visit(b, base + b * sw, rle.slices[static_cast<std::size_t>(w0 + b)]);
+                    }
+                }
+                for (int b = 0; b < nb; ++b) close(b, v);
+            } else {
+                for (int b = 0; b < nb; ++b) {
+                    RleSlice<Voxel>& s = rle.slices[static_cast<std::size_t>(w0 + b)];
+                    const std::size_t base =
+                        static_cast<std::size_t>(v) * sv + static_cast<std::size_t>(w0 + b) * sw;
+                    for (int u = 0; u < nu; ++u) visit(b, base + u * su, s);
+                    close(b, v);
+                }
             }
         }
         for (int w = w0; w < w1; ++w) {

@@ -99,15 +99,15 @@ struct Span {
     int x0, x1, u0, u1;
 };
 
-// A classified voxel after per-frame opacity correction and shading (premultiplied).
-struct Shaded {
-    float r = 0.0f, g = 0.0f, b = 0.0f, a = 0.0f;
-};
+// A classified voxel after per-frame opacity correction and shading: premultiplied
+// (r, g, b, a) as one 4-float vector (GCC/Clang vector extension: one SSE register on x86-64,
+// plain scalar code elsewhere), so the bilinear combination and "over" are 4-wide.
+typedef float Shaded __attribute__((vector_size(16)));
 
-// Per-worker scratch, allocated once per frame.
+// Per-worker scratch, kept across frames (resized only when the volume's axis changes).
 template <typename Row>
 struct Scratch {
-    std::vector<Row> row[2];          // the two voxel scanlines, dense (index u)
+    std::vector<Row> row[2];          // the two voxel scanlines, dense (index u + 1)
     std::vector<Span> spans[2];
     std::vector<Span> merged;
 };
@@ -280,6 +280,13 @@ struct ShearWarp::Frame {
     const Clip* clip = nullptr;
 };
 
+// Per-frame buffers kept across frames: reallocated only when a size grows.
+struct ShearWarp::Workspace {
+    std::vector<Shaded> image;               // intermediate image, premultiplied RGBA
+    std::vector<int> links;                  // opaque-pixel links, (width + 1) per scanline
+    std::vector<Scratch<Shaded>> scratch;    // per worker
+};
+
 ShearWarp::ShearWarp(VolumeGrid grid, Affine3 index_to_world, double value_scale, int threads)
     : grid_(grid), index_to_world_(index_to_world), value_scale_(value_scale) {
     grid_.validate();
@@ -299,7 +306,7 @@ ShearWarp::ShearWarp(VolumeGrid grid, Affine3 index_to_world, double value_scale
     });
     q_top_ = *std::max_element(part.begin(), part.end());
     (void)count;
-    gradients_ = compute_gradients(grid_, index_to_world_.linear, value_scale_, threads);
+    normals_ = compute_normals(grid_, index_to_world_.linear, value_scale_, threads);
     gradient_ms_ = now_ms() - t0;
 }
 
@@ -329,7 +336,7 @@ void ShearWarp::set_supersample(double s) {
 
 const Classifier& ShearWarp::classifier() {
     if (!has_table_) throw RenderError("set_transfer must be called before rendering");
-    if (!classifier_) classifier_ = std::make_unique<Classifier>(table_, gradients_, q_top_);
+    if (!classifier_) classifier_ = std::make_unique<Classifier>(table_, normals_, q_top_);
     return *classifier_;
 }
 
@@ -380,7 +387,7 @@ std::size_t ShearWarp::encoding_bytes(int axis) const {
 }
 
 std::size_t ShearWarp::memory_bytes() const {
-    std::size_t b = gradients_.bytes();
+    std::size_t b = normals_.bytes();
     for (int a = 0; a < 3; ++a) b += encoding_bytes(a);
     std::lock_guard<std::mutex> lock(mutex_);
     for (const auto& m : masks_) b += m.size();
@@ -510,41 +517,133 @@ inline Shaded shade_voxel(const ClassifiedVoxel& vx, const float* shade, const f
     const float a = alpha_table[i] + (x - i) * (alpha_table[i + 1] - alpha_table[i]);
     const float* s = shade + 2 * vx.normal;
     const float k = s[0] * a * (1.0f / 255.0f), spec = s[1] * a;
-    return {vx.r * k + spec, vx.g * k + spec, vx.b * k + spec, a};
+    return Shaded{vx.r * k + spec, vx.g * k + spec, vx.b * k + spec, a};
 }
 
-// Composite slice w into intermediate scanline Y (front-to-back over).
-void composite_scanline(const ShearWarp::Frame& fr, Scratch<Shaded>& sc, int w, int y,
-                        double a, double b, double c, int x_lo, int x_hi, float* img, int* links) {
+// Stretches of live pixels of [x0, x1): fn(xs, xe) from a live pixel up to the next opaque one.
+template <typename Fn>
+inline void for_live(int* links, int x0, int x1, Fn&& fn) {
+    int xs = find_live(links, x0);
+    while (xs < x1) {
+        int xe = xs + 1;
+        while (xe < x1 && links[xe] == xe) ++xe;
+        fn(xs, xe);
+        xs = xe < x1 ? find_live(links, xe) : x1;
+    }
+}
+
+// "Over" of one resampled premultiplied sample into pixel x; links it out when opaque.
+inline void over(Shaded* img, int* links, int x, const Shaded& s, float max_opacity) {
+    Shaded& p = img[x];
+    p += (1.0f - p[3]) * s;
+    // Early ray termination: link the opaque pixel out of every later slice.
+    if (p[3] >= max_opacity) links[x] = x + 1;
+}
+
+// The two voxel scanlines of slice w that feed intermediate scanline y, shaded into the
+// scratch rows where live pixels read them; false when the scanline gets nothing.
+// `unit`: the slice maps pixels to voxels with a = 1 (parallel, supersample 1), so pixel x
+// reads voxels x + ib and x + ib + 1 and no division is needed.
+template <bool Unit>
+bool gather_rows(const ShearWarp::Frame& fr, Scratch<Shaded>& sc, int w, int y, double a,
+                 double b, double c, int x_lo, int x_hi, int* links, float& fv) {
     const ShearWarpFactorization& f = fr.f;
     const int nu = f.frame.n[0], nv = f.frame.n[1];
     int v0;
-    float fv;
-    if (!footprint(a * y + c, nv, v0, fv)) return;
+    if (!footprint(a * y + c, nv, v0, fv)) return false;
     const RleSlice<ClassifiedVoxel>& slice = fr.crle->slices[static_cast<std::size_t>(w)];
     const std::size_t v_end = std::min<std::size_t>(static_cast<std::size_t>(v0) + 2, nv);
-    if (slice.row_runs[static_cast<std::size_t>(v0)] == slice.row_runs[v_end]) return;  // empty
-    auto live = [&](int x0, int x1, auto&& fn) {
-        // Stretches of live pixels: from a live pixel up to the next opaque one.
-        int xs = find_live(links, x0);
-        while (xs < x1) {
-            int xe = xs + 1;
-            while (xe < x1 && links[xe] == xe) ++xe;
-            fn(xs, xe);
-            xs = xe < x1 ? find_live(links, xe) : x1;
-        }
-    };
+    if (slice.row_runs[static_cast<std::size_t>(v0)] == slice.row_runs[v_end]) return false;
+    const int ib = Unit ? ifloor(b) : 0;
+    const double inv_a = 1.0 / a;
+    bool any = false;
     for (int s = 0; s < 2; ++s) {
         sc.spans[s].clear();
         const int v = v0 + s;
         int ul = 0, uh = nu - 1;
         if (v >= nv || (fr.clip->active && !fr.clip->row(f.frame, v, w, ul, uh))) continue;
-        gather_row(slice, v, ul, uh, a, b, x_lo, x_hi, sc.row[s].data(), sc.spans[s], live,
-                   [&](const ClassifiedVoxel& vx) { return shade_voxel(vx, fr.shade, fr.alpha); });
+        Shaded* row = sc.row[s].data() + 1;  // row[u], u in [-1, nu]
+        const std::uint16_t* runs = slice.runs.data();
+        const ClassifiedVoxel* vox =
+            slice.voxels.data() + slice.row_voxels[static_cast<std::size_t>(v)];
+        int u = 0;
+        const std::uint32_t p_end = slice.row_runs[static_cast<std::size_t>(v) + 1];
+        for (std::uint32_t p = slice.row_runs[static_cast<std::size_t>(v)]; p < p_end; p += 2) {
+            u += runs[p];
+            const int count = runs[p + 1];
+            const ClassifiedVoxel* first = vox - u;  // first[uu] is the record of voxel uu
+            vox += count;
+            const int run_end = u + count;
+            // Clip the run [u, run_end) to the kept interval [ul, uh].
+            const int u0 = std::max(u, ul), u1 = std::min(run_end, uh + 1);
+            u = run_end;
+            if (u0 >= u1) continue;
+            // Pixels whose footprint [floor(u), floor(u) + 1] touches the run.
+            const int x0 = std::max(x_lo, Unit ? u0 - 1 - ib : ifloor((u0 - 1 - b) * inv_a));
+            const int x1 = std::min(x_hi, Unit ? u1 - ib : ifloor((u1 - b) * inv_a) + 1);
+            if (x0 >= x1) continue;
+            for_live(links, x0, x1, [&](int xs, int xe) {
+                // Voxels read by pixels [xs, xe): floor(u(xs)) .. floor(u(xe - 1)) + 1; only
+                // those are shaded (voxels behind opaque pixels are never touched).
+                const int ua = std::max(u0, Unit ? xs + ib : ifloor(a * xs + b));
+                const int ub = std::min(u1, Unit ? xe + ib + 1 : ifloor(a * (xe - 1) + b) + 2);
+                if (ua >= ub) return;
+                for (int uu = ua; uu < ub; ++uu) row[uu] = shade_voxel(first[uu], fr.shade, fr.alpha);
+                sc.spans[s].push_back({xs, xe, ua, ub});
+                any = true;
+            });
+        }
     }
+    if (!any) return false;
     merge_spans(sc.spans[0], sc.spans[1], sc.merged);
-    const Shaded* r0 = sc.row[0].data();
+    return true;
+}
+
+// Restore the scratch rows to transparent.
+inline void clear_rows(Scratch<Shaded>& sc) {
+    for (int s = 0; s < 2; ++s) {
+        Shaded* row = sc.row[s].data() + 1;
+        for (const Span& span : sc.spans[s]) {
+            for (int u = span.u0; u < span.u1; ++u) row[u] = Shaded{};
+        }
+    }
+}
+
+// Composite slice w into intermediate scanline y (front-to-back over), parallel projection
+// with supersample 1 (the classic case, Lacroute & Levoy 1994 §4.2): pixel x samples the
+// slice at u = x + b, v = y + c, so the bilinear weights are the same for every pixel of the
+// slice and the voxel index is x + floor(b).
+void composite_scanline_unit(const ShearWarp::Frame& fr, Scratch<Shaded>& sc, int w, int y,
+                             double b, double c, int x_lo, int x_hi, Shaded* img, int* links) {
+    float fv;
+    if (!gather_rows<true>(fr, sc, w, y, 1.0, b, c, x_lo, x_hi, links, fv)) return;
+    const int ib = ifloor(b);
+    const float fu = static_cast<float>(b - ib);
+    const float w00 = (1 - fu) * (1 - fv), w10 = fu * (1 - fv), w01 = (1 - fu) * fv, w11 = fu * fv;
+    const Shaded* r0 = sc.row[0].data();  // r0[x + off]: top voxel left of pixel x
     const Shaded* r1 = sc.row[1].data();
+    const int off = 1 + ib;
+    const float max_opacity = fr.max_opacity;
+    for (const Span& span : sc.merged) {
+        for (int x = find_live(links, span.x0); x < span.x1; x = find_live(links, x + 1)) {
+            // Bilinear combination of the slice's 4 voxels around (u, v).
+            const int u = x + off;
+            const Shaded s = w00 * r0[u] + w10 * r0[u + 1] + w01 * r1[u] + w11 * r1[u + 1];
+            if (s[3] > 0.0f) over(img, links, x, s, max_opacity);
+        }
+    }
+    clear_rows(sc);
+}
+
+// Composite slice w into intermediate scanline y, any slice map (perspective, supersample).
+void composite_scanline(const ShearWarp::Frame& fr, Scratch<Shaded>& sc, int w, int y,
+                        double a, double b, double c, int x_lo, int x_hi, Shaded* img,
+                        int* links) {
+    float fv;
+    if (!gather_rows<false>(fr, sc, w, y, a, b, c, x_lo, x_hi, links, fv)) return;
+    const int nu = fr.f.frame.n[0];
+    const Shaded* r0 = sc.row[0].data() + 1;
+    const Shaded* r1 = sc.row[1].data() + 1;
     const float max_opacity = fr.max_opacity;
     for (const Span& span : sc.merged) {
         for (int x = find_live(links, span.x0); x < span.x1; x = find_live(links, x + 1)) {
@@ -552,33 +651,12 @@ void composite_scanline(const ShearWarp::Frame& fr, Scratch<Shaded>& sc, int w, 
             float fu;
             if (!footprint(a * x + b, nu, u0, fu)) continue;
             // Bilinear combination of the slice's 4 voxels around (u, v).
-            const float w00 = (1 - fu) * (1 - fv), w10 = fu * (1 - fv), w01 = (1 - fu) * fv,
-                        w11 = fu * fv;
-            const Shaded& s00 = r0[u0];
-            const Shaded& s10 = r0[u0 + 1];
-            const Shaded& s01 = r1[u0];
-            const Shaded& s11 = r1[u0 + 1];
-            const float acc[4] = {w00 * s00.r + w10 * s10.r + w01 * s01.r + w11 * s11.r,
-                                  w00 * s00.g + w10 * s10.g + w01 * s01.g + w11 * s11.g,
-                                  w00 * s00.b + w10 * s10.b + w01 * s01.b + w11 * s11.b,
-                                  w00 * s00.a + w10 * s10.a + w01 * s01.a + w11 * s11.a};
-            if (acc[3] <= 0.0f) continue;
-            float* p = img + 4 * static_cast<std::size_t>(x);
-            const float t = 1.0f - p[3];
-            p[0] += t * acc[0];
-            p[1] += t * acc[1];
-            p[2] += t * acc[2];
-            p[3] += t * acc[3];
-            // Early ray termination: link the opaque pixel out of every later slice.
-            if (p[3] >= max_opacity) links[x] = x + 1;
+            const Shaded s = (1 - fu) * (1 - fv) * r0[u0] + fu * (1 - fv) * r0[u0 + 1] +
+                             (1 - fu) * fv * r1[u0] + fu * fv * r1[u0 + 1];
+            if (s[3] > 0.0f) over(img, links, x, s, max_opacity);
         }
     }
-    // Restore the scratch rows to transparent.
-    for (int s = 0; s < 2; ++s) {
-        for (const Span& span : sc.spans[s]) {
-            std::fill(sc.row[s].begin() + span.u0, sc.row[s].begin() + span.u1, Shaded{});
-        }
-    }
+    clear_rows(sc);
 }
 
 // Fold slice w into intermediate scanline Y of a mip (Max = true) or minip value image.
@@ -666,7 +744,10 @@ void ShearWarp::render(const ViewSpec& view, const RenderParams& params,
     const int axis = f.frame.axis;
     const int iw = f.width, ih = f.height, nu = f.frame.n[0], nv = f.frame.n[1],
               nw = f.frame.n[2];
-    std::vector<float> image(4 * static_cast<std::size_t>(iw) * ih, 0.0f);
+    // The intermediate image, kept across frames (16-byte aligned: one Shaded per pixel).
+    if (!workspace_) workspace_ = std::make_unique<Workspace>();
+    workspace_->image.resize(static_cast<std::size_t>(iw) * ih);
+    float* image = reinterpret_cast<float*>(workspace_->image.data());
 
     if (params.mode == Mode::composite) {
         fr.crle = &classified(axis, threads);
@@ -717,21 +798,28 @@ void ShearWarp::render(const ViewSpec& view, const RenderParams& params,
         fr.shade = shade_table_.data();
         fr.alpha = alpha_table_.data();
 
-        // Composite: bands of intermediate scanlines, all slices front to back per band.
-        std::vector<int> links(static_cast<std::size_t>(iw + 1) * ih);
-        for (int y = 0; y < ih; ++y) {
-            int* l = links.data() + static_cast<std::size_t>(y) * (iw + 1);
-            for (int x = 0; x <= iw; ++x) l[x] = x;
+        // Composite: bands of intermediate scanlines, all slices front to back per band. Each
+        // band clears its own rows of the intermediate image and its opaque-pixel links.
+        Workspace& ws = *workspace_;
+        ws.links.resize(static_cast<std::size_t>(iw + 1) * ih);
+        ws.scratch.resize(static_cast<std::size_t>(threads));
+        for (auto& s : ws.scratch) {
+            for (auto& row : s.row) {
+                if (row.size() < static_cast<std::size_t>(nu) + 2) row.assign(nu + 2, Shaded{});
+            }
         }
-        std::vector<Scratch<Shaded>> scratch(static_cast<std::size_t>(threads));
-        for (auto& s : scratch) {
-            s.row[0].assign(static_cast<std::size_t>(nu) + 1, Shaded{});
-            s.row[1].assign(static_cast<std::size_t>(nu) + 1, Shaded{});
-        }
+        Shaded* img = reinterpret_cast<Shaded*>(image);
+        const bool unit = f.projection == Projection::parallel && f.supersample == 1.0;
         const long bands = (ih + kBand - 1) / kBand;
         parallel_for(bands, threads, [&](long band, int worker) {
-            Scratch<Shaded>& sc = scratch[static_cast<std::size_t>(worker)];
+            Scratch<Shaded>& sc = ws.scratch[static_cast<std::size_t>(worker)];
             const int y0 = static_cast<int>(band) * kBand, y1 = std::min(ih, y0 + kBand);
+            std::fill(img + static_cast<std::size_t>(y0) * iw, img + static_cast<std::size_t>(y1) * iw,
+                      Shaded{});
+            for (int y = y0; y < y1; ++y) {
+                int* l = ws.links.data() + static_cast<std::size_t>(y) * (iw + 1);
+                for (int x = 0; x <= iw; ++x) l[x] = x;
+            }
             bool done[kBand] = {false, false, false, false};
             for (int step = 0; step < nw; ++step) {
                 const int w = f.forward ? step : nw - 1 - step;
@@ -742,16 +830,19 @@ void ShearWarp::render(const ViewSpec& view, const RenderParams& params,
                 bool any_live = false;
                 for (int y = y0; y < y1; ++y) {
                     if (done[y - y0]) continue;
-                    int* l = links.data() + static_cast<std::size_t>(y) * (iw + 1);
+                    int* l = ws.links.data() + static_cast<std::size_t>(y) * (iw + 1);
                     // A scanline whose pixels are all opaque is finished.
                     if (find_live(l, 0) >= iw) {
                         done[y - y0] = true;
                         continue;
                     }
                     any_live = true;
-                    if (x_lo < x_hi) {
-                        composite_scanline(fr, sc, w, y, a, b, c, x_lo, x_hi,
-                                           image.data() + 4 * static_cast<std::size_t>(y) * iw, l);
+                    if (x_lo >= x_hi) continue;
+                    Shaded* row = img + static_cast<std::size_t>(y) * iw;
+                    if (unit) {
+                        composite_scanline_unit(fr, sc, w, y, b, c, x_lo, x_hi, row, l);
+                    } else {
+                        composite_scanline(fr, sc, w, y, a, b, c, x_lo, x_hi, row, l);
                     }
                 }
                 if (!any_live) break;
@@ -759,6 +850,7 @@ void ShearWarp::render(const ViewSpec& view, const RenderParams& params,
         });
     } else {
         // mip / minip: extremum of the resampled value, classified at the end.
+        std::fill(workspace_->image.begin(), workspace_->image.end(), Shaded{});
         const bool max = params.mode == Mode::mip;
         fr.vrle = &values(axis, max, threads);
         fr.fill = max ? 0 : 65535;
@@ -797,7 +889,7 @@ void ShearWarp::render(const ViewSpec& view, const RenderParams& params,
                     if (max ? q < 0.0f : !(q < none)) continue;
                     float rgba[4];
                     table_.lookup(q, rgba);
-                    float* p = image.data() + 4 * n;
+                    float* p = image + 4 * n;
                     p[0] = rgba[0] * rgba[3];
                     p[1] = rgba[1] * rgba[3];
                     p[2] = rgba[2] * rgba[3];
@@ -809,7 +901,7 @@ void ShearWarp::render(const ViewSpec& view, const RenderParams& params,
     }
 
     // Warp the intermediate image to the output.
-    warp_image(image.data(), iw, ih, f.out_to_intermediate, out_premultiplied_rgba, view.width,
+    warp_image(image, iw, ih, f.out_to_intermediate, out_premultiplied_rgba, view.width,
                view.height, prefilter_, threads);
 }
 

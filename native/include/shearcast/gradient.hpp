@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "shearcast/math.hpp"
+#include "shearcast/parallel.hpp"
 #include "shearcast/volume.hpp"
 
 namespace shearcast {
@@ -30,5 +31,54 @@ struct GradientField {
 // `index_to_world` is the affine's linear part (columns: the i, j, k step vectors in mm).
 GradientField compute_gradients(const VolumeGrid& grid, const Mat3& index_to_world,
                                 double value_scale, int threads);
+
+// What every gradient pass needs: m = value_scale * index_to_world^-T (float) and the bound
+// on any component of a gradient (value_scale * max q * the largest row sum of |L^-T|).
+// Throws ParameterError for a bad value_scale, VolumeError for a singular affine.
+struct GradientSetup {
+    float m[3][3] = {};
+    double bound = 0.0;
+};
+GradientSetup gradient_setup(const VolumeGrid& grid, const Mat3& index_to_world,
+                             double value_scale, int threads);
+
+// The loop compute_gradients runs, for renderers that keep something else per voxel (the
+// shear-warp's quantized normals): fn(k, first, g) for every voxel row (k its slice, first
+// the linear index of its voxel i = 0, g the row's nx gradients as (gx, gy, gz) triples in
+// patient space, value units per mm), computed exactly as compute_gradients computes them
+// before quantization. `m` is value_scale * index_to_world^-T (float). Slices are shared out
+// with parallel_for; one slice is visited by one worker, row by row.
+template <typename Fn>
+void for_each_gradient(const VolumeGrid& grid, const float m[3][3], int threads, Fn&& fn) {
+    const int nx = grid.nx, ny = grid.ny, nz = grid.nz;
+    const std::size_t sy = grid.stride_y(), sz = grid.stride_z();
+    parallel_for(nz, threads, [&](long kk, int) {
+        const int k = static_cast<int>(kk);
+        std::vector<float> g(3 * static_cast<std::size_t>(nx));
+        const int k0 = k > 0 ? k - 1 : k, k1 = k < nz - 1 ? k + 1 : k;
+        const float fk = (k1 - k0) == 2 ? 0.5f : 1.0f;
+        for (int j = 0; j < ny; ++j) {
+            const int j0 = j > 0 ? j - 1 : j, j1 = j < ny - 1 ? j + 1 : j;
+            const float fj = (j1 - j0) == 2 ? 0.5f : 1.0f;
+            const std::size_t base = k * sz + j * sy;
+            const std::uint16_t* row = grid.data + base;
+            const std::uint16_t* row_j0 = grid.data + k * sz + j0 * sy;
+            const std::uint16_t* row_j1 = grid.data + k * sz + j1 * sy;
+            const std::uint16_t* row_k0 = grid.data + k0 * sz + j * sy;
+            const std::uint16_t* row_k1 = grid.data + k1 * sz + j * sy;
+            for (int i = 0; i < nx; ++i) {
+                const int i0 = i > 0 ? i - 1 : i, i1 = i < nx - 1 ? i + 1 : i;
+                const float fi = (i1 - i0) == 2 ? 0.5f : 1.0f;
+                const float d0 = fi * (static_cast<float>(row[i1]) - static_cast<float>(row[i0]));
+                const float d1 = fj * (static_cast<float>(row_j1[i]) - static_cast<float>(row_j0[i]));
+                const float d2 = fk * (static_cast<float>(row_k1[i]) - static_cast<float>(row_k0[i]));
+                g[3 * i] = m[0][0] * d0 + m[0][1] * d1 + m[0][2] * d2;
+                g[3 * i + 1] = m[1][0] * d0 + m[1][1] * d1 + m[1][2] * d2;
+                g[3 * i + 2] = m[2][0] * d0 + m[2][1] * d1 + m[2][2] * d2;
+            }
+            fn(k, base, static_cast<const float*>(g.data()));
+        }
+    });
+}
 
 }  // namespace shearcast

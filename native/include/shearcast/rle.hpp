@@ -96,26 +96,42 @@ struct RleVolume {
 using ClassifiedRle = RleVolume<ClassifiedVoxel>;
 using ValueRle = RleVolume<std::uint16_t>;
 
+// The view- and transfer-function-independent part of classification, computed once per
+// volume: per voxel the quantized normal of its patient-space gradient (gradient.hpp's central
+// differences) and the gradient magnitude (16 bits over the analytic bound of
+// compute_gradients). 4 bytes per voxel, so the three encodings never redo the normals.
+struct NormalField {
+    std::vector<std::uint16_t> normal;     // octahedral index, kZeroNormal for no gradient
+    std::vector<std::uint16_t> magnitude;  // |gradient| / magnitude_scale, rounded
+    float magnitude_scale = 0.0f;          // value units per mm per count
+    float max_magnitude = 0.0f;            // largest |gradient| that occurs
+
+    std::size_t bytes() const { return normal.size() * 2 + magnitude.size() * 2; }
+};
+
+// Normals and magnitudes of `grid` (index_to_world: the affine's linear part). Throws like
+// compute_gradients.
+NormalField compute_normals(const VolumeGrid& grid, const Mat3& index_to_world, double value_scale,
+                            int threads);
+
 // Per-voxel classification: the transfer table sampled at every quantized value of the
 // volume (so classifying is one load), plus gradient-dependent parts. Shared by the encoder
 // and by classify_dense() (the oracle the round-trip test compares the decoded RLE with).
 class Classifier {
   public:
-    Classifier(const TransferTable& table, const GradientField& gradients, std::uint16_t q_top);
+    Classifier(const TransferTable& table, const NormalField& normals, std::uint16_t q_top);
 
     // Classify voxel `index` (linear, volume order) with quantized value q.
     inline ClassifiedVoxel classify(std::uint16_t q, std::size_t index) const {
         ClassifiedVoxel v = by_value_[q];
         if (v.alpha == 0) return ClassifiedVoxel{};
-        const std::int16_t* g = gradients_.at(index);
-        const float gx = g[0], gy = g[1], gz = g[2];
-        const float mag = gradients_.scale * std::sqrt(gx * gx + gy * gy + gz * gz);
+        const float mag = normals_.magnitude_scale * normals_.magnitude[index];
         if (gradient_opacity_) {
             const float a = alpha_[q] * table_.gradient_factor(mag);
             v.alpha = static_cast<std::uint16_t>(a * 65535.0f + 0.5f);
             if (v.alpha == 0) return ClassifiedVoxel{};
         }
-        v.normal = static_cast<std::uint16_t>(encode_normal(gx, gy, gz));
+        v.normal = normals_.normal[index];
         const float m = mag * gmag_scale_ + 0.5f;
         v.gmag = static_cast<std::uint8_t>(m > 255.0f ? 255.0f : m);
         return v;
@@ -123,7 +139,7 @@ class Classifier {
 
   private:
     const TransferTable& table_;
-    const GradientField& gradients_;
+    const NormalField& normals_;
     std::vector<ClassifiedVoxel> by_value_;  // q -> alpha, colour (normal unset)
     std::vector<float> alpha_;               // q -> table alpha (for gradient opacity)
     bool gradient_opacity_ = false;

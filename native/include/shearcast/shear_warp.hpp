@@ -119,12 +119,13 @@ class ShearWarp {
     bool prefilter() const { return prefilter_; }
     void set_prefilter(bool on) { prefilter_ = on; }
 
-    // Bytes of acceleration structures: gradients, encodings, masks.
+    // Bytes of acceleration structures: normals, encodings, masks.
     std::size_t memory_bytes() const;
     // Bytes of the encodings of one axis (0 when not built): classified + value encodings.
     std::size_t encoding_bytes(int axis) const;
-    std::size_t gradient_bytes() const { return gradients_.bytes(); }
-    // Milliseconds spent on gradients (construction) and on encodings since set_transfer.
+    std::size_t gradient_bytes() const { return normals_.bytes(); }
+    // Milliseconds spent on gradients and normals (construction) and on encodings since
+    // set_transfer.
     double gradient_ms() const { return gradient_ms_; }
     double encode_ms() const { return encode_ms_; }
 
@@ -139,7 +140,8 @@ class ShearWarp {
     ShearWarpFactorization factorization(const ViewSpec& view) const;
     const VolumeGrid& grid() const { return grid_; }
 
-    struct Frame;  // per-frame tables (shear_warp.cpp)
+    struct Frame;      // per-frame tables (shear_warp.cpp)
+    struct Workspace;  // per-frame buffers kept across frames (shear_warp.cpp)
 
   private:
     const ClassifiedRle& classified(int axis, int threads);
@@ -150,7 +152,7 @@ class ShearWarp {
     Affine3 index_to_world_;
     double value_scale_ = 1.0;
     std::uint16_t q_top_ = 0;
-    GradientField gradients_;
+    NormalField normals_;  // quantized normals and gradient magnitudes (rle.hpp)
     TransferTable table_;
     bool has_table_ = false;
     std::unique_ptr<Classifier> classifier_;
@@ -166,6 +168,7 @@ class ShearWarp {
     bool shade_valid_ = false;
     std::vector<float> alpha_table_;   // kAlphaTable + 2 corrected opacities
     double alpha_exponent_ = -1.0;
+    std::unique_ptr<Workspace> workspace_;
     mutable std::mutex mutex_;
 };
 
