@@ -712,6 +712,17 @@ const std::vector<float>& normal_directions() {
     return units;
 }
 
+// x^n for a small non-negative integer n, by squaring.
+inline float ipow(float x, int n) {
+    float r = 1.0f;
+    while (n > 0) {
+        if (n & 1) r *= x;
+        x *= x;
+        n >>= 1;
+    }
+    return r;
+}
+
 // Range of intermediate pixels x whose sample u = a x + b lies in [0, n - 1].
 inline void pixel_range(double a, double b, int n, int width, int& x_lo, int& x_hi) {
     x_lo = std::max(0, static_cast<int>(std::ceil((-kEdge - b) / a)));
@@ -771,6 +782,11 @@ void ShearWarp::render(const ViewSpec& view, const RenderParams& params,
                                        ? std::pow(1e-5f / sh.ks, 1.0f / sh.shininess)
                                        : 0.0f;
             const std::vector<float>& units = normal_directions();
+            // The table is rebuilt every frame under a headlight: integer exponents (the usual
+            // case) take a few multiplications instead of powf.
+            const bool integer_shininess =
+                sh.shininess >= 0.0f && sh.shininess <= 256.0f && sh.shininess == std::floor(sh.shininess);
+            const int shininess_n = integer_shininess ? static_cast<int>(sh.shininess) : 0;
             shade_table_.resize(2 * static_cast<std::size_t>(kNormalCount));
             parallel_for((kNormalCount + 1023) / 1024, threads, [&](long item, int) {
                 const int n1 = std::min<int>(kNormalCount, static_cast<int>(item + 1) * 1024);
@@ -784,7 +800,8 @@ void ShearWarp::render(const ViewSpec& view, const RenderParams& params,
                             const float ndoth = std::fabs(nn[0] * sh.h[0] + nn[1] * sh.h[1] + nn[2] * sh.h[2]);
                             k = sh.ka + sh.kd * ndotl;
                             spec = sh.ks > 0.0f && ndoth >= spec_cut
-                                       ? sh.ks * std::pow(ndoth, sh.shininess)
+                                       ? sh.ks * (integer_shininess ? ipow(ndoth, shininess_n)
+                                                                    : std::pow(ndoth, sh.shininess))
                                        : 0.0f;
                         }
                     }

@@ -10,27 +10,34 @@ namespace shearcast {
 
 namespace {
 
-// Bilinear tap of a premultiplied RGBA image, zero outside it.
-inline void bilinear(const float* src, int w, int h, float x, float y, float out[4]) {
-    const float fx0 = std::floor(x), fy0 = std::floor(y);
-    if (!(fx0 >= -1.0f && fy0 >= -1.0f && fx0 < w && fy0 < h)) return;
-    const int x0 = static_cast<int>(fx0), y0 = static_cast<int>(fy0);
-    const float fx = x - fx0, fy = y - fy0;
+// One premultiplied RGBA pixel as a 4-float vector (GCC/Clang vector extension).
+typedef float Rgba __attribute__((vector_size(16)));
+
+inline Rgba load(const float* p) {
+    Rgba v;
+    __builtin_memcpy(&v, p, sizeof v);
+    return v;
+}
+
+// Bilinear tap of a premultiplied RGBA image, zero outside it, added to `out`.
+inline void bilinear(const float* src, int w, int h, float x, float y, Rgba& out) {
+    // Only taps within (-1, w) x (-1, h) touch the image (x = -1 exactly has weight 0 on
+    // pixel 0); there x + 1 > 0, so truncation is floor (no libm call without SSE4.1).
+    if (!(x > -1.0f && y > -1.0f && x < w && y < h)) return;
+    const int x0 = static_cast<int>(x + 1.0f) - 1, y0 = static_cast<int>(y + 1.0f) - 1;
+    const float fx = x - static_cast<float>(x0), fy = y - static_cast<float>(y0);
     const float wts[4] = {(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy};
     if (x0 >= 0 && y0 >= 0 && x0 + 1 < w && y0 + 1 < h) {
         // Interior: all four neighbours exist.
         const float* p = src + 4 * (static_cast<std::size_t>(y0) * w + x0);
         const float* q = p + 4 * static_cast<std::size_t>(w);
-        for (int k = 0; k < 4; ++k) {
-            out[k] += wts[0] * p[k] + wts[1] * p[k + 4] + wts[2] * q[k] + wts[3] * q[k + 4];
-        }
+        out += wts[0] * load(p) + wts[1] * load(p + 4) + wts[2] * load(q) + wts[3] * load(q + 4);
         return;
     }
     for (int c = 0; c < 4; ++c) {
         const int xx = x0 + (c & 1), yy = y0 + (c >> 1);
         if (xx < 0 || yy < 0 || xx >= w || yy >= h) continue;
-        const float* p = src + 4 * (static_cast<std::size_t>(yy) * w + xx);
-        for (int k = 0; k < 4; ++k) out[k] += wts[c] * p[k];
+        out += wts[c] * load(src + 4 * (static_cast<std::size_t>(yy) * w + xx));
     }
 }
 
@@ -64,8 +71,8 @@ void warp_image(const float* src, int src_w, int src_h, const Homography& g, flo
     const bool affine = g.m[2][0] == 0.0 && g.m[2][1] == 0.0 && g.m[2][2] == 1.0;
     parallel_for(dst_h, threads, [&](long row, int) {
         const int py = static_cast<int>(row);
-        float* out = dst + 4 * static_cast<std::size_t>(py) * dst_w;
-        std::fill(out, out + 4 * static_cast<std::size_t>(dst_w), 0.0f);
+        Rgba* out = reinterpret_cast<Rgba*>(dst + 4 * static_cast<std::size_t>(py) * dst_w);
+        std::fill(out, out + dst_w, Rgba{});
         // Taps at the centres of a tx x ty grid over the pixel [px - .5, px + .5]^2.
         for (int sy = 0; sy < ty; ++sy) {
             const double oy = py + (sy + 0.5) / ty - 0.5;
@@ -92,21 +99,21 @@ void warp_image(const float* src, int src_w, int src_h, const Homography& g, flo
                     const int p1 = std::min(dst_w, static_cast<int>(std::ceil(hi)) + 1);
                     for (int px = p0; px < p1; ++px) {
                         bilinear(src, src_w, src_h, static_cast<float>(x0 + px * g.m[0][0]),
-                                 static_cast<float>(y0 + px * g.m[1][0]), out + 4 * px);
+                                 static_cast<float>(y0 + px * g.m[1][0]), out[px]);
                     }
                 } else {
                     for (int px = 0; px < dst_w; ++px) {
                         double x, y;
                         if (g.apply(px + ox, oy, x, y)) {
                             bilinear(src, src_w, src_h, static_cast<float>(x),
-                                     static_cast<float>(y), out + 4 * px);
+                                     static_cast<float>(y), out[px]);
                         }
                     }
                 }
             }
         }
         if (tx * ty > 1) {
-            for (int n = 0; n < 4 * dst_w; ++n) out[n] *= norm;
+            for (int n = 0; n < dst_w; ++n) out[n] *= norm;
         }
     });
 }
