@@ -226,8 +226,9 @@ class Shearcast:
         are built lazily per principal axis. VolPack builds all three axes at classification,
         so three tiny frames, one along each axis, build all three of ours too. From
         ``last_timing``: gradients = ``preprocess_ms - classify_ms`` (quantization + backend
-        construction), classification = ``classify_ms`` + the backend's encoding time (the
-        frames' own rendering is not counted).
+        construction), classification = ``classify_ms``, which includes the lazy encodings
+        (reported by the backend's ``last_preprocess_ms``; the frames' own rendering is not
+        counted).
         """
         r = self.renderers[alg]
         for az, el in ((0.0, 0.0), (90.0, 0.0), (0.0, 90.0)):
@@ -235,7 +236,9 @@ class Shearcast:
                      lighting=self.lighting, max_ray_opacity=MAX_RAY_OPACITY)
         t = r.last_timing
         backend = r.backend
-        classify = float(t.classify_ms) + float(getattr(backend, "preprocessing_ms", 0.0))
+        classify = float(t.classify_ms)
+        if not hasattr(backend, "last_preprocess_ms"):  # lazy encodings not in last_timing
+            classify += float(getattr(backend, "preprocessing_ms", 0.0))
         enc = getattr(backend, "encoding_bytes", None)
         return float(t.preprocess_ms - t.classify_ms), classify, (
             int(sum(enc)) if enc is not None else None)

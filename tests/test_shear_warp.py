@@ -286,3 +286,21 @@ def test_registered() -> None:
     assert "shear-warp" in shearcast.available_renderers()
     img = shearcast.render(_phantom(), TF, size=(32, 32), algorithm="shear-warp")
     assert img.shape == (32, 32, 4) and img.dtype == np.uint8
+
+
+def test_lazy_encodings_count_as_preprocessing(phantom: Volume) -> None:
+    # The first frame along a new principal axis builds its encoding: Renderer reports that
+    # time as preprocessing (classification), not as frame time; a repeated frame adds none.
+    r = Renderer(phantom, TF, algorithm="shear-warp")
+    r.render(Camera(), size=(32, 32))
+    first = r.last_timing
+    assert first is not None and r.backend.last_preprocess_ms > 0.0  # type: ignore[attr-defined]
+    r.render(Camera(azimuth=90), size=(32, 32))
+    second = r.last_timing
+    assert second is not None and second.classify_ms > first.classify_ms
+    assert second.preprocess_ms - first.preprocess_ms == pytest.approx(
+        second.classify_ms - first.classify_ms)
+    r.render(Camera(azimuth=90), size=(32, 32))
+    third = r.last_timing
+    assert third is not None and third.preprocess_ms == second.preprocess_ms
+    assert r.backend.last_preprocess_ms == 0.0  # type: ignore[attr-defined]

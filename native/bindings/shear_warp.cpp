@@ -138,6 +138,8 @@ void bind_shear_warp(py::module_& m) {
         .def_property_readonly("gradient_ms", &ShearWarp::gradient_ms)
         .def_property_readonly("encode_ms", &ShearWarp::encode_ms,
                                "Milliseconds spent encoding since the last set_transfer.")
+        .def_property_readonly("last_encode_ms", &ShearWarp::last_encode_ms,
+                               "Milliseconds of the last render spent building encodings.")
         .def(
             "decode",
             [](ShearWarp& self, int axis) {

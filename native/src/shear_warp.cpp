@@ -743,6 +743,8 @@ void ShearWarp::render(const ViewSpec& view, const RenderParams& params,
     std::lock_guard<std::mutex> lock(mutex_);
     if (!has_table_) throw RenderError("set_transfer must be called before rendering");
     const int threads = resolve_threads(params.threads);
+    const double encode_before = encode_ms_;
+    last_encode_ms_ = 0.0;
 
     // Set up the frame: factorization, encodings of the principal axis, per-frame tables.
     Frame fr;
@@ -916,6 +918,8 @@ void ShearWarp::render(const ViewSpec& view, const RenderParams& params,
         });
         (void)nv;
     }
+
+    last_encode_ms_ = encode_ms_ - encode_before;
 
     // Warp the intermediate image to the output.
     warp_image(image, iw, ih, f.out_to_intermediate, out_premultiplied_rgba, view.width,

@@ -450,10 +450,11 @@ class RenderTiming:
         algorithm's backend + classifying the current transfer function (measured when each
         was done, which may have been an earlier call).
     classify_ms : float
-        The part of ``preprocess_ms`` spent on the current transfer function (tables and
-        the backend's ``set_transfer_function``).
+        The part of ``preprocess_ms`` spent on the current transfer function (tables,
+        the backend's ``set_transfer_function`` and its lazy preprocessing so far).
     frame_ms : float
-        The backend's render call alone.
+        The backend's render call alone, less the lazy preprocessing it reported
+        (``last_preprocess_ms``, e.g. the shear-warp's per-axis encodings).
     compose_ms : float
         Compositing over the background and conversion to 8 bits (0 for ``render_float``).
     total_ms : float
@@ -474,6 +475,7 @@ class _Slot:
     build_ms: float
     classification: Classification | None = None
     classify_ms: float = 0.0
+    lazy_ms: float = 0.0  # the backend's lazy preprocessing for this classification
 
 
 class Renderer:
@@ -590,6 +592,7 @@ class Renderer:
             slot.backend.set_transfer_function(self._classification)
             slot.classification = self._classification
             slot.classify_ms = self._classification.build_ms + (time.perf_counter() - t0) * 1e3
+            slot.lazy_ms = 0.0
             did_work = True
         return slot, did_work
 
@@ -681,6 +684,10 @@ class Renderer:
             t0 = time.perf_counter()
             image = backend.render(view, params)
             frame_ms = (time.perf_counter() - t0) * 1e3
+            # Lazy preprocessing inside the render call is preprocessing, not frame time.
+            lazy_ms = min(frame_ms, float(getattr(backend, "last_preprocess_ms", 0.0)))
+            frame_ms -= lazy_ms
+            slot.lazy_ms += lazy_ms
             image = np.asarray(image)
             if image.shape != (h, w, 4):
                 raise RenderError(
@@ -696,8 +703,9 @@ class Renderer:
             compose_ms = (time.perf_counter() - t1) * 1e3 if compose_result else 0.0
             self.last_timing = RenderTiming(
                 algorithm=self._algorithm,
-                preprocess_ms=self._prepared.prepare_ms + slot.build_ms + slot.classify_ms,
-                classify_ms=slot.classify_ms,
+                preprocess_ms=self._prepared.prepare_ms + slot.build_ms + slot.classify_ms
+                + slot.lazy_ms,
+                classify_ms=slot.classify_ms + slot.lazy_ms,
                 frame_ms=frame_ms,
                 compose_ms=compose_ms,
                 total_ms=(time.perf_counter() - t_start) * 1e3,

@@ -128,6 +128,9 @@ class ShearWarp {
     // set_transfer.
     double gradient_ms() const { return gradient_ms_; }
     double encode_ms() const { return encode_ms_; }
+    // Milliseconds of the last render() spent building encodings lazily (preprocessing, not
+    // frame time: Renderer reports it as such).
+    double last_encode_ms() const { return last_encode_ms_; }
 
     // The round-trip test: the classified volume the encoding of `axis` represents, and the
     // same classification computed densely (volume order, z-y-x).
@@ -161,7 +164,7 @@ class ShearWarp {
     std::vector<std::uint8_t> masks_[2];              // hot masks, [minip, mip]
     double supersample_ = 1.0;
     bool prefilter_ = true;
-    double gradient_ms_ = 0.0, encode_ms_ = 0.0;
+    double gradient_ms_ = 0.0, encode_ms_ = 0.0, last_encode_ms_ = 0.0;
     // Per-frame tables cached across frames with the same lighting / sample distance.
     std::vector<float> shade_table_;   // kNormalCount x (k = ka + kd |n.l|, spec)
     Lighting shade_lighting_;

@@ -85,6 +85,12 @@ class RendererBackend(Protocol):
         native work and be safe to call concurrently on *different* backend instances.
     ``memory_bytes``
         Bytes held by its acceleration structures (not counting the prepared volume).
+    ``last_preprocess_ms`` (optional)
+        Milliseconds of the last ``render`` call spent on preprocessing done lazily (e.g. the
+        shear-warp's per-axis encodings, built by the first frame that needs an axis).
+        :class:`~shearcast.Renderer` reports them as preprocessing, not as frame time.
+        Backends without it do all their preprocessing in ``__init__`` and
+        ``set_transfer_function``.
     """
 
     name: ClassVar[str]

@@ -90,5 +90,10 @@ class ShearWarpBackend:
         return float(self._native.encode_ms)
 
     @property
+    def last_preprocess_ms(self) -> float:
+        """Milliseconds of the last ``render`` spent building encodings lazily."""
+        return float(self._native.last_encode_ms)
+
+    @property
     def memory_bytes(self) -> int:
         return int(self._native.memory_bytes)
