@@ -6,10 +6,16 @@
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 
+#include <cmath>
 #include <initializer_list>
+#include <memory>
 #include <string>
 
 #include "shearcast/error.hpp"
+#include "shearcast/math.hpp"
+#include "shearcast/render_params.hpp"
+#include "shearcast/view.hpp"
+#include "shearcast/volume.hpp"
 
 namespace shearcast::bindings {
 
@@ -88,6 +94,50 @@ CArray<T> require_array(const py::array& a, const char* name,
         throw E(std::string(name) + " must be C-contiguous (use numpy.ascontiguousarray)");
     }
     return CArray<T>::ensure(a);
+}
+
+// The constructor every native renderer shares (docs/architecture.md): checks
+// q (uint16 (nz, ny, nx), C order, taken with .noconvert()) and index_to_world (float64
+// (4, 4), finite, affine), then builds Renderer(grid, affine, value_scale, threads) with the
+// GIL released. The grid points into q's buffer (the binding keeps q alive).
+template <typename Renderer>
+std::unique_ptr<Renderer> make_renderer(const py::array& q, const py::array& index_to_world,
+                                        double value_scale, int threads) {
+    const CArray<std::uint16_t> vol = require_array<std::uint16_t, VolumeError>(q, "q", {-1, -1, -1});
+    const CArray<double> a = require_array<double>(index_to_world, "index_to_world", {4, 4});
+    const double* d = a.data();
+    for (int n = 0; n < 16; ++n) {
+        if (!std::isfinite(d[n])) throw VolumeError("index_to_world must be finite");
+    }
+    if (d[12] != 0.0 || d[13] != 0.0 || d[14] != 0.0 || d[15] != 1.0) {
+        throw VolumeError("index_to_world must be affine (last row 0, 0, 0, 1)");
+    }
+    if (vol.shape(0) > (1 << 15) || vol.shape(1) > (1 << 15) || vol.shape(2) > (1 << 15)) {
+        throw VolumeError("volume dimensions must be <= 32768 per axis");
+    }
+    VolumeGrid grid;
+    grid.data = vol.data();
+    grid.nz = static_cast<int>(vol.shape(0));
+    grid.ny = static_cast<int>(vol.shape(1));
+    grid.nx = static_cast<int>(vol.shape(2));
+    const Affine3 affine = Affine3::from_rows(d);
+    py::gil_scoped_release release;
+    return std::make_unique<Renderer>(grid, affine, value_scale, threads);
+}
+
+// One frame of a native renderer: float32 (height, width, 4) premultiplied RGBA, rendered
+// with the GIL released.
+template <typename Renderer>
+py::array_t<float> render_frame(Renderer& self, const ViewSpec& view, const RenderParams& params) {
+    view.validate();
+    py::array_t<float> out(
+        {static_cast<py::ssize_t>(view.height), static_cast<py::ssize_t>(view.width), py::ssize_t{4}});
+    float* dst = out.mutable_data();
+    {
+        py::gil_scoped_release release;
+        self.render(view, params, dst);
+    }
+    return out;
 }
 
 }  // namespace shearcast::bindings

@@ -58,32 +58,7 @@ void bind_shear_warp(py::module_& m) {
     py::class_<ShearWarp>(m, "ShearWarp",
                           "Shear-warp renderer (Lacroute & Levoy 1994) over a quantized uint16 "
                           "volume (z, y, x).")
-        .def(py::init([](const py::array& q, const py::array& index_to_world, double value_scale,
-                         int threads) {
-                 const CArray<std::uint16_t> vol =
-                     require_array<std::uint16_t, VolumeError>(q, "q", {-1, -1, -1});
-                 const CArray<double> a =
-                     require_array<double>(index_to_world, "index_to_world", {4, 4});
-                 const double* d = a.data();
-                 for (int n = 0; n < 16; ++n) {
-                     if (!std::isfinite(d[n])) throw VolumeError("index_to_world must be finite");
-                 }
-                 if (d[12] != 0.0 || d[13] != 0.0 || d[14] != 0.0 || d[15] != 1.0) {
-                     throw VolumeError("index_to_world must be affine (last row 0, 0, 0, 1)");
-                 }
-                 if (vol.shape(0) > (1 << 15) || vol.shape(1) > (1 << 15) ||
-                     vol.shape(2) > (1 << 15)) {
-                     throw VolumeError("volume dimensions must be <= 32768 per axis");
-                 }
-                 VolumeGrid grid;
-                 grid.data = vol.data();
-                 grid.nz = static_cast<int>(vol.shape(0));
-                 grid.ny = static_cast<int>(vol.shape(1));
-                 grid.nx = static_cast<int>(vol.shape(2));
-                 const Affine3 affine = Affine3::from_rows(d);
-                 py::gil_scoped_release release;
-                 return std::make_unique<ShearWarp>(grid, affine, value_scale, threads);
-             }),
+        .def(py::init(&make_renderer<ShearWarp>),
              py::arg("q").noconvert(), py::arg("index_to_world").noconvert(),
              py::arg("value_scale"), py::arg("threads") = 0, py::keep_alive<1, 2>(),
              "q: uint16 (nz, ny, nx), C-contiguous (kept alive, read in place); "
@@ -108,17 +83,7 @@ void bind_shear_warp(py::module_& m) {
             "Build the three encodings of `mode` now instead of at first use.")
         .def(
             "render",
-            [](ShearWarp& self, const ViewSpec& view, const RenderParams& params) {
-                view.validate();
-                py::array_t<float> out({static_cast<py::ssize_t>(view.height),
-                                        static_cast<py::ssize_t>(view.width), py::ssize_t{4}});
-                float* dst = out.mutable_data();
-                {
-                    py::gil_scoped_release release;
-                    self.render(view, params, dst);
-                }
-                return out;
-            },
+            &render_frame<ShearWarp>,
             py::arg("view"), py::arg("params"),
             "Render one frame: float32 (height, width, 4) premultiplied RGBA.")
         .def_property("supersample", &ShearWarp::supersample, &ShearWarp::set_supersample,
