@@ -19,11 +19,18 @@ inline Rgba load(const float* p) {
     return v;
 }
 
-// Bilinear tap of a premultiplied RGBA image, zero outside it, added to `out`.
+// Taps may fall this far (intermediate pixels) outside the sample grid and still count.
+constexpr float kGridEdge = 1e-3f;
+
+// Bilinear tap of a premultiplied RGBA image, added to `out`. Only taps on the image's sample
+// grid [0, w - 1] x [0, h - 1] count: that is the projection of the volume's box, and a tap
+// beyond it would blend the edge samples with zero, drawing a fading band up to one
+// intermediate pixel (one voxel: 5 mm for thick CT slices) outside the volume.
 inline void bilinear(const float* src, int w, int h, float x, float y, Rgba& out) {
-    // Only taps within (-1, w) x (-1, h) touch the image (x = -1 exactly has weight 0 on
-    // pixel 0); there x + 1 > 0, so truncation is floor (no libm call without SSE4.1).
-    if (!(x > -1.0f && y > -1.0f && x < w && y < h)) return;
+    if (!(x >= -kGridEdge && y >= -kGridEdge && x <= w - 1 + kGridEdge && y <= h - 1 + kGridEdge)) {
+        return;
+    }
+    // x + 1 > 0 here, so truncation is floor (no libm call without SSE4.1).
     const int x0 = static_cast<int>(x + 1.0f) - 1, y0 = static_cast<int>(y + 1.0f) - 1;
     const float fx = x - static_cast<float>(x0), fy = y - static_cast<float>(y0);
     const float wts[4] = {(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy};
@@ -82,7 +89,8 @@ void warp_image(const float* src, int src_w, int src_h, const Homography& g, flo
                     // Parallel projection: the source point moves by a constant step per pixel.
                     const double x0 = g.m[0][0] * ox + g.m[0][1] * oy + g.m[0][2];
                     const double y0 = g.m[1][0] * ox + g.m[1][1] * oy + g.m[1][2];
-                    // Only the pixels whose tap falls within (-1, w) x (-1, h) can be non-zero.
+                    // Only the pixels whose tap falls within (-1, w) x (-1, h) can be non-zero
+                    // (a conservative range: bilinear() checks the exact grid).
                     double lo = 0.0, hi = dst_w;
                     const double bounds[2][3] = {{x0, g.m[0][0], static_cast<double>(src_w)},
                                                  {y0, g.m[1][0], static_cast<double>(src_h)}};

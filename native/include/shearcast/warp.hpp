@@ -8,8 +8,9 @@
 // intermediate image:  (X, Y, h) = G (px, py, 1),  sample at (X / h, Y / h).  For parallel
 // projection G is affine (last row 0 0 1); for perspective it is a general projective map.
 //
-// Resampling. Bilinear reconstruction of the premultiplied RGBA intermediate image (zero
-// outside it). When the intermediate image is larger than the output (minification, e.g. a
+// Resampling. Bilinear reconstruction of the premultiplied RGBA intermediate image on its
+// sample grid [0, w - 1] x [0, h - 1] (the projection of the volume's box; zero outside, with
+// no fade-out band beyond the edge samples). When the intermediate image is larger than the output (minification, e.g. a
 // 512^3 volume rendered to 256^2) one bilinear tap per pixel aliases; the warp then averages
 // n_x x n_y bilinear taps spread uniformly over the pixel's footprint (area sampling with a
 // box prefilter, Heckbert 1989 §3.3), n = ceil(footprint length in intermediate pixels) per
