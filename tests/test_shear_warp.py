@@ -304,3 +304,75 @@ def test_lazy_encodings_count_as_preprocessing(phantom: Volume) -> None:
     third = r.last_timing
     assert third is not None and third.preprocess_ms == second.preprocess_ms
     assert r.backend.last_preprocess_ms == 0.0  # type: ignore[attr-defined]
+
+
+# -- the bundled sample series ------------------------------------------------------------
+
+SAMPLES = Path(__file__).resolve().parents[1] / "sample_data"
+
+
+def _sample(name: str, factor: int) -> Volume:
+    """A bundled DICOM series, averaged over factor x factor in-plane for test speed."""
+    vol = shearcast.load(SAMPLES / name / "dicom")
+    a = np.asarray(vol.array)
+    nz, ny, nx = a.shape
+    a = a[:, : ny // factor * factor, : nx // factor * factor]
+    a = a.reshape(nz, ny // factor, factor, nx // factor, factor).mean(axis=(2, 4))
+    aff = np.array(vol.affine, dtype=np.float64)
+    aff[:3, 0] *= factor
+    aff[:3, 1] *= factor
+    aff[:3, 3] += (factor - 1) / 2 * (aff[:3, 0] + aff[:3, 1]) / factor
+    return Volume(a.astype(np.int16), aff)
+
+
+def _sample_worst(vol: Volume, preset: str, mode: str, projection: str) -> tuple[float, tuple]:
+    tf = TransferFunction.preset(preset if mode == "composite" else "mip", volume=vol)
+    sw = Renderer(vol, tf, algorithm="shear-warp")
+    rc = Renderer(sw.prepared, tf, algorithm="ray-cast")
+    worst: tuple[float, tuple] = (99.0, ())
+    for az in range(0, 360, 45):
+        for el in (-60.0, 0.0, 30.0, 89.0):
+            cam = _camera(float(az), el, projection)
+            a = np.clip(sw.render_float(cam, size=(96, 96), mode=mode), 0.0, 1.0)
+            b = np.clip(rc.render_float(cam, size=(96, 96), mode=mode, step=0.25), 0.0, 1.0)
+            p = _psnr(a, b)
+            if p < worst[0]:
+                worst = (p, (az, el))
+                _dump(f"sample_{preset}_{mode}_{projection}", a, b)
+    print(f"\n{preset} {mode} {projection}: worst view {worst[1]} at {worst[0]:.1f} dB")
+    return worst
+
+
+@pytest.mark.parametrize("projection", ["parallel", "perspective"])
+@pytest.mark.parametrize("mode", ["composite", "mip"])
+def test_sample_mr_agrees_with_ray_caster(mode: str, projection: str) -> None:
+    vol = _sample("mr_brain_t1_siemens_sag", 2)
+    assert _sample_worst(vol, "mr-default", mode, projection)[0] >= 30.0
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="sample CT (5 mm slices, bone preset) side views agree at only ~20 dB (composite) "
+    "and ~25-29 dB (mip); not the number of intermediate rows (supersample 4 gives the same); "
+    "open, see docs/shear_warp.md",
+)
+@pytest.mark.parametrize("projection", ["parallel", "perspective"])
+@pytest.mark.parametrize("mode", ["composite", "mip"])
+def test_sample_ct_agrees_with_ray_caster(mode: str, projection: str) -> None:
+    vol = _sample("ct_head_phantom_philips", 4)
+    assert _sample_worst(vol, "ct-bone", mode, projection)[0] >= 30.0
+
+
+def test_sample_ct_front_view_has_no_edge_band() -> None:
+    # The 5 mm CT from the front (what 'shearcast compare' shows by default): the warp used
+    # to fade the first and last slice rows into a band one slice wide outside the volume.
+    vol = _sample("ct_head_phantom_philips", 2)
+    tf = TransferFunction.preset("ct-bone", volume=vol)
+    sw = Renderer(vol, tf, algorithm="shear-warp")
+    rc = Renderer(sw.prepared, tf, algorithm="ray-cast")
+    a = np.clip(sw.render_float(Camera(), size=(128, 128)), 0.0, 1.0)
+    b = np.clip(rc.render_float(Camera(), size=(128, 128), step=0.25), 0.0, 1.0)
+    rows_sw = np.flatnonzero(a[..., 3].max(axis=1) > 0.01)
+    rows_rc = np.flatnonzero(b[..., 3].max(axis=1) > 0.01)
+    assert abs(int(rows_sw[0]) - int(rows_rc[0])) <= 1
+    assert abs(int(rows_sw[-1]) - int(rows_rc[-1])) <= 1
