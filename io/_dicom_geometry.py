@@ -89,6 +89,7 @@ def analyse_stack(
     columns: int,
     *,
     fallback_step: float | None = None,
+    count: int | None = None,
 ) -> StackGeometry:
     """Sort a stack along its normal and work out its raw and corrected grids.
 
@@ -106,8 +107,15 @@ def analyse_stack(
     fallback_step : float, optional
         Slice step for a single slice (SpacingBetweenSlices or SliceThickness); 1 mm
         when not given.
+    count : int, optional
+        Number of slices when ``positions`` is None (default 1): every slice is kept,
+        stacked in input order at ``fallback_step`` on the identity grid, so that no
+        image is ever dropped for lack of geometry.
     """
-    n_in = len(positions) if positions is not None else 1
+    if positions is not None:
+        n_in = len(positions)
+    else:
+        n_in = max(1, count or 1)
     if orientation is None or positions is None:
         row, col = np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
         pos = np.zeros((n_in, 3))

@@ -11,6 +11,12 @@ decoded as a whole. A Siemens mosaic is decoded once and cut into its tiles.
 
 Memory contract: every function here works on one image plane at a time and writes into
 a plane of the caller's preallocated output, so the peak is the output plus a few planes.
+
+Internal API: the names in ``__all__`` are shared by the two DICOM backends
+(:mod:`shearcast.io.dicom` and :mod:`shearcast.io.sitk`, which takes :func:`plan_pixels`,
+:class:`PixelPlan` and :func:`mosaic_tile` so that it decides dtypes and cuts mosaics
+exactly as the pydicom path does). They may change with the loaders; nothing outside
+``shearcast.io`` should import them.
 """
 
 from __future__ import annotations
@@ -36,6 +42,7 @@ __all__ = [
     "RangeOverflow",
     "decode_frames",
     "modality_values",
+    "mosaic_tile",
     "native_truncation",
     "plan_pixels",
     "stored_range",
@@ -267,14 +274,7 @@ class FileDecoder:
                 if self._mosaic is None:
                     self._mosaic = self._frame(rec)
                 mosaic = self._mosaic
-            # Tiles fill the mosaic row by row (dcm2niix, nibabel "dicom_mosaic").
-            per_row = rec.stored_columns // rec.columns
-            r0 = (rec.mosaic_tile // per_row) * rec.rows
-            c0 = (rec.mosaic_tile % per_row) * rec.columns
-            tile = mosaic[r0 : r0 + rec.rows, c0 : c0 + rec.columns]
-            if tile.shape != (rec.rows, rec.columns):
-                raise FormatError(f"{rec.label}: tile lies outside the {mosaic.shape} mosaic")
-            return tile
+            return mosaic_tile(mosaic, rec)
         finally:
             self._release()
 
@@ -285,6 +285,27 @@ class FileDecoder:
             if self._pending <= 0:
                 self._ds = None
                 self._mosaic = None
+
+
+def mosaic_tile(mosaic: np.ndarray, rec: FrameRecord) -> np.ndarray:
+    """Tile ``rec.mosaic_tile`` of a decoded Siemens mosaic (a view, ``rows x columns``).
+
+    Tiles fill the mosaic row by row (dcm2niix, nibabel "dicom_mosaic"). Both DICOM
+    backends cut tiles with this function, so they agree voxel for voxel.
+
+    Raises
+    ------
+    FormatError
+        The tile lies (partly) outside ``mosaic``.
+    """
+    assert rec.mosaic_tile is not None
+    per_row = rec.stored_columns // rec.columns
+    r0 = (rec.mosaic_tile // per_row) * rec.rows
+    c0 = (rec.mosaic_tile % per_row) * rec.columns
+    tile = mosaic[r0 : r0 + rec.rows, c0 : c0 + rec.columns]
+    if tile.shape != (rec.rows, rec.columns):
+        raise FormatError(f"{rec.label}: tile lies outside the {mosaic.shape} mosaic")
+    return tile
 
 
 def decode_frames(rec: FrameRecord, frames: Sequence[int]) -> list[np.ndarray]:

@@ -14,6 +14,11 @@ into series:
    the first attribute that separates them (temporal position, echo, acquisition, series
    number, stack, file) and, failing that, by repetition index. Duplicates are never
    stacked into one fake volume.
+
+Internal API: the names in ``__all__`` are shared by the two DICOM backends
+(:mod:`shearcast.io.dicom` and :mod:`shearcast.io.sitk`, which reads :class:`FrameRecord`
+to know which file, frame or mosaic tile fills each slice). They may change with the
+loaders; nothing outside ``shearcast.io`` should import them.
 """
 
 from __future__ import annotations
@@ -24,7 +29,7 @@ import os
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Any, Literal, NamedTuple
 
 import numpy as np
 
@@ -33,7 +38,14 @@ from shearcast.errors import DicomSeriesError, FormatError
 if TYPE_CHECKING:
     from pydicom.dataset import Dataset
 
-__all__ = ["FrameRecord", "ScanCounts", "expand_inputs", "group_records", "scan_files"]
+__all__ = [
+    "FrameRecord",
+    "ScanCounts",
+    "SeriesGroup",
+    "expand_inputs",
+    "group_records",
+    "scan_files",
+]
 
 #: Media Storage Directory Storage (PS3.4 Annex F): a DICOMDIR file.
 DICOMDIR_SOP_CLASS = "1.2.840.10008.1.3.10"
@@ -51,6 +63,9 @@ NATIVE_SYNTAXES = {
 DUPLICATE_TOL_MM = 1e-3
 #: Direction cosines that differ by less than this are the same orientation.
 ORIENTATION_TOL = 1e-3
+#: IOP cosines whose length differs from 1, or whose dot product from 0, by more than this
+#: are not a valid orientation (headers commonly round them to 6 digits or fewer).
+ORTHONORMAL_TOL = 1e-2
 
 
 @dataclasses.dataclass(frozen=True)
@@ -101,6 +116,9 @@ class FrameRecord:
     # image of ``mosaic_size`` (Rows, Columns); ``rows`` x ``columns`` is then the tile.
     mosaic_tile: int | None = None
     mosaic_size: tuple[int, int] | None = None
+    # What is wrong with IOP / IPP / PixelSpacing (the bad values are None above); such an
+    # image is left out of a stack whose other images have valid geometry.
+    geometry_issue: str | None = None
 
     @property
     def is_native(self) -> bool:
@@ -152,22 +170,24 @@ class ScanCounts:
 # -- header parsing -------------------------------------------------------------------------
 
 
-def _float(value: Any) -> float | None:
+def _number(value: Any, kind: Callable[[Any], Any]) -> Any:
+    """``kind(value)``, or None when the element is absent, empty or not a number."""
     try:
         if value is None or value == "":
             return None
-        return float(value)
+        return kind(value)
     except (TypeError, ValueError):
         return None
+
+
+def _float(value: Any) -> float | None:
+    result: float | None = _number(value, float)
+    return result
 
 
 def _int(value: Any) -> int | None:
-    try:
-        if value is None or value == "":
-            return None
-        return int(value)
-    except (TypeError, ValueError):
-        return None
+    result: int | None = _number(value, int)
+    return result
 
 
 def _floats(value: Any) -> tuple[float, ...]:
@@ -197,6 +217,65 @@ def _vector3(value: Any) -> tuple[float, float, float] | None:
 def _vector2(value: Any) -> tuple[float, float] | None:
     v = _vector(value, 2)
     return (v[0], v[1]) if v else None
+
+
+def _shown(value: Any) -> str:
+    """An element value as it would read in the file (backslash-separated), kept short."""
+    if isinstance(value, (str, bytes)) or not hasattr(value, "__iter__"):
+        text = str(value)
+    else:
+        text = "\\".join(str(v) for v in value)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def _plane_geometry(iop: Any, ipp: Any, spacing: Any) -> dict[str, Any]:
+    """Checked Image Plane attributes (PS3.3 C.7.6.2): record fields plus what is wrong.
+
+    ImageOrientationPatient (0020,0037) must be two unit, orthogonal direction cosines
+    (C.7.6.2.1.1), ImagePositionPatient (0020,0032) three finite numbers and PixelSpacing
+    (0028,0030) two positive ones. A bad value is dropped (None) and described in
+    ``geometry_issue``; whether the image is then left out of its stack is decided when
+    the series is grouped (:func:`group_records`).
+    """
+    issues = []
+    orientation = _vector(iop, 6)
+    if orientation is None:
+        issues.append(
+            "no ImageOrientationPatient (0020,0037)"
+            if iop is None or iop == ""
+            else f"ImageOrientationPatient (0020,0037) '{_shown(iop)}' is not 6 finite numbers"
+        )
+    else:
+        r, c = np.asarray(orientation[:3]), np.asarray(orientation[3:])
+        norms = (float(np.linalg.norm(r)), float(np.linalg.norm(c)))
+        dot = float(r @ c) / max(norms[0] * norms[1], 1e-12)
+        if max(abs(norms[0] - 1.0), abs(norms[1] - 1.0), abs(dot)) > ORTHONORMAL_TOL:
+            issues.append(
+                f"ImageOrientationPatient (0020,0037) '{_shown(iop)}' is not two orthogonal "
+                f"unit vectors (lengths {norms[0]:.3g}, {norms[1]:.3g}, cosine {dot:.3g})"
+            )
+            orientation = None
+    position = _vector3(ipp)
+    if position is None:
+        issues.append(
+            "no ImagePositionPatient (0020,0032)"
+            if ipp is None or ipp == ""
+            else f"ImagePositionPatient (0020,0032) '{_shown(ipp)}' is not 3 finite numbers"
+        )
+    pixel_spacing = _vector2(spacing)
+    if pixel_spacing is None or min(pixel_spacing) <= 0:
+        issues.append(
+            "no PixelSpacing (0028,0030)"
+            if spacing is None or spacing == ""
+            else f"PixelSpacing (0028,0030) '{_shown(spacing)}' is not 2 positive numbers"
+        )
+        pixel_spacing = None
+    return {
+        "orientation": orientation,
+        "position": position,
+        "pixel_spacing": pixel_spacing,
+        "geometry_issue": "; ".join(issues) or None,
+    }
 
 
 def _first(seq_owner: Any, keyword: str) -> Any:
@@ -411,9 +490,11 @@ def _records_from_dataset(
             "temporal_position": _float(ds.get("TemporalPositionIdentifier")),
             "stack_id": None,
             "image_type": image_type,
-            "orientation": _vector(ds.get("ImageOrientationPatient"), 6),
-            "position": _vector3(ds.get("ImagePositionPatient")),
-            "pixel_spacing": _vector2(ds.get("PixelSpacing")),
+            **_plane_geometry(
+                ds.get("ImageOrientationPatient"),
+                ds.get("ImagePositionPatient"),
+                ds.get("PixelSpacing"),
+            ),
             "slope": _float(ds.get("RescaleSlope")) or 1.0,
             "intercept": _float(ds.get("RescaleIntercept")) or 0.0,
             "window_centers": window_c,
@@ -459,14 +540,10 @@ def _records_from_dataset(
                 temporal_position=_float(fc.get("TemporalPositionIndex")) if fc else None,
                 stack_id=str(fc.get("StackID")) if fc is not None and "StackID" in fc else None,
                 image_type=tuple(str(v) for v in frame_type),
-                orientation=_vector(
-                    _group_attr(groups, "PlaneOrientationSequence", "ImageOrientationPatient"), 6
-                ),
-                position=_vector3(
-                    _group_attr(groups, "PlanePositionSequence", "ImagePositionPatient")
-                ),
-                pixel_spacing=_vector2(
-                    _group_attr(groups, "PixelMeasuresSequence", "PixelSpacing")
+                **_plane_geometry(
+                    _group_attr(groups, "PlaneOrientationSequence", "ImageOrientationPatient"),
+                    _group_attr(groups, "PlanePositionSequence", "ImagePositionPatient"),
+                    _group_attr(groups, "PixelMeasuresSequence", "PixelSpacing"),
                 ),
                 slope=_float(
                     _group_attr(groups, "PixelValueTransformationSequence", "RescaleSlope")
@@ -736,32 +813,76 @@ def _type_key(r: FrameRecord) -> tuple[str, ...]:
     return r.image_type[:4] if r.n_frames_in_file > 1 else r.image_type[:3]
 
 
-def group_records(records: Sequence[FrameRecord]) -> list[tuple[str, list[FrameRecord], str]]:
-    """Group frame records into series: ``[(uid, records, split_reason), ...]``.
+class SeriesGroup(NamedTuple):
+    """One series found by :func:`group_records`."""
+
+    uid: str  # SeriesInstanceUID, with "#n" when one UID gives several series
+    records: list[FrameRecord]  # the images of the stack
+    split_reason: str  # what separated it from the other series of its UID ("" if none)
+    rejected: list[FrameRecord]  # images of this series left out for invalid geometry
+
+
+def _would_join(m: FrameRecord, r: FrameRecord) -> bool:
+    """Whether image ``r`` belongs with ``m``: size, type, orientation, pixel spacing."""
+    return (
+        m.rows == r.rows
+        and m.columns == r.columns
+        and _type_key(m) == _type_key(r)
+        and _same_orientation(m.orientation, r.orientation)
+        and _same_orientation(m.pixel_spacing, r.pixel_spacing)
+    )
+
+
+def _may_belong(m: FrameRecord, r: FrameRecord) -> bool:
+    """Like :func:`_would_join` for an image whose bad geometry values are None."""
+    return (
+        m.rows == r.rows
+        and m.columns == r.columns
+        and _type_key(m) == _type_key(r)
+        and (r.orientation is None or _same_orientation(m.orientation, r.orientation))
+        and (r.pixel_spacing is None or _same_orientation(m.pixel_spacing, r.pixel_spacing))
+    )
+
+
+def group_records(records: Sequence[FrameRecord]) -> list[SeriesGroup]:
+    """Group frame records into series (:class:`SeriesGroup`).
 
     ``uid`` is the SeriesInstanceUID, with ``#n`` appended when one UID gives several
     series; ``split_reason`` says what separated them (empty when not split).
+
+    An image whose IOP, IPP or PixelSpacing is missing or invalid
+    (:attr:`FrameRecord.geometry_issue`) cannot be placed in a stack. When other images of
+    its UID have valid geometry it is left out of the stack it would belong to (same
+    size, type and the geometry it has) and listed in that series' ``rejected``, instead of
+    starting a series of its own or breaking the stack's geometry; one that matches no
+    stack is grouped as usual. A UID where no image has valid geometry is grouped as before
+    (e.g. secondary captures without patient geometry).
     """
     by_uid: dict[str, list[FrameRecord]] = {}
     for r in records:
         by_uid.setdefault(r.series_uid, []).append(r)
-    out: list[tuple[str, list[FrameRecord], str]] = []
+    out: list[SeriesGroup] = []
     for uid in sorted(by_uid, key=lambda u: (_sort_key(by_uid[u][0].series_number), u)):
+        members_in = by_uid[uid]
+        bad = [r for r in members_in if r.geometry_issue is not None]
+        if len(bad) == len(members_in):
+            bad = []
+        placed = [r for r in members_in if r.geometry_issue is None] if bad else members_in
         groups: list[tuple[list[FrameRecord], list[str]]] = []
-        for r in by_uid[uid]:
+        for r in placed:
             for members, _ in groups:
-                m = members[0]
-                if (
-                    m.rows == r.rows
-                    and m.columns == r.columns
-                    and _type_key(m) == _type_key(r)
-                    and _same_orientation(m.orientation, r.orientation)
-                    and _same_orientation(m.pixel_spacing, r.pixel_spacing)
-                ):
+                if _would_join(members[0], r):
                     members.append(r)
                     break
             else:
                 groups.append(([r], []))
+        rejected: dict[int, list[FrameRecord]] = {}
+        for r in bad:
+            home = next((i for i, (m, _) in enumerate(groups) if _may_belong(m[0], r)), None)
+            if home is None:
+                groups.append(([r], []))  # matches no stack: a series of its own, as before
+            else:
+                rejected.setdefault(home, []).append(r)
         # Say what separates the groups of one UID (first differing attribute).
         for members, reasons in groups:
             m = members[0]
@@ -779,16 +900,18 @@ def group_records(records: Sequence[FrameRecord]) -> list[tuple[str, list[FrameR
                     )
                 else:
                     reasons.append("pixel spacing")
-        parts: list[tuple[list[FrameRecord], str]] = []
-        for members, reasons in groups:
+        parts: list[tuple[list[FrameRecord], str, list[FrameRecord]]] = []
+        for g, (members, reasons) in enumerate(groups):
             reason = "; ".join(dict.fromkeys(reasons))
+            # A stack split by duplicates (time points, echoes): which part a rejected
+            # image came from is unknown, so every part lists it.
             for sub, why in _split_duplicates(members):
-                parts.append((sub, "; ".join(x for x in (reason, why) if x)))
+                parts.append((sub, "; ".join(x for x in (reason, why) if x), rejected.get(g, [])))
         if len(parts) == 1:
-            out.append((uid, parts[0][0], ""))
+            out.append(SeriesGroup(uid, parts[0][0], "", parts[0][2]))
         else:
-            for i, (sub, why) in enumerate(parts, start=1):
-                out.append((f"{uid}#{i}", sub, why))
+            for i, (sub, why, rej) in enumerate(parts, start=1):
+                out.append(SeriesGroup(f"{uid}#{i}", sub, why, rej))
     return out
 
 

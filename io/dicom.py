@@ -32,7 +32,6 @@ import numpy as np
 from shearcast.errors import (
     DicomSeriesError,
     FormatError,
-    MemoryBudgetError,
     ParameterError,
     SeriesNotFoundError,
     ShearcastError,
@@ -51,31 +50,44 @@ from ._dicom_pixels import (
     plan_pixels,
 )
 from ._dicom_scan import FrameRecord, ScanCounts, expand_inputs, group_records, scan_files
+from .formats import check_memory_budget, check_threads
 
 __all__ = [
     "DEFAULT_MEMORY_BUDGET",
+    "MIN_STACK_IMAGES",
     "ColourImageWarning",
     "FrameInfo",
     "GeometryWarning",
+    "ImageProblem",
     "PartialSeriesWarning",
+    "PathsArg",
+    "ResampleChoice",
     "ScanResult",
     "SeriesInfo",
     "SeriesSelectionWarning",
     "SpacingReport",
     "build_volume",
+    "check_load_options",
+    "fill_value",
     "list_series",
     "load_dicom",
     "load_series",
     "scan",
     "select_series",
+    "value_report",
 ]
 
 #: Default ``memory_budget`` of :func:`load_dicom`: 8 GiB for the output array.
 DEFAULT_MEMORY_BUDGET = 8 << 30
 #: Planes within this angle (degrees) of a patient axis get that plane's name.
 ORIENTATION_LABEL_TOL_DEG = 20.0
+#: Fewest images a stack may keep once images with invalid geometry are left out of it:
+#: below this the series is refused (DicomSeriesError) rather than loaded as a 2D remnant.
+MIN_STACK_IMAGES = 2
 
 ResampleChoice = Literal["auto", "none"] | bool
+#: What the loaders accept as input: a folder, a file, a DICOMDIR or a list of files.
+PathsArg = str | os.PathLike[str] | Iterable[str | os.PathLike[str]]
 _RESAMPLE_CHOICES = ("auto", "none", True, False)
 
 
@@ -88,7 +100,7 @@ class SeriesSelectionWarning(UserWarning):
 
 
 class PartialSeriesWarning(UserWarning):
-    """Some images of a series could not be decoded; the rest was loaded without them."""
+    """Some images of a series were left out (undecodable, truncated, invalid geometry)."""
 
 
 class ColourImageWarning(UserWarning):
@@ -143,6 +155,32 @@ class FrameInfo:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dictionary."""
+        return dataclasses.asdict(self)
+
+
+@dataclasses.dataclass(frozen=True)
+class ImageProblem:
+    """An image of a series that the loader leaves out, found from the headers alone.
+
+    Attributes
+    ----------
+    image : str
+        The image: its file, plus ``[frame n]`` or ``[mosaic tile n]`` (FrameRecord.label).
+    file : str
+        Its file.
+    slice : int or None
+        1-based position in the sorted stack (None for an image left out of the stack).
+    problem : str
+        What is wrong, naming the DICOM attribute.
+    """
+
+    image: str
+    file: str
+    slice: int | None
+    problem: str
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dictionary (``docs/loading.md``)."""
         return dataclasses.asdict(self)
 
 
@@ -207,6 +245,14 @@ class SeriesInfo:
         Shape ``(nz, ny, nx)`` and spacing ``(dz, dy, dx)`` after that correction.
     split_reason : str
         Why this series was split from others of the same UID (empty if it was not).
+    invalid_geometry : tuple of ImageProblem
+        Images of this series left out of the stack because their ImagePositionPatient,
+        ImageOrientationPatient or PixelSpacing is missing or invalid (not counted in
+        ``n_images``, ``files`` or ``shape``). With fewer than :data:`MIN_STACK_IMAGES`
+        images left, loading raises :class:`~shearcast.errors.DicomSeriesError`.
+    truncated : tuple of ImageProblem
+        Images of the stack whose native Pixel Data is cut short (known from the header
+        scan: file size and the Pixel Data offset and length); loading skips them.
     """
 
     uid: str
@@ -239,6 +285,8 @@ class SeriesInfo:
     padding_value: int | None
     records: tuple[FrameRecord, ...] = dataclasses.field(repr=False, compare=False)
     geometry: StackGeometry = dataclasses.field(repr=False, compare=False)
+    invalid_geometry: tuple[ImageProblem, ...] = ()
+    truncated: tuple[ImageProblem, ...] = ()
 
     @property
     def needs_resampling(self) -> bool:
@@ -281,6 +329,8 @@ class SeriesInfo:
             "corrected_shape": list(self.corrected_shape),
             "corrected_spacing": list(self.corrected_spacing),
             "n_files": len(self.files),
+            "invalid_geometry": [p.to_dict() for p in self.invalid_geometry],
+            "truncated_images": [p.to_dict() for p in self.truncated],
         }
 
 
@@ -352,6 +402,59 @@ def _fmt(v: float) -> str:
     return f"{v:.4g}"
 
 
+def _listing_of(problems: Sequence[ImageProblem], most: int = 5) -> str:
+    """``image (problem); ...`` for the first ``most`` problems."""
+    text = "; ".join(f"{p.image} ({p.problem})" for p in problems[:most])
+    return text + (f"; ... and {len(problems) - most} more" if len(problems) > most else "")
+
+
+def _plural(n: int, word: str) -> str:
+    return f"{n} {word}" + ("" if n == 1 else "s")
+
+
+def _left_out_actions(
+    geom: StackGeometry, invalid: Sequence[ImageProblem], truncated: Sequence[ImageProblem]
+) -> list[str]:
+    """What load will do about images it knows from the headers it cannot use."""
+    actions = []
+    if invalid:
+        names = ", ".join(p.image for p in invalid[:5])
+        more = f" and {len(invalid) - 5} more" if len(invalid) > 5 else ""
+        actions.append(
+            f"leave out {_plural(len(invalid), 'image')} with invalid geometry ({names}{more})"
+        )
+        if geom.n < MIN_STACK_IMAGES:
+            actions.append(
+                f"refuse to load (DicomSeriesError): {_plural(geom.n, 'image')} with valid "
+                f"geometry left, a stack needs {MIN_STACK_IMAGES}"
+            )
+    if truncated:
+        files = ", ".join(dict.fromkeys(p.file for p in truncated))
+        what = (
+            f"skip {_plural(len(truncated), 'truncated image')} "
+            f"({'files' if ', ' in files else 'file'} {files})"
+        )
+        bad = {p.slice - 1 for p in truncated if p.slice is not None}
+        good = [k for k in range(geom.n) if k not in bad]
+        if not good:
+            actions.append(f"refuse to load (FormatError): every image is truncated ({files})")
+        elif geom.needs_resampling:
+            actions.append(f"{what}, resample from the other {len(good)}")
+        else:
+            holes = [k + 1 for k in sorted(bad) if good[0] < k < good[-1]]
+            parts = [what]
+            if holes:
+                parts.append(
+                    f"interpolate slice{'s' if len(holes) > 1 else ''} "
+                    f"{', '.join(map(str, holes))} of {geom.n} from the neighbours "
+                    "(resample='none' refuses: DicomSeriesError)"
+                )
+            if len(holes) < len(bad):
+                parts.append(f"shorten the stack to {good[-1] - good[0] + 1} slices")
+            actions.append(", ".join(parts))
+    return actions
+
+
 def _planned_actions(
     geom: StackGeometry, records: Sequence[FrameRecord], plan: PixelPlan
 ) -> list[str]:
@@ -394,7 +497,12 @@ def _planned_actions(
     return actions
 
 
-def _make_series_info(uid: str, records: Sequence[FrameRecord], split_reason: str) -> SeriesInfo:
+def _make_series_info(
+    uid: str,
+    records: Sequence[FrameRecord],
+    split_reason: str,
+    rejected: Sequence[FrameRecord] = (),
+) -> SeriesInfo:
     r0 = records[0]
     has_geometry = r0.orientation is not None and all(r.position is not None for r in records)
     geom = analyse_stack(
@@ -404,9 +512,19 @@ def _make_series_info(uid: str, records: Sequence[FrameRecord], split_reason: st
         r0.rows,
         r0.columns,
         fallback_step=r0.spacing_between_slices or r0.slice_thickness,
+        count=len(records),
     )
     ordered = tuple(records[i] for i in geom.order)
     plan = plan_pixels(ordered)
+    invalid = tuple(
+        ImageProblem(r.label, r.path, None, r.geometry_issue or "invalid geometry")
+        for r in rejected
+    )
+    truncated = tuple(
+        ImageProblem(r.label, r.path, k + 1, why)
+        for k, r in enumerate(ordered)
+        if (why := native_truncation(r))
+    )
     gaps = geom.gaps
     spacing_report = SpacingReport(
         min_gap=float(gaps.min()) if gaps.size else None,
@@ -449,7 +567,9 @@ def _make_series_info(uid: str, records: Sequence[FrameRecord], split_reason: st
         photometric=r0.photometric,
         bits=(r0.bits_allocated, r0.bits_stored, r0.pixel_representation),
         frames=frames,
-        planned_actions=tuple(_planned_actions(geom, ordered, plan)),
+        planned_actions=tuple(
+            _left_out_actions(geom, invalid, truncated) + _planned_actions(geom, ordered, plan)
+        ),
         corrected_shape=geom.grid_shape,
         corrected_spacing=(float(grid_sp[2]), float(grid_sp[1]), float(grid_sp[0])),
         split_reason=split_reason,
@@ -458,11 +578,13 @@ def _make_series_info(uid: str, records: Sequence[FrameRecord], split_reason: st
         padding_value=r0.padding_value,
         records=ordered,
         geometry=geom,
+        invalid_geometry=invalid,
+        truncated=truncated,
     )
 
 
 def scan(
-    path_or_files: str | os.PathLike[str] | Iterable[str | os.PathLike[str]],
+    path_or_files: PathsArg,
     *,
     recursive: bool = True,
     threads: int | None = None,
@@ -494,7 +616,7 @@ def scan(
     """
     files = expand_inputs(path_or_files, recursive=recursive)
     records, counts = scan_files(files, threads=threads)
-    series = tuple(_make_series_info(uid, recs, why) for uid, recs, why in group_records(records))
+    series = tuple(_make_series_info(*group) for group in group_records(records))
     source: str | tuple[str, ...]
     if isinstance(path_or_files, (str, os.PathLike)):
         source = str(path_or_files)
@@ -519,9 +641,7 @@ def _scan_result(
     )
 
 
-def list_series(
-    path: str | os.PathLike[str] | Iterable[str | os.PathLike[str]], *, recursive: bool = True
-) -> list[SeriesInfo]:
+def list_series(path: PathsArg, *, recursive: bool = True) -> list[SeriesInfo]:
     """The image series under ``path`` (header scan only); see :func:`scan`."""
     return list(scan(path, recursive=recursive).series)
 
@@ -618,34 +738,37 @@ def _check_resample(resample: Any) -> bool | None:
     )
 
 
+def check_load_options(resample: Any, memory_budget: Any, threads: Any) -> tuple[bool, int]:
+    """Validate the options both DICOM backends take: ``(correct, worker threads)``.
+
+    Internal API shared with :mod:`shearcast.io.sitk`.
+
+    Raises
+    ------
+    ParameterError
+        Naming the bad option and the valid choices.
+    """
+    correct = bool(_check_resample(resample))
+    check_memory_budget(0, memory_budget, "")  # validates memory_budget only
+    return correct, check_threads(threads)
+
+
 def _check_budget(shape: Sequence[int], itemsize: int, budget: int | None, what: str) -> None:
-    limit = DEFAULT_MEMORY_BUDGET if budget is None else int(budget)
-    if limit <= 0:
-        raise ParameterError(f"memory_budget must be a positive number of bytes, got {budget!r}")
     need = math.prod(int(v) for v in shape) * itemsize
-    if need > limit:
-        raise MemoryBudgetError(
-            f"{what} needs {need / 2**20:.1f} MiB for a {'x'.join(str(v) for v in shape)} array, "
-            f"more than memory_budget={limit} bytes ({limit / 2**30:.2f} GiB); raise "
-            "memory_budget if this is really intended"
-        )
+    check_memory_budget(need, budget, f"{what} ({'x'.join(str(v) for v in shape)} array)")
 
 
-def _fill_value(modality: str, dtype: np.dtype[Any]) -> float:
-    """Value for voxels outside every slice after tilt correction: air for CT, else 0."""
+def fill_value(modality: str, dtype: np.dtype[Any]) -> float:
+    """Default value for voxels no slice covers after tilt correction: air for CT, else 0.
+
+    Clamped to ``dtype``'s range for integer output. A series with PixelPaddingValue
+    uses the padding replacement value instead (both backends).
+    """
     value = -1024.0 if modality == "CT" else 0.0
     if dtype.kind in "iu":
         info = np.iinfo(dtype)
         value = float(min(max(value, info.min), info.max))
     return value
-
-
-def _threads(threads: int | None) -> int:
-    if threads is None:
-        return os.cpu_count() or 1
-    if not isinstance(threads, int) or threads < 0:
-        raise ParameterError(f"threads must be a non-negative integer or None, got {threads!r}")
-    return threads or (os.cpu_count() or 1)
 
 
 def _base_meta(info: SeriesInfo, source: Any) -> dict[str, Any]:
@@ -698,6 +821,34 @@ def _geometry_warning(info: SeriesInfo, correct: bool) -> None:
     warnings.warn(
         f"series {info.uid}: {'; '.join(problems)}; {todo}", GeometryWarning, stacklevel=3
     )
+
+
+def _leave_out_invalid_geometry(info: SeriesInfo, meta: dict[str, Any], stacklevel: int) -> None:
+    """Refuse a stack left too small by images with invalid geometry, else warn loudly.
+
+    Those images were set aside by the header scan (``info.invalid_geometry``); they are
+    never in the stack. Both backends call this before building the volume.
+    """
+    problems = info.invalid_geometry
+    if not problems:
+        return
+    listing = _listing_of(problems)
+    if info.n_images < MIN_STACK_IMAGES:
+        raise DicomSeriesError(
+            f"series {info.uid}: {_plural(len(problems), 'image')} with invalid geometry "
+            f"({listing}) leave {_plural(info.n_images, 'image')} with valid geometry, fewer "
+            f"than the {MIN_STACK_IMAGES} a stack needs; fix the headers, or pass one file "
+            "alone to load it as a single image"
+        )
+    warnings.warn(
+        f"series {info.uid}: {_plural(len(problems), 'image')} with invalid geometry "
+        f"LEFT OUT of the stack ({listing}); the volume is built from the other "
+        f"{info.n_images}",
+        PartialSeriesWarning,
+        stacklevel=stacklevel + 1,
+    )
+    meta["invalid_geometry"] = [p.to_dict() for p in problems]
+    meta["actions"].insert(0, f"left out {_plural(len(problems), 'image')} with invalid geometry")
 
 
 def _warn_colour(info: SeriesInfo, meta: dict[str, Any], actions: list[str]) -> None:
@@ -949,7 +1100,7 @@ def _load_raw(
         meta["actions"].append("rescaled to float32: values exceed the int16 range")
     if found.masks:
         pad_value = (
-            found.vmin if math.isfinite(found.vmin) else _fill_value(info.modality, out.dtype)
+            found.vmin if math.isfinite(found.vmin) else fill_value(info.modality, out.dtype)
         )
         n_pad = _apply_padding(out, found.masks, pad_value)
         meta["padding"] = {"value": info.padding_value, "replaced_with": pad_value, "voxels": n_pad}
@@ -987,7 +1138,7 @@ def _padding_prepass(
     image is seen: decodes each image once (into a scratch plane) and keeps none.
     """
     found = _decode_into(info.records, plan, None, pool, range(info.n_images))
-    vmin = found.vmin if math.isfinite(found.vmin) else _fill_value(info.modality, plan.dtype)
+    vmin = found.vmin if math.isfinite(found.vmin) else fill_value(info.modality, plan.dtype)
     return vmin, found.failed, bool(found.overflow)
 
 
@@ -1023,7 +1174,7 @@ def _load_resampled(
     while True:
         source = _SliceSource(work.records, plan, pool, pad_value)
         out = np.empty(geom.grid_shape, plan.dtype)
-        fill = pad_value if pad_value is not None else _fill_value(info.modality, out.dtype)
+        fill = pad_value if pad_value is not None else fill_value(info.modality, out.dtype)
         try:
             missing = resample_slices(geom, source, out, fill=fill, prefetch=source.prefetch)
         except RangeOverflow:
@@ -1053,6 +1204,8 @@ def _load_series(
     threads: int,
     source: Any,
 ) -> Volume:
+    meta = _base_meta(info, source)
+    _leave_out_invalid_geometry(info, meta, stacklevel=3)
     plan = plan_pixels(info.records)
     geom = info.geometry
     resample = correct and geom.needs_resampling
@@ -1063,11 +1216,12 @@ def _load_series(
     _geometry_warning(info, correct)
     # Native Pixel Data cut short is known from the header scan: never decoded.
     pre_failed: dict[FrameRecord, Exception] = {
-        r: FormatError(why) for r in info.records if (why := native_truncation(r))
+        info.records[p.slice - 1]: FormatError(p.problem)
+        for p in info.truncated
+        if p.slice is not None
     }
     if len(pre_failed) == info.n_images:
         raise next(iter(pre_failed.values()))
-    meta = _base_meta(info, source)
     actions: list[str] = meta["actions"]
     interpolated: list[FrameRecord] = []
     with ThreadPoolExecutor(max_workers=threads) as pool:
@@ -1108,7 +1262,7 @@ def _load_series(
 
 
 def load_dicom(
-    path_or_files: str | os.PathLike[str] | Iterable[str | os.PathLike[str]],
+    path_or_files: PathsArg,
     *,
     series: str | None = None,
     resample: ResampleChoice = "auto",
@@ -1148,18 +1302,11 @@ def load_dicom(
     ------
     DicomSeriesError, SeriesNotFoundError, FormatError, MemoryBudgetError, ParameterError
     """
-    correct = _check_resample(resample)
-    n_threads = _threads(threads)
-    if memory_budget is not None and (not isinstance(memory_budget, int) or memory_budget <= 0):
-        raise ParameterError(f"memory_budget must be a positive int (bytes), got {memory_budget!r}")
+    correct, n_threads = check_load_options(resample, memory_budget, threads)
     result = scan(path_or_files, threads=n_threads)
     info = select_series(result, series)
     return _load_series(
-        info,
-        correct=bool(correct),
-        memory_budget=memory_budget,
-        threads=n_threads,
-        source=result.source,
+        info, correct=correct, memory_budget=memory_budget, threads=n_threads, source=result.source
     )
 
 
@@ -1174,14 +1321,12 @@ def load_series(
 
     Parameters and result as for :func:`load_dicom`.
     """
-    correct = _check_resample(resample)
-    if memory_budget is not None and (not isinstance(memory_budget, int) or memory_budget <= 0):
-        raise ParameterError(f"memory_budget must be a positive int (bytes), got {memory_budget!r}")
+    correct, n_threads = check_load_options(resample, memory_budget, threads)
     return _load_series(
         info,
-        correct=bool(correct),
+        correct=correct,
         memory_budget=memory_budget,
-        threads=_threads(threads),
+        threads=n_threads,
         source=list(info.files),
     )
 
@@ -1193,6 +1338,7 @@ def build_volume(
     resample: ResampleChoice = "auto",
     memory_budget: int | None = None,
     meta: Mapping[str, Any] | None = None,
+    fill: float | None = None,
 ) -> Volume:
     """Give an already decoded stack the geometry handling of :func:`load_dicom`.
 
@@ -1208,10 +1354,20 @@ def build_volume(
         As for :func:`load_dicom`.
     meta : mapping, optional
         Extra entries for ``Volume.meta`` (e.g. ``{"backend": "sitk"}``).
+    fill : float, optional
+        Value of the voxels no slice covers after tilt correction. Default: air (-1024 for
+        CT, else 0); a stack whose PixelPaddingValue was replaced should pass the
+        replacement value, as :func:`load_dicom` uses it.
 
     Returns
     -------
     Volume
+
+    Raises
+    ------
+    DicomSeriesError
+        Images with invalid geometry left fewer than :data:`MIN_STACK_IMAGES` in the
+        stack (otherwise a :class:`PartialSeriesWarning` names them).
     """
     correct = bool(_check_resample(resample))
     stack = np.asarray(stack_zyx)
@@ -1220,6 +1376,7 @@ def build_volume(
     geom = info.geometry
     out_meta = _base_meta(info, list(info.files))
     out_meta.update(meta or {})
+    _leave_out_invalid_geometry(info, out_meta, stacklevel=2)
     _geometry_warning(info, correct)
     if not (correct and geom.needs_resampling):
         if geom.needs_resampling:
@@ -1232,7 +1389,8 @@ def build_volume(
     )
     _check_budget(geom.grid_shape, dtype.itemsize, memory_budget, f"series {info.uid}")
     out = np.empty(geom.grid_shape, dtype)
-    fill = _fill_value(info.modality, dtype)
+    if fill is None:
+        fill = fill_value(info.modality, dtype)
     resample_slices(geom, lambda q: np.asarray(stack[q], np.float64), out, fill=fill)
     out_meta.update(
         resampled=True,
@@ -1245,3 +1403,31 @@ def build_volume(
         a for a in info.planned_actions if a.startswith(("resample", "fill"))
     )
     return Volume(array=out, affine=geom.grid_affine, modality=info.modality, meta=out_meta)
+
+
+def value_report(volume: Volume) -> dict[str, Any]:
+    """The ``value_range`` entry of the ``shearcast info --json`` document for a loaded volume.
+
+    Measured on ``volume`` as given (no second load): min and max of the finite values,
+    the count of non-finite ones, dtype, the loaded grid and the loader's actions. The
+    ``info`` command and :mod:`shearcast.batch` both use it (schema: ``docs/loading.md``).
+
+    Raises
+    ------
+    VolumeError
+        Every value is NaN or infinite (there is no range).
+    """
+    from shearcast import _native
+
+    lo, hi, bad = _native.value_range(np.ascontiguousarray(volume.array))
+    return {
+        "min": float(lo),
+        "max": float(hi),
+        "non_finite": int(bad),
+        "dtype": str(volume.dtype),
+        "loaded_shape": list(volume.shape),
+        "loaded_spacing": [round(v, 6) for v in volume.spacing],
+        "loaded_origin": [round(v, 6) for v in volume.origin],
+        "loaded_direction": [[round(float(v), 6) for v in row] for row in volume.direction],
+        "actions": list(volume.meta.get("actions", [])),
+    }

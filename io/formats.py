@@ -37,6 +37,7 @@ __all__ = [
     "SITK_SUFFIXES",
     "PathNotFoundError",
     "check_memory_budget",
+    "check_threads",
     "default_memory_budget",
     "file_format",
     "import_sitk",
@@ -136,6 +137,21 @@ def check_memory_budget(nbytes: int, memory_budget: int | None, what: str) -> No
             f"{what} needs {nbytes} bytes ({nbytes / 2**20:.1f} MiB), more than the memory budget "
             f"of {int(budget)} bytes ({budget / 2**20:.1f} MiB); pass memory_budget= to allow it"
         )
+
+
+def check_threads(threads: int | None) -> int:
+    """The worker count for ``threads=``: ``None`` or 0 mean the CPU count.
+
+    Raises
+    ------
+    ParameterError
+        If ``threads`` is not a non-negative integer (bools are refused).
+    """
+    if threads is None:
+        return os.cpu_count() or 1
+    if isinstance(threads, bool) or not isinstance(threads, int | np.integer) or threads < 0:
+        raise ParameterError(f"threads must be a non-negative integer or None, got {threads!r}")
+    return int(threads) or (os.cpu_count() or 1)
 
 
 def _file_size(path: Path) -> int:
@@ -272,7 +288,7 @@ def read_sitk_image(
     reader = sitk.ImageFileReader()
     reader.SetFileName(str(p))
     if threads is not None:
-        reader.SetNumberOfThreads(int(threads))
+        reader.SetNumberOfThreads(check_threads(threads))
     try:
         # The header alone: size and pixel type, so the budget is checked before reading.
         reader.ReadImageInformation()
@@ -389,7 +405,7 @@ def _check_nifti(path: Path) -> dict[str, Any]:
 
     gz = path.name.lower().endswith(".gz")
     try:
-        with (gzip.open(path, "rb") if gz else path.open("rb")) as f:
+        with gzip.open(path, "rb") if gz else path.open("rb") as f:
             raw = f.read(540)
     except (OSError, EOFError, zlib.error) as exc:
         raise FormatError(f"{str(path)!r} is not a readable NIfTI file: {exc}") from None

@@ -20,25 +20,26 @@ geometry wrong on real CT (it keeps one mean z spacing and drops a gantry tilt's
 from __future__ import annotations
 
 import math
-import os
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
 
-from shearcast.errors import DicomSeriesError, FormatError, ParameterError
+from shearcast.errors import DicomSeriesError, FormatError
 from shearcast.volume import Volume
 
-from ._dicom_pixels import PixelPlan, plan_pixels
+from ._dicom_pixels import PixelPlan, mosaic_tile, plan_pixels
 from ._dicom_scan import FrameRecord
 from .dicom import (
-    DEFAULT_MEMORY_BUDGET,
+    PathsArg,
     ResampleChoice,
     ScanResult,
     SeriesInfo,
     build_volume,
+    check_load_options,
+    fill_value,
     scan,
     select_series,
 )
@@ -52,7 +53,7 @@ FILES_PER_TASK = 16
 
 
 def load_dicom_sitk(
-    path_or_files: str | os.PathLike[str] | Iterable[str | os.PathLike[str]],
+    path_or_files: PathsArg,
     *,
     series: str | None = None,
     resample: ResampleChoice = "auto",
@@ -61,21 +62,8 @@ def load_dicom_sitk(
 ) -> Volume:
     """Load one DICOM series, decoding the pixels with SimpleITK.
 
-    Parameters
-    ----------
-    path_or_files : path or iterable of paths
-        Folder (recursive), file, DICOMDIR or list of files, as for
-        :func:`shearcast.io.dicom.load_dicom`.
-    series : str, optional
-        :attr:`~shearcast.io.dicom.SeriesInfo.uid` to load; by default the only (or largest)
-        series, see :func:`shearcast.io.dicom.select_series`.
-    resample : {"auto", "none"} or bool, optional
-        Gantry tilt and spacing correction, as for :func:`shearcast.io.dicom.load_dicom`.
-    memory_budget : int, optional
-        Largest output array in bytes (default
-        :data:`shearcast.io.dicom.DEFAULT_MEMORY_BUDGET`), checked before decoding.
-    threads : int, optional
-        Threads for the header scan and the decoding (default: CPU count).
+    Parameters are those of :func:`shearcast.io.dicom.load_dicom` (``threads`` serves the
+    header scan and the decoding); ``memory_budget`` is checked before decoding.
 
     Returns
     -------
@@ -94,30 +82,29 @@ def load_dicom_sitk(
     MemoryBudgetError
         If the output would exceed ``memory_budget``.
     ParameterError
-        For a bad ``threads`` (``resample`` and ``memory_budget`` are checked as by
+        For a bad option, before anything is read (as by
         :func:`shearcast.io.dicom.load_dicom`).
     """
-    bad_threads = isinstance(threads, bool) or not isinstance(threads, int) or threads < 0
-    if threads is not None and bad_threads:
-        raise ParameterError(f"threads must be a non-negative integer or None, got {threads!r}")
-    n_threads = threads or os.cpu_count() or 1
+    _, n_threads = check_load_options(resample, memory_budget, threads)
     result = scan(path_or_files, threads=n_threads)
     info = select_series(result, series)
     _require_one_rescale_per_file(info, result)
     plan = plan_pixels(info.records)
     dtype = np.dtype(np.float32) if plan.check_range else plan.dtype
-    budget = DEFAULT_MEMORY_BUDGET if memory_budget is None else memory_budget
     shape = "x".join(map(str, info.shape))
     what = f"series {info.uid} ({shape})"
-    check_memory_budget(math.prod(info.shape) * dtype.itemsize, budget, what)
+    check_memory_budget(math.prod(info.shape) * dtype.itemsize, memory_budget, what)
     stack = np.empty(info.shape, dtype)
     _read_stack(info, stack, n_threads)
-    actions = _apply_pixel_conventions(info, plan, stack)
+    meta: dict[str, Any] = {"backend": "sitk", "source_path": result.source, "actions": []}
+    pad_value = _apply_pixel_conventions(info, plan, stack, meta)
     if plan.check_range:
         stack = _narrow_integral(stack)
-    # build_volume() appends its own resampling actions to this list.
-    meta = {"backend": "sitk", "source_path": result.source, "actions": actions}
-    return build_volume(stack, info, resample=resample, memory_budget=memory_budget, meta=meta)
+    # build_volume() appends its own actions to meta["actions"]; voxels outside a corrected
+    # stack get the padding replacement, as in the pydicom path.
+    return build_volume(
+        stack, info, resample=resample, memory_budget=memory_budget, meta=meta, fill=pad_value
+    )
 
 
 def _require_one_rescale_per_file(info: SeriesInfo, result: ScanResult) -> None:
@@ -152,17 +139,22 @@ def _quiet_itk(sitk: Any) -> Iterator[None]:
         sitk.ProcessObject.SetGlobalWarningDisplay(previous)
 
 
+def _is_single(rec: FrameRecord) -> bool:
+    """One image per file: neither a frame of a multi-frame object nor a mosaic tile."""
+    return rec.frame is None and rec.mosaic_tile is None
+
+
 def _tasks(records: Sequence[FrameRecord]) -> list[tuple[int, list[FrameRecord]]]:
     """Split the sorted records into (first slot, records) runs that one reader call serves:
-    up to :data:`FILES_PER_TASK` single-frame files, or the frames of one multi-frame file
-    that follow each other in the sorted order."""
+    up to :data:`FILES_PER_TASK` single-frame files, or the frames (or mosaic tiles) of one
+    file that follow each other in the sorted order."""
     tasks: list[tuple[int, list[FrameRecord]]] = []
     for k, rec in enumerate(records):
         if tasks:
             run = tasks[-1][1]
             last = run[-1]
-            single = rec.frame is None and last.frame is None and len(run) < FILES_PER_TASK
-            if single or (rec.frame is not None and rec.path == last.path):
+            single = _is_single(rec) and _is_single(last) and len(run) < FILES_PER_TASK
+            if single or (not _is_single(rec) and rec.path == last.path):
                 run.append(rec)
                 continue
         tasks.append((k, [rec]))
@@ -171,25 +163,23 @@ def _tasks(records: Sequence[FrameRecord]) -> list[tuple[int, list[FrameRecord]]
 
 def _read_stack(info: SeriesInfo, out: np.ndarray, threads: int) -> None:
     sitk = import_sitk()
-    rows, columns = info.shape[1:]
 
     def read(task: tuple[int, list[FrameRecord]]) -> None:
         start, run = task
-        if run[0].frame is None:
+        r0 = run[0]
+        if _is_single(r0):
             reader = sitk.ImageSeriesReader()
             reader.SetFileNames([r.path for r in run])
-            frames = [0] * len(run)
-            what = run[0].path if len(run) == 1 else f"{run[0].path} .. {run[-1].path}"
+            what = r0.path if len(run) == 1 else f"{r0.path} .. {run[-1].path}"
         else:
             reader = sitk.ImageFileReader()
-            reader.SetFileName(run[0].path)
-            frames = [r.frame or 0 for r in run]
-            what = run[0].path
+            reader.SetFileName(r0.path)
+            what = r0.path
         reader.SetNumberOfThreads(1)  # the pool already runs one task per thread
         try:
             image = reader.Execute()
         except RuntimeError as exc:
-            if len(run) > 1 and run[0].frame is None:
+            if len(run) > 1 and _is_single(r0):
                 for k, rec in enumerate(run):  # name the file that fails
                     read((start + k, [rec]))
             raise FormatError(
@@ -199,18 +189,29 @@ def _read_stack(info: SeriesInfo, out: np.ndarray, threads: int) -> None:
         if image.GetNumberOfComponentsPerPixel() != 1:
             raise FormatError(f"{what}: colour pixels; load it with backend='pydicom'")
         pixels = sitk.GetArrayViewFromImage(image)
-        n = pixels.size // (rows * columns)
-        fits = n == len(run) if run[0].frame is None else n > max(frames)
-        if pixels.size != n * rows * columns or not fits:
+        # Stored planes: a mosaic is one plane of the whole mosaic, cut into tiles below.
+        p_rows, p_cols = r0.stored_rows, r0.stored_columns
+        n = pixels.size // (p_rows * p_cols)
+        if r0.mosaic_tile is not None:
+            fits = n == 1
+        elif r0.frame is None:
+            fits = n == len(run)
+        else:
+            fits = n > max(r.frame or 0 for r in run)
+        if pixels.size != n * p_rows * p_cols or not fits:
             raise FormatError(
                 f"SimpleITK decoded {what} to {image.GetSize()} voxels; the header declares "
-                f"{len(run)} image(s) of {columns}x{rows}"
+                f"{len(run) if _is_single(r0) else r0.n_frames_in_file} image(s) of "
+                f"{p_cols}x{p_rows}"
             )
-        planes = pixels.reshape(n, rows, columns)
+        planes = pixels.reshape(n, p_rows, p_cols)
         # One run is consecutive slots; single-frame runs take planes 0..n-1 in order.
-        picks = range(len(run)) if run[0].frame is None else frames
-        for slot, plane in enumerate(picks):
-            out[start + slot] = planes[plane]
+        for slot, rec in enumerate(run):
+            if rec.mosaic_tile is not None:
+                # The pydicom path's row-by-row tile indexing (FileDecoder.stored).
+                out[start + slot] = mosaic_tile(planes[0], rec)
+            else:
+                out[start + slot] = planes[slot if rec.frame is None else rec.frame]
 
     tasks = _tasks(info.records)
     with _quiet_itk(sitk):
@@ -228,13 +229,17 @@ def _first_line(exc: BaseException) -> str:
     return (useful or lines or [type(exc).__name__])[-1]
 
 
-def _apply_pixel_conventions(info: SeriesInfo, plan: PixelPlan, stack: np.ndarray) -> list[str]:
-    """Padding and MONOCHROME1 as the pydicom backend handles them.
+def _apply_pixel_conventions(
+    info: SeriesInfo, plan: PixelPlan, stack: np.ndarray, meta: dict[str, Any]
+) -> float | None:
+    """Padding and MONOCHROME1 as the pydicom backend handles them; the padding value.
 
     GDCM has already applied Rescale Slope/Intercept, so the padding range is mapped into
     modality values first (exact: integer data with an integral rescale stays integral).
+    Returns the value padding was replaced with (None without padding); ``meta`` gets
+    ``padding`` and the actions, as from :func:`shearcast.io.dicom.load_dicom`.
     """
-    actions: list[str] = []
+    actions: list[str] = meta["actions"]
     records = info.records
     r0 = records[0]
     masks: list[tuple[int, np.ndarray]] = []
@@ -258,13 +263,15 @@ def _apply_pixel_conventions(info: SeriesInfo, plan: PixelPlan, stack: np.ndarra
             plane = stack[k][~masked[k]] if k in masked else stack[k]
             if plane.size:
                 keep_min = min(keep_min, float(plane.min()))
-        value = keep_min if math.isfinite(keep_min) else (-1024.0 if info.modality == "CT" else 0.0)
+        value = keep_min if math.isfinite(keep_min) else fill_value(info.modality, stack.dtype)
         n = 0
         for k, mask in masks:
             stack[k][mask] = value
             n += int(mask.sum())
+        meta["padding"] = {"value": r0.padding_value, "replaced_with": value, "voxels": n}
         actions.append(f"replaced {n} padding voxels ({r0.padding_value}) with {value:g}")
-    return actions
+        return value
+    return None
 
 
 def _narrow_integral(stack: np.ndarray) -> np.ndarray:

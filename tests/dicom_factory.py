@@ -13,8 +13,12 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
+from pydicom import dcmread
+from pydicom.datadict import dictionary_VR, tag_for_keyword
+from pydicom.dataelem import RawDataElement
 from pydicom.dataset import Dataset, FileMetaDataset
 from pydicom.sequence import Sequence as DicomSequence
+from pydicom.tag import Tag
 from pydicom.uid import (
     CTImageStorage,
     EnhancedMRImageStorage,
@@ -201,20 +205,14 @@ def write_enhanced(
     written).
     """
     offsets = np.concatenate([[0.0], np.cumsum(gaps)]) if gaps else np.arange(n) * spacing
-    path.parent.mkdir(parents=True, exist_ok=True)
     n_types = len(frame_types)
     stored = ramp(n_types * n, rows, cols, lo=10).reshape(n_types, n, rows, cols).astype(np.uint16)
     frames = [(t, k) for t in range(n_types) for k in range(n)]
     if shuffle_frames:
         random.Random(1).shuffle(frames)
-    sop = generate_uid()
-    ds = Dataset()
-    ds.file_meta = _meta(EnhancedMRImageStorage, sop)
-    ds.SOPClassUID = EnhancedMRImageStorage
-    ds.SOPInstanceUID = sop
+    ds = _new_object(path, EnhancedMRImageStorage, "MR")
     ds.StudyInstanceUID = generate_uid()
-    ds.SeriesInstanceUID = uid = generate_uid()
-    ds.Modality = "MR"
+    uid = ds.SeriesInstanceUID
     ds.SeriesNumber = 7
     ds.SeriesDescription = "enhanced"
     ds.ImageType = ["ORIGINAL", "PRIMARY", "M", "MIXED"]
@@ -344,3 +342,14 @@ def truncate_pixel_data(path: Path, keep_fraction: float = 0.5) -> None:
     """Cut the end off a file, inside its Pixel Data."""
     data = path.read_bytes()
     path.write_bytes(data[: int(len(data) * keep_fraction)])
+
+
+def corrupt_element(path: Path, keyword: str, raw: bytes) -> None:
+    """Write ``raw`` as the value of ``keyword`` (e.g. ``b"garbage\\1"`` for a DS), bypassing
+    pydicom's value checks, as a broken writer would."""
+    ds = dcmread(path)
+    tag = tag_for_keyword(keyword)
+    assert tag is not None, keyword
+    value = raw + b" " * (len(raw) % 2)  # DICOM values have even length
+    ds[tag] = RawDataElement(Tag(tag), dictionary_VR(tag), len(value), value, 0, False, True)
+    ds.save_as(path)

@@ -104,3 +104,64 @@ def test_info_help_has_examples(capsys: pytest.CaptureFixture[str]) -> None:
     assert exc.value.code == 0
     out = capsys.readouterr().out
     assert "examples:" in out and "--json" in out
+
+
+def test_info_reports_truncated_images_without_decoding(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import shearcast.io._dicom_pixels as px
+
+    w = fac.write_series(tmp_path, n=5, rows=32, cols=32)
+    fac.truncate_pixel_data(w.files[2], 0.8)  # inside the stack: interpolated
+    fac.truncate_pixel_data(w.files[4], 0.8)  # at its end: the stack is shorter
+
+    def no_decoding(*_: object) -> None:
+        raise AssertionError("info --no-values decoded pixels")
+
+    monkeypatch.setattr(px.FileDecoder, "stored", no_decoding)
+    assert main(["info", str(tmp_path), "--json", "--no-values"]) == 0
+    (s,) = json.loads(capsys.readouterr().out)["series"]
+    assert [(p["file"], p["slice"]) for p in s["truncated_images"]] == [
+        (str(w.files[2]), 3),
+        (str(w.files[4]), 5),
+    ]
+    assert "truncated Pixel Data" in s["truncated_images"][0]["problem"]
+    assert s["planned_actions"][0] == (
+        f"skip 2 truncated images (files {w.files[2]}, {w.files[4]}), interpolate slice 3 of 5 "
+        "from the neighbours (resample='none' refuses: DicomSeriesError), shorten the stack "
+        "to 4 slices"
+    )
+    assert main(["info", str(tmp_path), "--no-values"]) == 0
+    out = capsys.readouterr().out
+    assert f"truncated    slice 3, {w.files[2]}: " in out
+    assert "loader will  skip 2 truncated images" in out
+
+
+def test_info_reports_invalid_geometry_and_a_refused_series(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    w = fac.write_series(tmp_path / "a", n=4, rows=8, cols=8)
+    fac.corrupt_element(w.files[1], "ImagePositionPatient", b"nan\\0\\0")
+    assert main(["info", str(tmp_path / "a")]) == 0
+    out = capsys.readouterr().out
+    assert "1 series in 4 files" in out and "3 images" in out
+    assert f"left out     {w.files[1]}: ImagePositionPatient (0020,0032) 'nan\\0\\0'" in out
+    assert f"loader will  leave out 1 image with invalid geometry ({w.files[1]})" in out
+    # Two of three bad: load refuses, info still reports the series and why.
+    w = fac.write_series(tmp_path / "b", n=3, rows=8, cols=8)
+    for f in w.files[:2]:
+        fac.corrupt_element(f, "PixelSpacing", b"0\\0")
+    assert main(["info", str(tmp_path / "b"), "--json"]) == 0
+    (s,) = json.loads(capsys.readouterr().out)["series"]
+    assert len(s["invalid_geometry"]) == 2 and s["n_images"] == 1
+    assert "value_range" not in s and "fewer than the 2 a stack needs" in s["value_error"]
+
+
+def test_value_report_is_the_info_value_range(
+    sample_mr_dir: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from shearcast.io.dicom import load_dicom, value_report
+
+    assert main(["info", str(sample_mr_dir), "--json"]) == 0
+    (s,) = json.loads(capsys.readouterr().out)["series"]
+    assert value_report(load_dicom(sample_mr_dir)) == s["value_range"]

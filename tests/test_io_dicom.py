@@ -814,26 +814,35 @@ def test_xa30_enhanced_matches_reference(shared_data: Path) -> None:
     assert (int(vol.array.min()), int(vol.array.max())) == (0, 2927)
 
 
+def _load_like_dcm2niix(
+    shared: Path, name: str, output: str, warning: str, tol: float
+) -> tuple[Any, dict[str, Any]]:
+    """Load ``name`` (expecting a GeometryWarning matching ``warning``) and check its shape
+    and spacing against dcm2niix's output whose file name contains ``output``."""
+    outputs: list[dict[str, Any]] = _reference(shared, name)["dcm2niix_outputs"]  # type: ignore[assignment]
+    ref = next(o for o in outputs if output in o["file"])
+    with pytest.warns(GeometryWarning, match=warning):
+        vol = load_dicom(shared / name / "dicom")
+    nx, ny, nz = ref["shape"]
+    assert vol.shape == (nz, ny, nx)
+    assert vol.spacing == pytest.approx(tuple(ref["pixdim"][::-1]), abs=tol)
+    return vol, ref
+
+
 def test_philips_tilt_matches_dcm2niix(shared_data: Path) -> None:
-    ref = _reference(shared_data, "ct_head_phantom_philips_tilt")
-    tilt_out = next(o for o in ref["dcm2niix_outputs"] if "Tilt" in o["file"])  # type: ignore[union-attr,index]
-    with pytest.warns(GeometryWarning, match="gantry tilt"):
-        vol = load_dicom(shared_data / "ct_head_phantom_philips_tilt" / "dicom")
-    nx, ny, nz = tilt_out["shape"]
-    assert vol.shape == (nz, ny, nx)  # 54 x 600 x 512
-    assert vol.spacing == pytest.approx(tuple(tilt_out["pixdim"][::-1]), abs=1e-5)
+    vol, _ = _load_like_dcm2niix(
+        shared_data, "ct_head_phantom_philips_tilt", "Tilt", "gantry tilt", 1e-5
+    )
+    assert vol.shape == (54, 600, 512)
     assert not vol.is_sheared and vol.meta["tilt_corrected"] is True
     assert int(vol.array.min()) == -1024
 
 
 def test_ge_tilt_and_variable_spacing_match_dcm2niix(shared_data: Path) -> None:
-    ref = _reference(shared_data, "ct_head_ge_tilt")
-    eq = next(o for o in ref["dcm2niix_outputs"] if "Tilt_Eq" in o["file"])  # type: ignore[union-attr,index]
-    with pytest.warns(GeometryWarning, match="non-uniform slice spacing"):
-        vol = load_dicom(shared_data / "ct_head_ge_tilt" / "dicom")
-    nx, ny, nz = eq["shape"]
-    assert vol.shape == (nz, ny, nx)  # 56 x 611 x 512
-    assert vol.spacing == pytest.approx(tuple(eq["pixdim"][::-1]), abs=1e-4)
+    vol, eq = _load_like_dcm2niix(
+        shared_data, "ct_head_ge_tilt", "Tilt_Eq", "non-uniform slice spacing", 1e-4
+    )
+    assert vol.shape == (56, 611, 512)
     assert vol.meta["padding"]["value"] == -1500
     assert int(vol.array.max()) == int(eq["stored_min_max"][1])  # 2002, as dcm2niix
     assert int(vol.array.min()) > -1500  # padding replaced by air, not kept at -1500
@@ -888,3 +897,92 @@ def test_header_scan_reads_no_pixels(sample_ct_dir: Path, monkeypatch: pytest.Mo
     monkeypatch.setattr(px, "decode_frames", boom)
     monkeypatch.setattr(px.FileDecoder, "stored", boom)
     assert list_series(sample_ct_dir)[0].n_images == 28
+
+
+# -- images with invalid geometry ------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def mr_corrupt(sample_mr_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    """The sample MR with a NaN ImagePositionPatient in one file, garbage PixelSpacing in
+    another (the reviewer's case), and the clean load to compare with."""
+    folder = tmp_path_factory.mktemp("mr_corrupt")
+    for f in sorted(sample_mr_dir.iterdir()):
+        shutil.copy(f, folder / f.name)
+    files = sorted(folder.iterdir())
+    fac.corrupt_element(files[5], "ImagePositionPatient", b"nan\\0\\0")
+    fac.corrupt_element(files[20], "PixelSpacing", b"garbage\\1")
+    return {"folder": folder, "bad": [files[5], files[20]], "clean": load_dicom(sample_mr_dir)}
+
+
+def test_corrupt_geometry_is_left_out_not_the_rest(mr_corrupt: dict[str, Any]) -> None:
+    bad_ipp, bad_ps = (str(f) for f in mr_corrupt["bad"])
+    (info,) = scan(mr_corrupt["folder"]).series  # one series, not two of one image each
+    assert info.n_images == 33 and info.orientation_label == "sagittal"
+    assert [(p.file, p.slice) for p in info.invalid_geometry] == [(bad_ipp, None), (bad_ps, None)]
+    assert "ImagePositionPatient (0020,0032) 'nan\\0\\0'" in info.invalid_geometry[0].problem
+    assert "PixelSpacing (0028,0030) 'garbage\\1'" in info.invalid_geometry[1].problem
+    assert info.planned_actions[0].startswith("leave out 2 images with invalid geometry")
+    assert bad_ipp in info.planned_actions[0] and bad_ps in info.planned_actions[0]
+    assert bad_ipp not in info.files and len(info.to_dict()["invalid_geometry"]) == 2
+    # Loading names both files; their two gaps are filled like missing slices.
+    with pytest.warns(PartialSeriesWarning, match="2 images with invalid geometry LEFT OUT") as rec:
+        with pytest.warns(GeometryWarning, match="2 missing"):
+            vol = load_dicom(mr_corrupt["folder"])
+    message = str(rec[0].message)
+    assert bad_ipp in message and bad_ps in message
+    clean = mr_corrupt["clean"]
+    assert vol.shape == clean.shape == (35, 256, 256)
+    np.testing.assert_allclose(vol.affine, clean.affine, atol=1e-4)
+    assert vol.meta["actions"][0] == "left out 2 images with invalid geometry"
+    assert [p["file"] for p in vol.meta["invalid_geometry"]] == [bad_ipp, bad_ps]
+    names = [Path(f).name for f in clean.meta["source_files"]]
+    holes = [names.index(Path(f).name) for f in (bad_ipp, bad_ps)]
+    assert [Path(f).name for f in vol.meta["source_files"]] == [
+        n for k, n in enumerate(names) if k not in holes
+    ]
+    kept = [k for k in range(35) if k not in holes]
+    np.testing.assert_array_equal(vol.array[kept], clean.array[kept])
+    for k in holes:  # interpolated between its neighbours
+        mean = (clean.array[k - 1].astype(np.int32) + clean.array[k + 1]) / 2
+        assert np.abs(vol.array[k] - mean).max() <= 0.5
+
+
+def _series_with_bad_geometry(folder: Path, n: int, bad: dict[int, tuple[str, bytes]]) -> Any:
+    w = fac.write_series(folder, n=n, rows=8, cols=8)
+    for k, (keyword, raw) in bad.items():
+        fac.corrupt_element(w.files[k], keyword, raw)
+    return w
+
+
+def test_too_few_images_with_geometry_is_an_error(tmp_path: Path) -> None:
+    w = _series_with_bad_geometry(
+        tmp_path,
+        3,
+        {0: ("ImagePositionPatient", b""), 2: ("ImageOrientationPatient", b"1\\0\\0\\1\\1\\0")},
+    )
+    (info,) = scan(tmp_path).series
+    assert info.n_images == 1 and len(info.invalid_geometry) == 2
+    assert "no ImagePositionPatient" in info.invalid_geometry[0].problem
+    assert "not two orthogonal unit vectors" in info.invalid_geometry[1].problem
+    assert any(a.startswith("refuse to load (DicomSeriesError)") for a in info.planned_actions)
+    with pytest.raises(DicomSeriesError, match=r"2 images with invalid geometry.*fewer than the 2"):
+        load_dicom(tmp_path)
+    # The one good file alone is a single image, as it always was.
+    assert load_dicom(w.files[1]).shape == (1, 8, 8)
+
+
+def test_series_without_any_geometry_is_grouped_as_before(tmp_path: Path) -> None:
+    # No image has geometry (e.g. secondary captures): nothing is "left out".
+    w = _series_with_bad_geometry(tmp_path, 2, {k: ("ImagePositionPatient", b"") for k in (0, 1)})
+    infos = scan(tmp_path).series
+    assert sum(s.n_images for s in infos) == 2
+    assert all(not s.invalid_geometry for s in infos)
+    assert load_dicom(w.files[0]).shape == (1, 8, 8)
+
+
+def test_stack_without_geometry_keeps_every_image() -> None:
+    from shearcast.io._dicom_geometry import analyse_stack
+
+    geom = analyse_stack(None, None, None, 4, 5, fallback_step=2.0, count=3)
+    assert geom.n == 3 and geom.grid_shape == (3, 4, 5)

@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import SimpleITK as sitk
-from shearcast.io import formats
 
 from shearcast.errors import FormatError, MemoryBudgetError, ParameterError, VolumeError
+from shearcast.io import formats
 from shearcast.volume import Volume
 
 BRAINSMALL = Path("/usr/share/doc/libvolpack1-dev/examples/brainsmall.den")

@@ -12,10 +12,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from shearcast.io import BACKENDS, PathNotFoundError, load, save_volume
 
 import shearcast
 from shearcast.errors import FormatError, ParameterError, ShearcastError
+from shearcast.io import BACKENDS, PathNotFoundError, load, save_volume
 from shearcast.volume import Volume
 
 

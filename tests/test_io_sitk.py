@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import sys
 import warnings
 from pathlib import Path
 
@@ -10,8 +11,10 @@ import numpy as np
 import pydicom
 import pytest
 from pydicom.uid import generate_uid
-from shearcast.io import list_series
-from shearcast.io.sitk import FILES_PER_TASK, load_dicom_sitk
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import dicom_factory as fac
 
 import shearcast
 from shearcast.errors import (
@@ -21,6 +24,9 @@ from shearcast.errors import (
     ParameterError,
     SeriesNotFoundError,
 )
+from shearcast.io import list_series
+from shearcast.io.dicom import GeometryWarning, PartialSeriesWarning
+from shearcast.io.sitk import FILES_PER_TASK, load_dicom_sitk
 from shearcast.volume import Volume
 
 SHARED_SETS = [
@@ -53,8 +59,10 @@ def _assert_same(ref: Volume, got: Volume) -> None:
         np.testing.assert_array_equal(got.array, ref.array)
     assert got.modality == ref.modality
     assert got.meta["backend"] == "sitk"
-    for key in ("series_uid", "resampled", "tilt_corrected"):
-        assert got.meta[key] == ref.meta[key]
+    for key in ("series_uid", "resampled", "tilt_corrected", "fill_value", "invalid_geometry"):
+        assert got.meta.get(key) == ref.meta.get(key), key
+    if "padding" in ref.meta:
+        assert got.meta["padding"]["replaced_with"] == ref.meta["padding"]["replaced_with"]
 
 
 @pytest.mark.parametrize("resample", ["auto", "none"])
@@ -78,15 +86,7 @@ def test_every_shared_series_matches_pydicom(shared_data: Path, name: str) -> No
                     load_dicom_sitk(folder, series=info.uid, resample=resample)
                 continue
             ref, got = _both(folder, series=info.uid, resample=resample)
-            if resample == "auto" and ref.meta["resampled"] and "padding" in ref.meta:
-                # build_volume() fills outside the tilted slices with -1024 HU, the pydicom
-                # path with the padding replacement; only those border voxels may differ.
-                bound = abs(ref.meta["fill_value"] - got.meta["fill_value"])
-                assert got.shape == ref.shape
-                np.testing.assert_array_equal(got.affine, ref.affine)
-                diff = np.abs(got.array.astype(np.int32) - ref.array)
-                assert diff.max() <= bound
-                continue
+            # Exact, also where a corrected stack is filled (the padding replacement value).
             _assert_same(ref, got)
 
 
@@ -167,3 +167,22 @@ def test_truncated_slice_names_the_file(tmp_path: Path, mr_files: list[Path]) ->
             warnings.simplefilter("ignore")
             load_dicom_sitk(folder)
     assert ".cxx" not in str(info.value)
+
+
+def test_images_with_invalid_geometry_left_out_as_in_pydicom(
+    tmp_path: Path, sample_mr_dir: Path
+) -> None:
+    files = sorted(sample_mr_dir.iterdir())[:8]
+    folder = _write_series(tmp_path / "g", files)
+    fac.corrupt_element(sorted(folder.iterdir())[3], "ImagePositionPatient", b"nan\\0\\0")
+    with pytest.warns(PartialSeriesWarning, match="1 image with invalid geometry LEFT OUT"):
+        with pytest.warns(GeometryWarning):
+            got = load_dicom_sitk(folder)
+    ref, got = _both(folder)
+    _assert_same(ref, got)
+    assert got.shape == (8, 256, 256) and len(got.meta["invalid_geometry"]) == 1
+
+
+def test_threads_must_be_an_integer(sample_mr_dir: Path) -> None:
+    with pytest.raises(ParameterError, match="threads"):
+        load_dicom_sitk(sample_mr_dir, threads=True)

@@ -180,20 +180,10 @@ def _info_document(result: Any, info: Any, volume: Any) -> dict[str, Any]:
     """The ``shearcast info --json --series UID`` document, value range from ``volume``."""
     doc: dict[str, Any] = result.to_dict()
     doc["schema_version"] = _INFO_SCHEMA_VERSION
-    arr = np.asarray(volume.array)
-    finite = np.isfinite(arr) if arr.dtype.kind == "f" else np.ones(arr.shape, bool)
+    from shearcast.io.dicom import value_report
+
     entry = info.to_dict()
-    entry["value_range"] = {
-        "min": float(arr[finite].min()),
-        "max": float(arr[finite].max()),
-        "non_finite": int(arr.size - np.count_nonzero(finite)),
-        "dtype": str(volume.dtype),
-        "loaded_shape": list(volume.shape),
-        "loaded_spacing": [round(v, 6) for v in volume.spacing],
-        "loaded_origin": [round(v, 6) for v in volume.origin],
-        "loaded_direction": [[round(float(v), 6) for v in row] for row in volume.direction],
-        "actions": list(volume.meta.get("actions", [])),
-    }
+    entry["value_range"] = value_report(volume)
     doc["series"] = [entry]
     return doc
 

@@ -55,28 +55,12 @@ def register(subparsers: Any) -> None:
 
 def _value_range(info: Any) -> dict[str, Any]:
     """Load the series as the loader would and measure its values."""
-    import numpy as np
-
-    from shearcast import _native
-    from shearcast.io.dicom import load_series
+    from shearcast.io.dicom import load_series, value_report
 
     with warnings.catch_warnings():
         # The report already lists the geometry problems; no need to print them twice.
         warnings.simplefilter("ignore")
-        vol = load_series(info)
-    arr = np.ascontiguousarray(vol.array)
-    lo, hi, bad = _native.value_range(arr)
-    return {
-        "min": float(lo),
-        "max": float(hi),
-        "non_finite": int(bad),
-        "dtype": str(vol.dtype),
-        "loaded_shape": list(vol.shape),
-        "loaded_spacing": [round(v, 6) for v in vol.spacing],
-        "loaded_origin": [round(v, 6) for v in vol.origin],
-        "loaded_direction": [[round(float(v), 6) for v in row] for row in vol.direction],
-        "actions": list(vol.meta.get("actions", [])),
-    }
+        return value_report(load_series(info))
 
 
 def _text_report(doc: dict[str, Any]) -> str:
@@ -120,9 +104,15 @@ def _text_report(doc: dict[str, Any]) -> str:
             f"{'signed' if bits['signed'] else 'unsigned'}, "
             f"transfer syntax {', '.join(s['transfer_syntaxes'])}"
         )
+        for p in s["invalid_geometry"]:
+            lines.append(f"  left out     {p['image']}: {p['problem']}")
+        for p in s["truncated_images"]:
+            lines.append(f"  truncated    slice {p['slice']}, {p['image']}: {p['problem']}")
         if "value_range" in s:
             vr = s["value_range"]
             lines.append(f"  values       {vr['min']:g} .. {vr['max']:g} ({vr['dtype']})")
+        elif "value_error" in s:
+            lines.append(f"  values       cannot be loaded: {s['value_error']}")
         if s["planned_actions"]:
             for a in s["planned_actions"]:
                 lines.append(f"  loader will  {a}")
@@ -133,6 +123,7 @@ def _text_report(doc: dict[str, Any]) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Print the report; return 0."""
+    from shearcast.errors import ShearcastError
     from shearcast.io.dicom import scan, select_series
 
     result = scan(args.path)
@@ -145,7 +136,11 @@ def run(args: argparse.Namespace) -> int:
     for info in series:
         entry = info.to_dict()
         if not args.no_values:
-            entry["value_range"] = _value_range(info)
+            try:
+                entry["value_range"] = _value_range(info)
+            except ShearcastError as exc:
+                # A series the loader refuses is still reported, with the reason.
+                entry["value_error"] = " ".join(str(exc).split())
         doc["series"].append(entry)
     if not result.series:
         # Nothing to report on is an error: say why in one line (main() prints it).
