@@ -7,6 +7,7 @@ import os
 
 os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
 
+import dataclasses
 import shutil
 import subprocess
 import sys
@@ -366,3 +367,230 @@ def test_view_command_reports_a_missing_path(tmp_path: Path) -> None:
     proc = run_view(str(tmp_path / "nope"), "--screenshot", str(tmp_path / "x.png"))
     assert proc.returncode == 1
     assert proc.stderr.count("\n") == 1 and "error" in proc.stderr and "nope" in proc.stderr
+
+
+# -- recipes ----------------------------------------------------------------------------
+
+
+def _custom_view(win: MainWindow) -> None:
+    """A state far from the defaults: orbited camera, edited function, lighting changed."""
+    s = win.state
+    s.update(camera=s.camera.orbit(-35, 20).panned(0.05, -0.02))
+    s.update(transfer_function=s.transfer_function.with_window(420, 900))
+    s.update(lighting=dataclasses.replace(s.lighting, specular=0.55, shininess=30.0))
+
+
+def test_save_view_as_recipe_records_the_viewer_state(
+    loaded: MainWindow, tmp_path: Path, sample_ct_dir: Path
+) -> None:
+    from shearcast.io import list_series
+    from shearcast.recipe import Recipe
+
+    win = loaded
+    _custom_view(win)
+    win.set_mode("mip")
+    win.lighting.shading.setChecked(False)
+    path = tmp_path / "view.json"
+    win.save_recipe(path)
+    recipe = Recipe.load(path)
+    s = win.state
+    assert recipe.series == list_series(sample_ct_dir)[0].uid == win.series_uid
+    assert recipe.transfer_function == s.transfer_function
+    assert recipe.algorithm == s.algorithm and recipe.mode == "mip"
+    assert recipe.shading is False and recipe.lighting == s.lighting
+    assert recipe.views() == {"view": s.camera}
+    assert recipe.size == win.view3d.view_size()
+    assert recipe.iso_value is None  # only isosurface recipes carry the threshold
+
+
+def test_open_recipe_applies_camera_function_algorithm_mode_and_lighting(
+    loaded: MainWindow, qtbot: Any, tmp_path: Path
+) -> None:
+    from shearcast.camera import Camera
+    from shearcast.lighting import Lighting
+    from shearcast.recipe import Recipe
+
+    win = loaded
+    camera = Camera(azimuth=60, elevation=10, zoom=1.3, projection="perspective")
+    path = tmp_path / "r.json"
+    Recipe(
+        transfer_function="ct-soft-tissue",
+        algorithm="ray-cast",
+        mode="isosurface",
+        iso_value=250.0,
+        lighting=Lighting(ambient=0.3, specular=0.1),
+        cameras={"oblique": camera, "front": Camera()},
+        step=0.5,
+    ).save(path)
+    win.open_recipe(path)
+    s = win.state
+    assert s.camera == camera and s.preset == "ct-soft-tissue"
+    assert s.algorithm == "ray-cast" and s.mode == "isosurface" and s.iso_value == 250.0
+    assert s.lighting == Lighting(ambient=0.3, specular=0.1)
+    assert win.mode_box.currentData() == "isosurface" and win.perspective_action.isChecked()
+    status = win.statusBar().currentMessage()
+    assert "'oblique', the first of 2" in status and "step 0.5 ignored" in status
+    frame = wait_full_frame(qtbot, win)
+    assert frame.settings.camera == camera and frame.settings.mode == "isosurface"
+    # A recipe that does not parse leaves the state alone and says why.
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"mode": "xray"}')
+    with pytest.raises(ValueError, match="mode must be one of"):
+        win.open_recipe(bad)
+    assert win.state.mode == "isosurface"
+
+
+@pytest.mark.parametrize("algorithm", available_algorithms())
+def test_same_recipe_same_pixels_from_viewer_cli_and_api(
+    loaded: MainWindow,
+    qtbot: Any,
+    tmp_path: Path,
+    sample_ct_dir: Path,
+    algorithm: str,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """Issue 6: a recipe saved by the viewer renders the same pixels in all three places."""
+    from PIL import Image
+
+    import shearcast
+    from shearcast.cli import main
+    from shearcast.recipe import Recipe
+
+    win = loaded
+    win.set_algorithm(algorithm)
+    _custom_view(win)
+    file = tmp_path / "recipe.json"
+    recipe = win.save_recipe(file, size=(320, 240))
+    assert Recipe.load(file) == recipe
+    # (a) The viewer's off-screen export at the recipe's size.
+    shot = tmp_path / "viewer.png"
+    with qtbot.waitSignal(win.exported, timeout=TIMEOUT):
+        win.export_screenshot(shot, recipe.size)
+    # (b) The command line, which loads the series the recipe's selector names.
+    assert (
+        main(["render", str(sample_ct_dir), "--recipe", str(file), "-o", str(tmp_path / "cli")])
+        == 0
+    )
+    assert "wrote 1 images" in capsys.readouterr().out
+    # (c) The API on a volume loaded apart from the viewer's.
+    api = dict(Recipe.load(file).images(shearcast.load(sample_ct_dir)))
+
+    def pixels(path: Path) -> np.ndarray:
+        with Image.open(path) as im:
+            assert im.mode == "RGBA"
+            return np.asarray(im)
+
+    viewer_px, cli_px = pixels(shot), pixels(tmp_path / "cli" / "view.png")
+    assert viewer_px.shape == (240, 320, 4) and viewer_px[..., :3].std() > 10
+    assert viewer_px.tobytes() == cli_px.tobytes() == api["view"].tobytes()
+
+
+# -- colour stops -----------------------------------------------------------------------
+
+
+def test_colour_stop_dialog_sets_the_colour_and_rerenders(
+    loaded: MainWindow, qtbot: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from PySide6.QtGui import QColor
+    from PySide6.QtWidgets import QColorDialog
+
+    win = loaded
+    win.lighting.shading.setChecked(False)  # the picture is the function's colour
+    before = wait_full_frame(qtbot, win)
+    canvas = win.tf_editor.canvas
+    tf = win.state.transfer_function
+    index = 2  # ct-bone's stop at 600 HU, inside the skull's values
+    asked: list[QColor] = []
+
+    def get_color(initial: QColor, *args: object) -> QColor:
+        asked.append(QColor(initial))
+        return QColor(255, 0, 0)
+
+    monkeypatch.setattr(QColorDialog, "getColor", get_color)
+    pos = canvas.color_stop_pos(index).toPoint()
+    assert canvas.rect().contains(pos)
+    qtbot.mouseClick(canvas, Qt.MouseButton.LeftButton, pos=pos)
+    assert len(asked) == 1
+    old = tf.color[index][1]
+    assert (asked[0].redF(), asked[0].greenF(), asked[0].blueF()) == pytest.approx(old, abs=1e-2)
+    new_tf = win.state.transfer_function
+    assert new_tf.color[index] == (tf.color[index][0], (1.0, 0.0, 0.0))
+    assert new_tf.color[:index] == tf.color[:index]
+    after = wait_full_frame(qtbot, win)
+    assert after.settings.transfer_function == new_tf
+
+    # Unshaded, the picture is the function's colour: it turned redder.
+    def redness(image: np.ndarray) -> float:
+        rgb = image[..., :3].astype(float)
+        return float(rgb[..., 0].sum() / max(rgb[..., 1:].sum(), 1.0))
+
+    assert redness(after.image) > 1.1 * redness(before.image)
+
+
+# -- loading stages and cancellation ----------------------------------------------------
+
+
+def test_loading_reports_the_scan_then_the_decode(
+    window: MainWindow, qtbot: Any, sample_ct_dir: Path
+) -> None:
+    stages: list[str] = []
+    window.loader.progress.connect(stages.append)
+    window.open_path(sample_ct_dir)
+    qtbot.waitUntil(lambda: window.state.volume is not None, timeout=TIMEOUT)
+    assert stages[0].startswith("Scanning")
+    assert stages[-1] == "Scanned 28 files, 1 series · decoding 28 images …"
+    assert window.series_uid
+
+
+def _blocking(monkeypatch: pytest.MonkeyPatch, name: str) -> tuple[Any, list[str]]:
+    """Make ``loading.<name>`` wait for the returned event; record calls of both stages."""
+    import threading
+
+    from shearcast.viewer import loading
+
+    release = threading.Event()
+    calls: list[str] = []
+    for stage in ("_scan", "_decode"):
+        real = getattr(loading, stage)
+
+        def wrapped(arg: Any, real: Any = real, stage: str = stage) -> Any:
+            calls.append(stage)
+            if stage == name:
+                assert release.wait(TIMEOUT / 1000)
+            return real(arg)
+
+        monkeypatch.setattr(loading, stage, wrapped)
+    return release, calls
+
+
+def test_cancel_during_the_scan_never_starts_the_decode(
+    window: MainWindow, qtbot: Any, sample_ct_dir: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    release, calls = _blocking(monkeypatch, "_scan")
+    with qtbot.waitSignal(window.loader.cancelled, timeout=TIMEOUT):
+        window.open_path(sample_ct_dir)
+        qtbot.waitUntil(lambda: calls == ["_scan"], timeout=TIMEOUT)
+        assert window.loader.busy and "Opening dicom" in window.loader.progress_text()
+        window.loader.cancel()
+    assert not window.loader.busy and window.loader.progress_text() == ""
+    release.set()
+    qtbot.waitUntil(lambda: window.loader.threads_running == 0, timeout=TIMEOUT)
+    assert calls == ["_scan"] and window.state.volume is None
+
+
+def test_cancel_during_the_decode_drops_the_volume(
+    window: MainWindow, qtbot: Any, sample_ct_dir: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    release, calls = _blocking(monkeypatch, "_decode")
+    stages: list[str] = []
+    window.loader.progress.connect(stages.append)
+    window.open_path(sample_ct_dir)
+    qtbot.waitUntil(lambda: calls == ["_scan", "_decode"] and len(stages) == 2, timeout=TIMEOUT)
+    assert "decoding" in window.loader.progress_text()
+    window.loader.cancel()
+    release.set()  # the decode cannot be interrupted: it finishes, and its volume is dropped
+    qtbot.waitUntil(lambda: window.loader.threads_running == 0, timeout=TIMEOUT)
+    assert window.state.volume is None and not window.loader.busy
+    # The next open works as usual.
+    window.open_path(sample_ct_dir)
+    qtbot.waitUntil(lambda: window.state.volume is not None, timeout=TIMEOUT)

@@ -12,9 +12,12 @@ import pytest
 
 from shearcast.camera import Camera
 from shearcast.errors import ParameterError
+from shearcast.lighting import Lighting
+from shearcast.recipe import Recipe
 from shearcast.transfer import TransferFunction
 from shearcast.viewer.model import ViewState, default_preset, patient_axes
 from shearcast.viewer.projection import world_to_pixel
+from shearcast.viewer.recipes import apply_recipe, recipe_from_state
 from shearcast.viewer.rendering import RendererCache
 from shearcast.volume import Volume
 
@@ -140,10 +143,58 @@ def test_import_shearcast_never_imports_qt() -> None:
     code = (
         "import sys, shearcast, shearcast.io, shearcast.render, shearcast.renderers, "
         "shearcast.cli, shearcast.viewer, shearcast.viewer.model, shearcast.viewer.rendering, "
-        "shearcast.viewer.projection\n"
+        "shearcast.viewer.projection, shearcast.viewer.recipes\n"
         "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('PySide6', 'shiboken6'))\n"
         "print(bad)\n"
         "sys.exit(1 if bad else 0)\n"
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
     assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+def test_a_recipe_from_the_state_applies_back_to_the_same_state() -> None:
+    state = ViewState()
+    state.set_volume(_phantom())
+    state.update(
+        camera=Camera(azimuth=25, elevation=-10, zoom=1.5, pan=(0.1, 0.0)),
+        transfer_function=state.transfer_function.with_window(300, 700),
+        algorithm="ray-cast",
+        mode="isosurface",
+        iso_value=123.0,
+        shading=False,
+        lighting=Lighting(ambient=0.25, specular=0.6),
+    )
+    recipe = recipe_from_state(state, series="1.2.3#2", size=(64, 48))
+    assert Recipe.from_json(recipe.to_json()) == recipe
+    assert (recipe.series, recipe.size, recipe.iso_value) == ("1.2.3#2", (64, 48), 123.0)
+    before = state.frame()
+    other = ViewState()
+    other.set_volume(state.volume)  # type: ignore[arg-type]
+    assert apply_recipe(other, recipe, algorithms=("shear-warp", "ray-cast")) == []
+    assert other.frame() == before and other.preset is None
+    # A volume file has no series UID: the selector is the rule that picks its only volume.
+    state.update(mode="composite")
+    file_recipe = recipe_from_state(state, series=None, size=(64, 48))
+    assert file_recipe.series == "largest" and file_recipe.iso_value is None
+    with pytest.raises(ParameterError, match="no volume"):
+        recipe_from_state(ViewState(), series=None, size=(8, 8))
+
+
+def test_apply_recipe_fits_presets_and_notes_what_the_viewer_cannot_show() -> None:
+    state = ViewState()
+    with pytest.raises(ParameterError, match="open a volume"):
+        apply_recipe(state, Recipe())
+    vol = _phantom("MR")
+    state.set_volume(vol)
+    doc = {"algorithm": "shear-warp", "mode": "average", "step": 0.5, "background": [1, 1, 1]}
+    recipe = Recipe.from_dict({**doc, "cameras": ["left", "right"]})
+    notes = apply_recipe(state, recipe, algorithms=("shear-warp", "ray-cast"))
+    assert state.preset == "mr-default"
+    assert state.transfer_function == TransferFunction.preset("mr-default", volume=vol)
+    assert state.algorithm == "ray-cast" and state.mode == "average"  # shear-warp has no average
+    assert state.camera == Camera.standard("left")  # the first view
+    assert len(notes) == 4 and "'left', the first of 2" in notes[0] and "Ray casting" in notes[1]
+    assert "step 0.5" in notes[2] and "background" in notes[3]
+    # An algorithm the viewer does not offer keeps the current one.
+    notes = apply_recipe(state, Recipe(algorithm="ray-cast"), algorithms=("shear-warp",))
+    assert state.algorithm == "shear-warp" and "not available" in notes[0]

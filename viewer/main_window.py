@@ -38,10 +38,13 @@ from PySide6.QtWidgets import (
 )
 
 from shearcast._version import __version__
+from shearcast.errors import ShearcastError
+from shearcast.recipe import Recipe
 from shearcast.viewer.lighting_panel import LightingPanel
 from shearcast.viewer.loading import Loader
 from shearcast.viewer.model import ALGORITHMS, MODES, STANDARD_VIEWS, ViewState
 from shearcast.viewer.mpr import MPRPanel
+from shearcast.viewer.recipes import apply_recipe, recipe_from_state
 from shearcast.viewer.rendering import RenderedFrame, available_algorithms, supported_modes
 from shearcast.viewer.tf_editor import TFEditor
 from shearcast.viewer.view3d import View3D, rgba_to_qimage
@@ -115,6 +118,8 @@ class MainWindow(QMainWindow):
         )
         self.problems: list[str] = []
         self.path: str | None = None
+        #: SeriesInfo.uid of the DICOM series shown ("" for a volume file).
+        self.series_uid = ""
 
         # Central area: a banner for load reports above the 3D view.
         self.view3d = View3D(self.state, self.worker, self)
@@ -175,6 +180,7 @@ class MainWindow(QMainWindow):
         self.resize(1280, 860)
         self._update_title()
         self._sync_controls()
+        self._enable_volume_actions()
 
     # -- construction ------------------------------------------------------------------
 
@@ -253,6 +259,24 @@ class MainWindow(QMainWindow):
             "Ctrl+E",
             "Render the 3D view off screen at its size or a larger one and save it",
         )
+        file.addSeparator()
+        self.save_recipe_action = self._action(
+            file,
+            "Save View as &Recipe…",
+            self.save_recipe_dialog,
+            "Ctrl+Shift+S",
+            "Save the series, transfer function, algorithm, mode, lighting, camera and view "
+            "size as a render recipe (shearcast render --recipe FILE)",
+        )
+        self.open_recipe_action = self._action(
+            file,
+            "Open Re&cipe…",
+            self.open_recipe_dialog,
+            "Ctrl+Shift+R",
+            "Apply a render recipe's camera, transfer function, algorithm, mode and lighting "
+            "to the current volume",
+        )
+        file.addSeparator()
         self._action(
             file,
             "Save Transfer Function…",
@@ -380,6 +404,12 @@ class MainWindow(QMainWindow):
             self.compare_label.setText("")
         if "volume" in changed:
             self._update_title()
+            self._enable_volume_actions()
+
+    def _enable_volume_actions(self) -> None:
+        has = self.state.volume is not None
+        for a in (self.export_action, self.save_recipe_action, self.open_recipe_action):
+            a.setEnabled(has)
 
     def _sync_controls(self) -> None:
         s = self.state
@@ -505,8 +535,9 @@ class MainWindow(QMainWindow):
 
     # -- loading -----------------------------------------------------------------------
 
-    def _on_loaded(self, volume: Volume, problems: list[str], path: str) -> None:
+    def _on_loaded(self, volume: Volume, problems: list[str], path: str, series_uid: str) -> None:
         self.path = path
+        self.series_uid = series_uid
         self.problems = list(problems)
         self.state.set_volume(volume)
         self._add_recent(path)
@@ -595,6 +626,66 @@ class MainWindow(QMainWindow):
             return
         self.statusBar().showMessage(f"Saved {path} ({frame.size[0]}x{frame.size[1]})", 8000)
         self.exported.emit(path)
+
+    # -- recipes -----------------------------------------------------------------------
+
+    def current_recipe(self, *, size: tuple[int, int] | None = None, name: str = "") -> Recipe:
+        """The render recipe of what the 3D view shows, at ``size`` (default: the view's)."""
+        return recipe_from_state(
+            self.state,
+            series=self.series_uid or None,
+            size=size or self.view3d.view_size(),
+            name=name,
+        )
+
+    def save_recipe(
+        self, path: str | os.PathLike[str], *, size: tuple[int, int] | None = None
+    ) -> Recipe:
+        """Write :meth:`current_recipe` to ``path`` (JSON, atomically) and return it."""
+        desc = ""
+        if self.state.volume is not None:
+            desc = str(self.state.volume.meta.get("description") or "")
+        recipe = self.current_recipe(size=size, name=f"shearcast viewer: {desc}".strip(": "))
+        recipe.save(path)
+        self.statusBar().showMessage(f"Saved recipe {path}", 8000)
+        return recipe
+
+    def open_recipe(self, path: str | os.PathLike[str]) -> Recipe:
+        """Apply the recipe in ``path`` to the current volume; return it.
+
+        Its camera (the first view), transfer function, algorithm, mode, iso value, shading
+        and lighting are applied; what the viewer cannot show is named in the status bar.
+        """
+        recipe = Recipe.load(path)
+        notes = apply_recipe(self.state, recipe, algorithms=self.available)
+        self._sync_controls()
+        msg = f"Applied recipe {Path(path).name}"
+        self.statusBar().showMessage(msg + (f" ({'; '.join(notes)})" if notes else ""), 10000)
+        return recipe
+
+    def save_recipe_dialog(self) -> None:
+        if self.state.volume is None:
+            return
+        path, _ = QFileDialog.getSaveFileName(
+            self, "Save view as recipe", "recipe.json", "Recipe (*.json)"
+        )
+        if path:
+            try:
+                self.save_recipe(path)
+            except (OSError, ShearcastError) as exc:
+                QMessageBox.critical(self, "Save view as recipe", f"Cannot save {path}:\n{exc}")
+
+    def open_recipe_dialog(self) -> None:
+        if self.state.volume is None:
+            return
+        path, _ = QFileDialog.getOpenFileName(
+            self, "Open recipe", self._last_dir(), "Recipe (*.json);;All files (*)"
+        )
+        if path:
+            try:
+                self.open_recipe(path)
+            except (OSError, ShearcastError) as exc:
+                QMessageBox.warning(self, "Open recipe", f"Cannot apply {path}:\n{exc}")
 
     # -- help --------------------------------------------------------------------------
 
