@@ -1,10 +1,12 @@
 # SPDX-License-Identifier: BSD-3-Clause
 """Make the screenshots of docs/viewer.md with the real viewer under Xvfb::
 
-    xvfb-run -a -s "-screen 0 1600x1000x24" .venv-dev/bin/python docs/make_viewer_screenshots.py
+    xvfb-run -a -s "-screen 0 1600x1000x24" \\
+        .venv-dev/bin/python docs/make_viewer_screenshots.py [NAME ...]
 
 Each picture is the window (or dialog) as ``QWidget.grab`` draws it, saved as a palette PNG
-to stay small.
+to stay small; an open menu is drawn onto the window's picture where it pops up. With NAMEs
+(``main``, ``file_menu``, ``mip``, ...) only those pictures are written.
 """
 
 from __future__ import annotations
@@ -18,8 +20,8 @@ from pathlib import Path
 
 from PIL import Image
 from PySide6.QtCore import QEvent, QPointF, Qt
-from PySide6.QtGui import QMouseEvent
-from PySide6.QtWidgets import QApplication, QDialog, QWidget
+from PySide6.QtGui import QMouseEvent, QPainter, QPixmap
+from PySide6.QtWidgets import QApplication, QDialog, QMenu, QWidget
 
 from shearcast.viewer.main_window import MainWindow
 from shearcast.viewer.series_dialog import SeriesDialog
@@ -29,6 +31,7 @@ OUT = ROOT / "docs" / "images"
 CT = ROOT / "sample_data/ct_head_phantom_philips/dicom"
 MR = ROOT / "sample_data/mr_brain_t1_siemens_sag/dicom"
 TILT = ROOT.parent / "shared/data/ct_head_ge_tilt/dicom"
+ONLY = set(sys.argv[1:])
 
 
 def pump(app: QApplication, cond: Callable[[], bool], timeout: float = 120.0) -> None:
@@ -60,16 +63,39 @@ def settle(app: QApplication, win: MainWindow) -> None:
         app.processEvents()
 
 
-def save(widget: QWidget, name: str) -> None:
+def save(widget: QWidget | QPixmap, name: str) -> None:
+    if ONLY and name not in ONLY:
+        return
     path = OUT / f"viewer_{name}.png"
     tmp = path.with_suffix(".tmp.png")
-    widget.grab().save(str(tmp))
+    (widget if isinstance(widget, QPixmap) else widget.grab()).save(str(tmp))
     with Image.open(tmp) as im:
         im.convert("RGB").quantize(colors=256, method=Image.Quantize.MEDIANCUT).save(
             path, optimize=True
         )
     tmp.unlink()
     print(f"{path.relative_to(ROOT)}: {path.stat().st_size // 1024} KB")
+
+
+def grab_with_menu(app: QApplication, win: MainWindow, title: str, active: str) -> QPixmap:
+    """The window with its menu ``title`` open and the item starting with ``active`` lit."""
+    bar = win.menuBar()
+    action = next(a for a in bar.actions() if a.text().replace("&", "") == title)
+    menu = action.menu()
+    assert isinstance(menu, QMenu)
+    bar.setActiveAction(action)
+    item = next(a for a in menu.actions() if a.text().replace("&", "").startswith(active))
+    menu.setActiveAction(item)
+    for _ in range(20):
+        app.processEvents()
+    picture = win.grab()
+    painter = QPainter(picture)
+    painter.drawPixmap(win.mapFromGlobal(menu.mapToGlobal(menu.rect().topLeft())), menu.grab())
+    painter.end()
+    menu.hide()
+    for _ in range(5):
+        app.processEvents()
+    return picture
 
 
 def open_and_wait(app: QApplication, win: MainWindow, path: Path) -> None:
@@ -92,6 +118,8 @@ def main() -> int:
     win.state.update(camera=win.state.camera.orbit(-30, 15))
     settle(app, win)
     save(win, "main")
+    # The File menu: the view saved as a render recipe, or a recipe applied to it.
+    save(grab_with_menu(app, win, "File", "Save View as Recipe"), "file_menu")
 
     # 2. Transfer-function editing: soft-tissue preset, one point dragged higher.
     win.state.apply_preset("ct-soft-tissue")
