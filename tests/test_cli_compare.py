@@ -24,26 +24,16 @@ def volume_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return path
 
 
+def run_compare(volume_file: Path, out: Path, *extra: str) -> int:
+    """``shearcast compare`` on the ball with unit spacing, writing ``out``."""
+    return main(["compare", str(volume_file), "--spacing", "1,1,1", "-o", str(out), *extra])
+
+
 def test_compare_writes_one_panel_per_algorithm_and_prints_a_table(
     volume_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     out = tmp_path / "cmp.png"
-    code = main(
-        [
-            "compare",
-            str(volume_file),
-            "--spacing",
-            "1,1,1",
-            "-o",
-            str(out),
-            "--size",
-            "32x32",
-            "--frames",
-            "2",
-            "--preset",
-            "ct-bone",
-        ]
-    )
+    code = run_compare(volume_file, out, "--size", "32x32", "--frames", "2", "--preset", "ct-bone")
     assert code == 0
     text = capsys.readouterr().out
     for name in shearcast.available_renderers():
@@ -57,24 +47,18 @@ def test_compare_json_has_real_numbers(
     volume_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     out = tmp_path / "cmp.png"
-    code = main(
-        [
-            "compare",
-            str(volume_file),
-            "--spacing",
-            "1,1,1",
-            "-o",
-            str(out),
-            "--size",
-            "24x24",
-            "--frames",
-            "2",
-            "--algorithms",
-            "ray-cast",
-            "--step",
-            "0.25",
-            "--json",
-        ]
+    code = run_compare(
+        volume_file,
+        out,
+        "--size",
+        "24x24",
+        "--frames",
+        "2",
+        "--algorithms",
+        "ray-cast",
+        "--step",
+        "0.25",
+        "--json",
     )
     assert code == 0
     doc = json.loads(capsys.readouterr().out)
@@ -98,26 +82,11 @@ def test_bad_options_exit_non_zero_with_one_line(
     extra: list[str],
     message: str,
 ) -> None:
-    code = main(
-        [
-            "compare",
-            str(volume_file),
-            "--spacing",
-            "1,1,1",
-            "-o",
-            str(tmp_path / "c.png"),
-            "--size",
-            "16x16",
-            *extra,
-        ]
-    )
+    code = run_compare(volume_file, tmp_path / "c.png", "--size", "16x16", *extra)
     assert code == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and message in err[0]
 
 
 def test_bad_output_suffix_is_refused(volume_file: Path, tmp_path: Path) -> None:
-    assert (
-        main(["compare", str(volume_file), "--spacing", "1,1,1", "-o", str(tmp_path / "c.bmpx")])
-        == 1
-    )
+    assert run_compare(volume_file, tmp_path / "c.bmpx") == 1

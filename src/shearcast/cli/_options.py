@@ -29,6 +29,7 @@ __all__ = [
     "add_view_options",
     "add_volume_options",
     "camera_from_args",
+    "check_image_output",
     "load_volume",
     "parse_size",
     "parse_triple",
@@ -55,6 +56,16 @@ def parse_triple(text: str) -> tuple[float, float, float]:
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected three numbers A,B,C, got {text!r}") from None
     return a, b, c
+
+
+def check_image_output(path: str) -> None:
+    """Raise ParameterError unless ``path`` ends in an image suffix :func:`save_image` writes."""
+    from shearcast.image import IMAGE_FORMATS
+
+    if not any(str(path).lower().endswith(s) for s in IMAGE_FORMATS):
+        raise ParameterError(
+            f"--output must end in one of {', '.join(IMAGE_FORMATS)}, got {path!r}"
+        )
 
 
 # -- the volume -------------------------------------------------------------------------------

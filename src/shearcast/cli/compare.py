@@ -13,6 +13,7 @@ from shearcast.cli._options import (
     add_view_options,
     add_volume_options,
     camera_from_args,
+    check_image_output,
     load_volume,
     render_kwargs,
     transfer_function_from_args,
@@ -81,12 +82,9 @@ def run(args: argparse.Namespace) -> int:
     """Load, compare, write the figure and print the numbers."""
     from shearcast.compare import compare
     from shearcast.errors import ParameterError
-    from shearcast.image import IMAGE_FORMATS, save_image
+    from shearcast.image import save_image
 
-    if not any(str(args.output).lower().endswith(s) for s in IMAGE_FORMATS):
-        raise ParameterError(
-            f"--output must end in one of {', '.join(IMAGE_FORMATS)}, got {args.output!r}"
-        )
+    check_image_output(args.output)
     if not (math.isfinite(args.diff_gain) and args.diff_gain > 0):
         raise ParameterError(f"--diff-gain must be finite and positive, got {args.diff_gain!r}")
     camera = camera_from_args(args)

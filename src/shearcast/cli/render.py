@@ -12,6 +12,7 @@ from shearcast.cli._options import (
     add_view_options,
     add_volume_options,
     camera_from_args,
+    check_image_output,
     load_volume,
     render_kwargs,
     transfer_function_from_args,
@@ -55,16 +56,11 @@ def run(args: argparse.Namespace) -> int:
     """Load, render, save; print what was rendered and how long it took."""
     if args.recipe:
         return run_recipe_command(args)
-    from shearcast.image import IMAGE_FORMATS, save_image
+    from shearcast.image import save_image
     from shearcast.render import Renderer
 
     t0 = time.perf_counter()
-    if not any(str(args.output).lower().endswith(s) for s in IMAGE_FORMATS):
-        from shearcast.errors import ParameterError
-
-        raise ParameterError(
-            f"--output must end in one of {', '.join(IMAGE_FORMATS)}, got {args.output!r}"
-        )
+    check_image_output(args.output)
     camera = camera_from_args(args)
     volume = load_volume(args)
     load_ms = (time.perf_counter() - t0) * 1e3
