@@ -86,6 +86,36 @@ def test_reference_slab_matches_the_analytic_opacity() -> None:
     assert img[4, 4, 3] == pytest.approx(1 - 0.9**40, abs=1 - 0.9**40.25 - (1 - 0.9**40))
 
 
+@pytest.mark.parametrize(
+    ("shape", "camera"),
+    [
+        ((1, 16, 16), Camera(elevation=90)),
+        ((16, 1, 16), Camera()),
+        ((16, 16, 1), Camera(azimuth=90)),
+    ],
+)
+@pytest.mark.parametrize("step", [1.0, 0.5, 0.37])
+def test_one_voxel_slab_head_on_has_one_reference_length(
+    shape: tuple[int, int, int], camera: Camera, step: float
+) -> None:
+    # A single slice is a slab one voxel (one reference length) thick (raycast.hpp): head-on,
+    # alpha = 1 - (1 - a)^1, the sample lattice covering it to within one step either way.
+    vol = Volume.from_array(np.full(shape, 7, np.int16))
+    a = 0.5
+    tf = TransferFunction(opacity=[(0.0, a)])
+    ref = render_reference(
+        vol, tf, camera=camera, size=(16, 16), step=step, shading=False, max_ray_opacity=1.0
+    )
+    native = Renderer(vol, tf, algorithm="ray-cast").render_float(
+        camera, size=(16, 16), step=step, shading=False, max_ray_opacity=1.0
+    )
+    lo, hi = 1 - (1 - a) ** (1 - step), 1 - (1 - a) ** (1 + step)
+    for img in (ref, native):
+        assert lo - 1e-6 <= img[8, 8, 3] <= hi + 1e-6
+    # Both sample the same lattice: the same number of samples, the same alpha.
+    assert native[8, 8, 3] == pytest.approx(ref[8, 8, 3], abs=1e-5)
+
+
 def test_reference_axis_mip_equals_the_array_maximum() -> None:
     rng = np.random.default_rng(5)
     arr = np.repeat(rng.integers(0, 500, size=(7, 4, 9)), 2, axis=1).astype(np.int16)

@@ -42,9 +42,15 @@ struct Cell {
 
 SHEARCAST_HOT float lerp(float a, float b, float t) { return a + t * (b - a); }
 
+// The volume box along an axis of n voxels, index space: [0, n - 1] between the voxel
+// centres, and [-0.5, 0.5] for n = 1, so that a single slice is a slab one voxel thick.
+constexpr double volume_box_lo(int n) { return n > 1 ? 0.0 : -0.5; }
+constexpr double volume_box_hi(int n) { return n > 1 ? n - 1.0 : 0.5; }
+
 // Trilinear sampling of the uint16 volume and of the int16 x 3 gradient field. Base indices
 // are clamped to [0, n - 2] so a position rounded just past the last voxel centre stays in
-// bounds; along a one-voxel axis the neighbour offset is 0.
+// bounds; along a one-voxel axis the neighbour offset is 0, so the fraction (in [-0.5, 0.5]
+// there) weighs a voxel against itself and the slab is uniform through its thickness.
 struct Sampler {
     const std::uint16_t* q = nullptr;
     int hx = 0, hy = 0, hz = 0;
@@ -580,8 +586,9 @@ void RayCaster::setup_frame(const ViewSpec& view, const RenderParams& params, Fr
     f.parallel_dir = (1.0 / length(f.eye_to_world * z_eye)) * f.eye_to_index.apply_vector(z_eye);
     const int n[3] = {grid_.nx, grid_.ny, grid_.nz};
     for (int a = 0; a < 3; ++a) {
-        f.lo[a] = std::max(0.0, params.crop[2 * a]);
-        f.hi[a] = std::min(static_cast<double>(n[a] - 1), params.crop[2 * a + 1]);
+        // The box between voxel centres; a one-voxel axis is a one-voxel slab (raycast.hpp).
+        f.lo[a] = std::max(volume_box_lo(n[a]), params.crop[2 * a]);
+        f.hi[a] = std::min(volume_box_hi(n[a]), params.crop[2 * a + 1]);
         if (f.lo[a] > f.hi[a]) f.empty = true;
     }
     f.planes = params.clip_planes;

@@ -72,6 +72,24 @@ ViewSpec view_along_i(const Volume& v) {
     return s;
 }
 
+// Parallel view along +axis `a` (0: i, 1: j, 2: k) with eye x, y on the axes a + 1, a + 2
+// (cyclic, so the frame stays right-handed) and pixel centres on voxel centres. The eye plane
+// sits at index `phase` along a, so samples lie at phase + m * step.
+ViewSpec view_along(const Volume& v, int a, double phase = 0.0) {
+    const int n[3] = {v.nx, v.ny, v.nz};
+    const int u = (a + 1) % 3, w = (a + 2) % 3;
+    ViewSpec s;
+    s.width = n[u];
+    s.height = n[w];
+    s.pixel_size = 1.0;
+    s.index_to_eye.linear = Mat3{};
+    s.index_to_eye.linear.m[0][u] = 1.0;
+    s.index_to_eye.linear.m[1][w] = 1.0;
+    s.index_to_eye.linear.m[2][a] = 1.0;
+    s.index_to_eye.offset = {-(0.5 * n[u] - 0.5), -(0.5 * n[w] - 0.5), -phase};
+    return s;
+}
+
 // An oblique view of the volume's centre, rotated by (yaw, pitch), parallel or perspective.
 ViewSpec oblique_view(const Volume& v, double yaw, double pitch, bool perspective, int size) {
     const double cy = std::cos(yaw), sy = std::sin(yaw), cp = std::cos(pitch), sp = std::sin(pitch);
@@ -165,6 +183,55 @@ void test_slab_transmittance() {
     auto full = render(slab, view_along_k(s), p);
     CHECK(same(skip, full));
     CHECK_NEAR(skip[4 * 20 + 3], 1.0 - std::pow(0.8, 10), 1e-5);
+}
+
+void test_one_voxel_slab() {
+    // A single slice is a slab one voxel thick: the box along a one-voxel axis is
+    // [-0.5, 0.5] (raycast.hpp), so head-on it has alpha 1 - (1 - a)^1, one reference length.
+    const float a = 0.5f;
+    for (int axis = 0; axis < 3; ++axis) {
+        Volume v(axis == 0 ? 1 : 16, axis == 1 ? 1 : 16, axis == 2 ? 1 : 16, 100);
+        RayCaster rc(v.grid(), scaling(1, 1, 1), 1.0);
+        rc.set_transfer(constant_table(a));
+        // Lattice phases that put exactly 1 / step samples inside: exactly one length.
+        RenderParams p = unshaded();
+        auto img = render(rc, view_along(v, axis, 0.0), p);
+        CHECK_NEAR(img[4 * 40 + 3], a, 1e-6);
+        CHECK_NEAR(img[4 * 40 + 0], 0.5 * a, 1e-6);
+        p.step = 0.5;
+        img = render(rc, view_along(v, axis, -0.25), p);
+        CHECK_NEAR(img[4 * 40 + 3], a, 1e-6);
+        // Any step and phase: the lattice covers the slab to within one step either way, and
+        // every pixel sees the slab (the picture does not depend on skipping).
+        for (double step : {1.0, 0.5, 0.37}) {
+            for (double phase : {0.0, 0.1, 0.3, -0.45}) {
+                p.step = step;
+                p.empty_space_skipping = true;
+                img = render(rc, view_along(v, axis, phase), p);
+                p.empty_space_skipping = false;
+                CHECK(same(img, render(rc, view_along(v, axis, phase), p)));
+                const double lo = 1.0 - std::pow(1.0 - a, 1.0 - step);
+                const double hi = 1.0 - std::pow(1.0 - a, 1.0 + step);
+                for (std::size_t px = 0; px < img.size() / 4; ++px) {
+                    CHECK(img[4 * px + 3] >= lo - 1e-6 && img[4 * px + 3] <= hi + 1e-6);
+                }
+            }
+        }
+        // MIP of a single slice is the slice.
+        img = render(rc, view_along(v, axis), unshaded(Mode::mip));
+        CHECK_NEAR(img[4 * 40 + 3], a, 1e-6);
+    }
+    // A single voxel, seen obliquely, is not empty either.
+    Volume one(1, 1, 1, 100);
+    RayCaster rc(one.grid(), scaling(1, 1, 1), 1.0);
+    rc.set_transfer(constant_table(a));
+    RenderParams p = unshaded();
+    p.step = 0.1;
+    ViewSpec view = oblique_view(Volume(3, 3, 3), 0.3, 0.2, false, 5);
+    view.index_to_eye.offset = Vec3{0, 0, 3};
+    view.pixel_size = 0.2;
+    auto img = render(rc, view, p);
+    CHECK(img[4 * 12 + 3] > 0.4f);
 }
 
 void test_projections_along_axes() {
@@ -379,6 +446,7 @@ void test_bad_parameters() {
 
 int main() {
     test_slab_transmittance();
+    test_one_voxel_slab();
     test_projections_along_axes();
     test_clipping();
     test_isosurface();

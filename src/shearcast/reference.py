@@ -7,7 +7,8 @@ reason). It shares nothing with the native code but the camera geometry
 
 * rays from ``ViewSpec`` pixel centres (``docs/architecture.md``, "View"); samples on the
   lattice ``t = m * step`` mm measured from the eye plane (parallel) or the eye
-  (perspective), inside the box between voxel centres and the crop box / clip planes
+  (perspective), inside the box between voxel centres (``[-0.5, 0.5]`` along an axis of
+  one voxel, so a single slice is a slab one voxel thick) and the crop box / clip planes
   (``native/include/shearcast/raycast.hpp``);
 * trilinear interpolation of the **original values** (not the quantized codes), classified
   with ``numpy.interp`` on the transfer function's control points (not the tables);
@@ -48,6 +49,16 @@ __all__ = ["ReferenceBackend", "render_reference"]
 
 _MODES = ("composite", "mip", "minip", "average", "isosurface")
 _SLACK = 1e-6  # voxels: samples this close outside the box still count (as in the core)
+
+
+def _volume_box(shape: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+    """Lowest and highest index ``(i, j, k)`` of the rendered box of an array ``(nz, ny, nx)``.
+
+    The box between voxel centres, ``[0, n - 1]``; an axis of one voxel would have no
+    thickness, so there it is ``[-0.5, 0.5]``.
+    """
+    n = np.array([shape[2], shape[1], shape[0]], dtype=np.float64)
+    return np.where(n > 1, 0.0, -0.5), np.where(n > 1, n - 1.0, 0.5)
 
 
 def _trilinear(field: np.ndarray, idx: np.ndarray) -> np.ndarray:
@@ -215,11 +226,11 @@ def _march(
     eye_to_index = np.linalg.inv(view.index_to_eye)
     eye_to_world = volume.affine @ eye_to_index
     n_rays = origins.shape[0]
-    nz, ny, nx = values.shape
-    upper = np.array([nx - 1.0, ny - 1.0, nz - 1.0])
-    # Every sample lies within the bounding sphere: the eye distance range of its points.
-    corners_eye = volume.corners @ (view.index_to_eye @ np.linalg.inv(volume.affine))[:3, :3].T
-    corners_eye += (view.index_to_eye @ np.linalg.inv(volume.affine))[:3, 3]
+    lower, upper = _volume_box(values.shape)
+    # Every sample lies within the box: the eye distance range of its corners.
+    corners = np.array([[i, j, k] for k in (0, 1) for j in (0, 1) for i in (0, 1)], float)
+    corners = lower + corners * (upper - lower)
+    corners_eye = corners @ view.index_to_eye[:3, :3].T + view.index_to_eye[:3, 3]
     reach = float(np.max(np.linalg.norm(corners_eye, axis=1)))
     m_first = (
         0
@@ -244,7 +255,7 @@ def _march(
         t = m * step_mm
         eye = origins[live] + t * dirs[live]
         idx = eye @ eye_to_index[:3, :3].T + eye_to_index[:3, 3]
-        inside = np.all((idx >= -_SLACK) & (idx <= upper + _SLACK), axis=1)
+        inside = np.all((idx >= lower - _SLACK) & (idx <= upper + _SLACK), axis=1)
         if planes.size:
             world = eye @ eye_to_world[:3, :3].T + eye_to_world[:3, 3]
             inside &= np.all(world @ planes[:, :3].T + planes[:, 3] >= -1e-9, axis=1)

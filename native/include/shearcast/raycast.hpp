@@ -4,7 +4,10 @@
 //
 // Frames. Rays are set up in voxel index space (i, j, k), where the volume is the box
 // [0, n - 1] per axis between voxel centres and lines stay lines under any affine (anisotropic
-// spacing, direction cosines, an uncorrected gantry tilt's shear). With E = index_to_eye^-1
+// spacing, direction cosines, an uncorrected gantry tilt's shear). An axis of one voxel would
+// give the box no thickness, so there the box is [-0.5, 0.5]: a single slice (one DICOM image)
+// is a slab one voxel thick, seen head-on with one reference length of opacity, as
+// shear-warp composites it once. With E = index_to_eye^-1
 // (docs/architecture.md, "View"):
 //   parallel:    o = E (x_p, y_p, 0),  d ~ E_lin (0, 0, 1)
 //   perspective: o = E (0, 0, 0),      d ~ E_lin (px + .5 - w/2, py + .5 - h/2, focal)
@@ -13,8 +16,8 @@
 // t = m * step (m integer) measured from the eye plane (parallel) or the eye (perspective),
 // so clipping or skipping never moves a sample, only decides which samples are taken.
 //
-// Clipping. The ray interval is the intersection of the slabs [max(0, crop_lo),
-// min(n - 1, crop_hi)] per axis (Kay & Kajiya 1986) and the half-spaces
+// Clipping. The ray interval is the intersection of the slabs [max(box_lo, crop_lo),
+// min(box_hi, crop_hi)] per axis, the volume box as above (Kay & Kajiya 1986) and the half-spaces
 // a i + b j + c k + d >= 0 of the clip planes; perspective rays also start at t >= 0.
 //
 // Sampling and classification. The quantized value q is interpolated trilinearly and then
