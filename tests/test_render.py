@@ -252,6 +252,60 @@ def test_two_renderers_render_concurrently_like_sequentially() -> None:
             np.testing.assert_array_equal(got, want)
 
 
+@pytest.mark.parametrize("threads", [2, 3, None])
+def test_concurrent_multithreaded_renders_share_the_pool(threads: int | None) -> None:
+    # Both renders hand tiles to one worker pool: neither waits for the other's workers, and
+    # the pixels are those of a single-threaded render.
+    vol = _smooth_phantom()
+    tf = TransferFunction(opacity=[(50.0, 0.0), (500.0, 0.4)])
+    cams = [Camera(azimuth=a, elevation=20) for a in range(0, 360, 60)]
+    renderers = [Renderer(vol, tf), Renderer(vol, tf, algorithm="shear-warp")]
+    want = [[r.render(c, size=(48, 40), threads=1) for c in cams] for r in renderers]
+    got: list[list[np.ndarray]] = [[], []]
+    errors: list[BaseException] = []
+
+    def work(n: int) -> None:
+        try:
+            got[n] = [renderers[n].render(c, size=(48, 40), threads=threads) for c in cams]
+        except BaseException as exc:  # re-raised in the main thread
+            errors.append(exc)
+
+    workers = [threading.Thread(target=work, args=(n,)) for n in (0, 1)]
+    for t in workers:
+        t.start()
+    for t in workers:
+        t.join(timeout=120)
+    assert not any(t.is_alive() for t in workers), "a render did not finish"
+    assert not errors
+    for g, w in zip(got, want, strict=True):
+        for a, b in zip(g, w, strict=True):
+            np.testing.assert_array_equal(a, b)
+
+
+def test_more_threads_than_the_system_can_create_do_not_abort() -> None:
+    # Under an address-space limit 1024 threads cannot all be created (8 MiB stacks); the
+    # render goes on with the workers it gets (it used to end in std::terminate, rc 134).
+    import resource
+    import subprocess
+    import sys
+
+    code = (
+        "import numpy as np, shearcast\n"
+        "vol = shearcast.Volume.from_array(np.full((24, 24, 24), 100, np.int16))\n"
+        "tf = shearcast.TransferFunction(opacity=[(0.0, 0.05)])\n"
+        "img = shearcast.render(vol, tf, size=(512, 512), threads=1024, algorithm='ray-cast')\n"
+        "assert img[256, 256, 3] > 0\n"
+    )
+
+    def limit() -> None:
+        resource.setrlimit(resource.RLIMIT_AS, (3_000_000 * 1024, 3_000_000 * 1024))
+
+    done = subprocess.run(
+        [sys.executable, "-c", code], cwd="/", preexec_fn=limit, capture_output=True, text=True
+    )
+    assert done.returncode == 0, done.stderr
+
+
 # -- the Renderer object --------------------------------------------------------------
 
 
