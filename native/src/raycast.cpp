@@ -547,6 +547,7 @@ void RayCaster::set_transfer(const TransferTable& table) {
     std::lock_guard<std::mutex> lock(mutex_);
     table_ = table;
     has_table_ = true;
+    ++table_generation_;  // the block visibility must be recomputed
 }
 
 void RayCaster::ensure_gradients(int threads) {
@@ -619,7 +620,8 @@ void RayCaster::setup_frame(const ViewSpec& view, const RenderParams& params, Fr
         f.gradient_scale = gradients_->scale;
     }
 
-    // Min-max blocks: which are visible under this frame's table (or threshold).
+    // Min-max blocks: which are visible under this table (or threshold), unless known
+    // from an earlier frame.
     f.bx = bx_;
     f.by = by_;
     f.bz = bz_;
@@ -628,16 +630,22 @@ void RayCaster::setup_frame(const ViewSpec& view, const RenderParams& params, Fr
     f.distance = block_distance_.data();
     if (params.empty_space_skipping &&
         (params.mode == Mode::composite || params.mode == Mode::isosurface)) {
-        const long plane = static_cast<long>(bx_) * by_;
         const bool iso = params.mode == Mode::isosurface;
-        parallel_for(bz_, params.threads, [&](long kb, int) {
-            for (long b = kb * plane; b < (kb + 1) * plane; ++b) {
-                const bool visible = iso ? static_cast<float>(block_max_[b]) >= f.iso
-                                         : f.corrected.any_visible(block_min_[b], block_max_[b]);
-                block_distance_[b] = visible ? 0 : 255;
-            }
-        });
-        chessboard_distance(block_distance_.data(), bx_, by_, bz_);
+        const VisibilityKey key{table_generation_, params.mode, iso ? params.iso_value : 0.0f};
+        if (!has_visibility_ || !(key == visibility_key_)) {
+            has_visibility_ = false;  // stays false if the computation throws
+            const long plane = static_cast<long>(bx_) * by_;
+            parallel_for(bz_, params.threads, [&](long kb, int) {
+                for (long b = kb * plane; b < (kb + 1) * plane; ++b) {
+                    const bool visible = iso ? static_cast<float>(block_max_[b]) >= f.iso
+                                             : table_.any_visible(block_min_[b], block_max_[b]);
+                    block_distance_[b] = visible ? 0 : 255;
+                }
+            });
+            chessboard_distance(block_distance_.data(), bx_, by_, bz_);
+            visibility_key_ = key;
+            has_visibility_ = true;
+        }
     }
 }
 

@@ -384,6 +384,43 @@ void test_determinism_and_skipping() {
     CHECK(rc.memory_bytes() > rc.gradient_bytes());
 }
 
+void test_visibility_cache_follows_the_table_mode_and_threshold() {
+    // The block visibility is kept across frames: every change that alters it (a new table,
+    // composite <-> isosurface, another iso value) must give the image a fresh caster gives.
+    Volume v = blob(29);
+    auto ramp = [](double lo) {
+        return table(64, 1600.0, 1.0, [=](double q, float* o) {
+            o[0] = o[1] = o[2] = 0.8f;
+            o[3] = q < lo ? 0.0f : 0.3f;
+        });
+    };
+    struct Step {
+        double table_lo;  // which table
+        Mode mode;
+        float iso;
+    };
+    // Each step needs blocks the one before did not: a stale cache would lose them.
+    const Step steps[] = {{1300, Mode::composite, 0},  {1300, Mode::isosurface, 1400},
+                          {1300, Mode::isosurface, 700}, {1300, Mode::composite, 0},
+                          {100, Mode::composite, 0},   {100, Mode::composite, 0},
+                          {500, Mode::isosurface, 1400}, {500, Mode::composite, 0}};
+    RayCaster kept(v.grid(), scaling(1, 1, 1), 1.0);
+    const ViewSpec view = oblique_view(v, 0.4, 0.3, false, 31);
+    double last_lo = -1;
+    for (const Step& st : steps) {
+        if (st.table_lo != last_lo) kept.set_transfer(ramp(st.table_lo));
+        last_lo = st.table_lo;
+        RenderParams p = unshaded(st.mode);
+        p.iso_value = st.iso;
+        RayCaster fresh(v.grid(), scaling(1, 1, 1), 1.0);
+        fresh.set_transfer(ramp(st.table_lo));
+        const auto want = render(fresh, view, p);
+        CHECK(same(render(kept, view, p), want));
+        p.empty_space_skipping = false;
+        CHECK(same(render(kept, view, p), want));
+    }
+}
+
 void test_bad_parameters() {
     Volume v(4, 4, 4, 10);
     CHECK_THROWS(VolumeError, RayCaster(VolumeGrid{nullptr, 4, 4, 4}, Affine3{}, 1.0));
@@ -451,6 +488,7 @@ int main() {
     test_clipping();
     test_isosurface();
     test_determinism_and_skipping();
+    test_visibility_cache_follows_the_table_mode_and_threshold();
     test_bad_parameters();
     return TEST_MAIN_RESULT();
 }

@@ -45,8 +45,11 @@
 // octree). Blocks of kBlock^3 voxels carry the min and max of q over the block dilated by one
 // voxel (stats.hpp), so any trilinear sample at a position x with
 // block * kBlock - 1 <= x < (block + 1) * kBlock per axis only interpolates values in
-// [min, max]. Per frame each block is marked visible when the table can give that range a
-// non-zero alpha (composite) or when max >= iso_value (isosurface); the march jumps over
+// [min, max]. Each block is marked visible when the table can give that range a non-zero
+// alpha (composite; alpha' = 0 exactly when alpha = 0, so the uncorrected table decides and
+// the step does not matter) or when max >= iso_value (isosurface), and the chessboard
+// distance to the nearest visible block is computed; both are kept across frames until the
+// table, the mode or the iso value changes (a few ms per frame on 512^3). The march jumps over
 // invisible blocks by whole steps of the sample lattice, so skipping changes speed, never the
 // picture. MIP (MinIP) skips blocks whose max (min) cannot beat the running extremum, which
 // again never changes the result; average never skips.
@@ -123,7 +126,20 @@ class RayCaster {
     bool has_table_ = false;
     int bx_ = 0, by_ = 0, bz_ = 0;               // block grid
     std::vector<std::uint16_t> block_min_, block_max_;
-    std::vector<std::uint8_t> block_distance_;   // per frame: distance to a visible block
+    std::vector<std::uint8_t> block_distance_;   // distance to a visible block, see below
+    // What block_distance_ was computed for: it is kept across frames until the table, the
+    // kind of mode (composite or isosurface) or the iso value changes.
+    struct VisibilityKey {
+        std::uint64_t table = 0;  // table_generation_
+        Mode mode = Mode::composite;
+        float iso = 0.0f;
+        bool operator==(const VisibilityKey& o) const {
+            return table == o.table && mode == o.mode && iso == o.iso;
+        }
+    };
+    std::uint64_t table_generation_ = 0;         // bumped by set_transfer
+    bool has_visibility_ = false;
+    VisibilityKey visibility_key_;
     std::unique_ptr<GradientField> gradients_;   // lazily computed
     std::mutex mutex_;                           // serializes frames and the lazy gradients
 };
