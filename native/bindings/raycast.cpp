@@ -21,6 +21,7 @@ void bind_raycast(py::module_& m) {
              "index_to_world: float64 (4, 4) mapping (i, j, k, 1) to patient mm; value_scale: "
              "value units per quantized step.")
         .def("set_transfer", &RayCaster::set_transfer, py::arg("table"),
+             py::call_guard<py::gil_scoped_release>(),
              "Use a copy of `table` for the following frames.")
         .def(
             "render",
