@@ -3,6 +3,7 @@
 
 #include <cmath>
 #include <cstddef>
+#include <cstring>
 
 #include "shearcast/error.hpp"
 
@@ -10,12 +11,22 @@ namespace shearcast {
 
 namespace {
 
-// Clamp to [0, 1] (NaN to 0) and round to the nearest of 256 levels.
-inline std::uint8_t to_u8(float v) {
-    if (!(v > 0.0f)) return 0;
-    if (v >= 1.0f) return 255;
-    return static_cast<std::uint8_t>(v * 255.0f + 0.5f);
+// Four lanes (one channel of four pixels) as one vector (GCC/Clang vector extension).
+typedef float Float4 __attribute__((vector_size(16)));
+typedef int Int4 __attribute__((vector_size(16)));
+
+inline Float4 splat(float v) { return Float4{v, v, v, v}; }
+
+// Clamp to [0, 1], NaN to 0 (both comparisons are false for NaN).
+inline Float4 clamp01(Float4 v) {
+    const Float4 zero = splat(0.0f), one = splat(1.0f);
+    v = v > zero ? v : zero;
+    return v < one ? v : one;
 }
+
+// The nearest of 256 levels, floor(255 v + 0.5) of the clamped value: a truncation, the
+// argument being >= 0.5.
+inline Int4 to_levels(Float4 v) { return __builtin_convertvector(clamp01(v) * 255.0f + 0.5f, Int4); }
 
 }  // namespace
 
@@ -27,20 +38,52 @@ void compose_rgba8(const float* premultiplied, int width, int height,
             throw ParameterError("background components must be in [0, 1]");
         }
     }
-    // The background's premultiplied colour, added under whatever the rays left uncovered.
+    // The background premultiplied, added under whatever the rays left uncovered: C' = C + (1 - A) * bg, A' = A + (1 - A) * b_a.
     const float ba = background[3];
     const float bg[3] = {background[0] * ba, background[1] * ba, background[2] * ba};
     const std::size_t n = static_cast<std::size_t>(width) * static_cast<std::size_t>(height);
-    for (std::size_t p = 0; p < n; ++p) {
-        const float* s = premultiplied + 4 * p;
-        std::uint8_t* d = out + 4 * p;
-        const float a = std::fmin(std::fmax(s[3], 0.0f), 1.0f);  // fmax maps NaN to 0
-        const float t = 1.0f - a;
-        const float alpha = a + t * ba;
-        // Un-premultiply where the result is not opaque (straight-alpha output).
-        const float inv = alpha >= 1.0f ? 1.0f : (alpha > 0.0f ? 1.0f / alpha : 0.0f);
-        for (int c = 0; c < 3; ++c) d[c] = to_u8((s[c] + t * bg[c]) * inv);
-        d[3] = to_u8(alpha);
+    // One pass over groups of four pixels, transposed to one vector per channel so every
+    // step is a 4-wide vector operation: the clamps and the choice of reciprocal are lane
+    // masks, not branches (GCC/Clang vector extensions; SSE2 at the baseline ISA, no
+    // intrinsics). A scalar loop would not vectorise: its NaN-aware selects stay branches.
+    const Float4 bg_r = splat(bg[0]), bg_g = splat(bg[1]), bg_b = splat(bg[2]);
+    const Float4 b_a = splat(ba);
+    for (std::size_t p = 0; p < n; p += 4) {
+        // The last group is padded with transparent pixels and written only as far as n
+        // (constant-size copies elsewhere, so they compile to plain vector loads and stores).
+        const bool full = n - p >= 4;
+        const std::size_t m = full ? 4 : n - p;
+        Float4 px[4] = {};
+        if (full) {
+            std::memcpy(px, premultiplied + 4 * p, sizeof px);
+        } else {
+            std::memcpy(px, premultiplied + 4 * p, m * sizeof px[0]);
+        }
+        // Transpose pixels (rows) to channels.
+        const Float4 lo01 = __builtin_shufflevector(px[0], px[1], 0, 4, 1, 5);  // r0 r1 g0 g1
+        const Float4 hi01 = __builtin_shufflevector(px[0], px[1], 2, 6, 3, 7);  // b0 b1 a0 a1
+        const Float4 lo23 = __builtin_shufflevector(px[2], px[3], 0, 4, 1, 5);
+        const Float4 hi23 = __builtin_shufflevector(px[2], px[3], 2, 6, 3, 7);
+        const Float4 r = __builtin_shufflevector(lo01, lo23, 0, 1, 4, 5);
+        const Float4 g = __builtin_shufflevector(lo01, lo23, 2, 3, 6, 7);
+        const Float4 b = __builtin_shufflevector(hi01, hi23, 0, 1, 4, 5);
+        const Float4 a = clamp01(__builtin_shufflevector(hi01, hi23, 2, 3, 6, 7));
+        // "Over" the background.
+        const Float4 t = 1.0f - a;
+        const Float4 alpha = a + t * b_a;
+        // Un-premultiply where the result is not opaque (straight-alpha output): 1 / alpha
+        // below 1, 0 where alpha is 0 (the reciprocal of 1 taken there, never of 0).
+        const Float4 zero = splat(0.0f), one = splat(1.0f);
+        const Float4 recip = one / (alpha > zero ? alpha : one);
+        const Float4 inv = alpha >= one ? one : (alpha > zero ? recip : zero);
+        // Bytes, packed back to RGBA order in one 32-bit word per pixel (little endian).
+        const Int4 word = to_levels((r + t * bg_r) * inv) | to_levels((g + t * bg_g) * inv) << 8 |
+                          to_levels((b + t * bg_b) * inv) << 16 | to_levels(alpha) << 24;
+        if (full) {
+            std::memcpy(out + 4 * p, &word, sizeof word);
+        } else {
+            std::memcpy(out + 4 * p, &word, m * 4);
+        }
     }
 }
 

@@ -3,6 +3,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstddef>
+#include <vector>
 
 #include "shearcast/parallel.hpp"
 
@@ -18,6 +20,12 @@ inline Rgba load(const float* p) {
     __builtin_memcpy(&v, p, sizeof v);
     return v;
 }
+
+// The pyramid's first level is used from this footprint (source pixels per output pixel,
+// along both output axes) on. Each level widens the bilinear kernel, so below it the taps on
+// the full-resolution image stay (sharper; tests/test_shear_warp.py compares with the ray
+// caster); above it they would number 9 to 64 per pixel.
+constexpr double kPyramidFootprint = 3.0;
 
 // Taps may fall this far (intermediate pixels) outside the sample grid and still count.
 constexpr float kGridEdge = 1e-3f;
@@ -48,13 +56,12 @@ inline void bilinear(const float* src, int w, int h, float x, float y, Rgba& out
     }
 }
 
-}  // namespace
-
-void warp_taps(const Homography& g, int width, int height, int max_taps, int& taps_x,
-               int& taps_y) {
-    // Footprint of one output pixel: the columns of the Jacobian of G, by central differences
-    // at the corners and the centre (the largest wins; G is smooth).
-    double lx = 0.0, ly = 0.0;
+// Length of one output pixel's footprint in the source image along the output's x and y:
+// the columns of the Jacobian of G, by differences at the corners and the centre (the
+// largest wins; G is smooth).
+void footprint(const Homography& g, int width, int height, double& lx, double& ly) {
+    lx = 0.0;
+    ly = 0.0;
     const double pts[5][2] = {{0, 0}, {width - 1.0, 0}, {0, height - 1.0},
                               {width - 1.0, height - 1.0}, {0.5 * width, 0.5 * height}};
     for (const auto& p : pts) {
@@ -66,63 +73,167 @@ void warp_taps(const Homography& g, int width, int height, int max_taps, int& ta
         lx = std::max(lx, std::hypot(x1 - x0, y1 - y0));
         ly = std::max(ly, std::hypot(x2 - x0, y2 - y0));
     }
-    taps_x = std::min(max_taps, std::max(1, static_cast<int>(std::ceil(lx - 1e-6))));
-    taps_y = std::min(max_taps, std::max(1, static_cast<int>(std::ceil(ly - 1e-6))));
+}
+
+int taps_for(double length, int max_taps) {
+    return std::min(max_taps, std::max(1, static_cast<int>(std::ceil(length - 1e-6))));
+}
+
+// One level of a 2x box-filter pyramid: dst pixel (X, Y) is the mean of src pixels
+// (2X + a, 2Y + b), a, b in {0, 1}, with zero beyond the source (the intermediate image is
+// zero outside the volume's projection, as the taps beyond its grid count zero). Its centre
+// lies at source coordinates (2X + 1/2, 2Y + 1/2).
+void downsample2(const float* src, int w, int h, float* dst, int dw, int dh, int threads) {
+    parallel_for(dh, threads, [&](long row, int) {
+        const int y = static_cast<int>(row);
+        const float* r0 = src + 4 * static_cast<std::size_t>(2 * y) * w;
+        // A missing last row of an odd height counts zero: read row 0's sum twice as zero.
+        const bool has_r1 = 2 * y + 1 < h;
+        const float* r1 = has_r1 ? r0 + 4 * static_cast<std::size_t>(w) : r0;
+        const float k1 = has_r1 ? 0.25f : 0.0f;
+        float* out = dst + 4 * static_cast<std::size_t>(y) * dw;
+        const int pairs = w / 2;
+        // Whole 2x2 blocks: a straight loop over floats the compiler vectorises.
+        for (int x = 0; x < pairs; ++x) {
+            for (int c = 0; c < 4; ++c) {
+                const int i = 8 * x + c;
+                out[4 * x + c] = 0.25f * (r0[i] + r0[i + 4]) + k1 * (r1[i] + r1[i + 4]);
+            }
+        }
+        if (pairs < dw) {
+            // Odd width: the last column's partner beyond the image counts zero.
+            for (int c = 0; c < 4; ++c) {
+                const int i = 8 * pairs + c;
+                out[4 * pairs + c] = 0.25f * r0[i] + k1 * r1[i];
+            }
+        }
+    });
+}
+
+// The homography to level-1 coordinates X' = (X - 1/2) / 2 of downsample2's output.
+Homography halved(const Homography& g) {
+    Homography h = g;
+    for (int c = 0; c < 3; ++c) {
+        h.m[0][c] = 0.5 * g.m[0][c] - 0.25 * g.m[2][c];
+        h.m[1][c] = 0.5 * g.m[1][c] - 0.25 * g.m[2][c];
+    }
+    return h;
+}
+
+// The pyramid levels of the calling thread, kept across frames (grown, never shrunk), so a
+// frame allocates nothing once the sizes have been seen.
+struct Pyramid {
+    std::vector<float> level[2];
+};
+
+Pyramid& thread_pyramid() {
+    thread_local Pyramid p;
+    return p;
+}
+
+// Resample one output row, `ty` tap rows x `tx` taps per pixel, into `out` (zeroed first
+// when several taps are averaged). Affine maps step the source point by a constant per
+// pixel (no division); projective maps step the homogeneous numerators and divide once.
+void warp_row(const float* src, int src_w, int src_h, const Homography& g, bool affine, int py,
+              int tx, int ty, Rgba* out, int dst_w) {
+    std::fill(out, out + dst_w, Rgba{});
+    const double gx = g.m[0][0], gy = g.m[1][0], gh = g.m[2][0];
+    // Taps at the centres of a tx x ty grid over the pixel [px - .5, px + .5]^2.
+    for (int sy = 0; sy < ty; ++sy) {
+        const double oy = py + (sy + 0.5) / ty - 0.5;
+        for (int sx = 0; sx < tx; ++sx) {
+            const double ox = (sx + 0.5) / tx - 0.5;
+            const double x0 = g.m[0][0] * ox + g.m[0][1] * oy + g.m[0][2];
+            const double y0 = g.m[1][0] * ox + g.m[1][1] * oy + g.m[1][2];
+            if (affine) {
+                // Only the pixels whose tap falls within (-1, w) x (-1, h) can be non-zero
+                // (a conservative range: bilinear() checks the exact grid).
+                double lo = 0.0, hi = dst_w;
+                const double bounds[2][3] = {{x0, gx, static_cast<double>(src_w)},
+                                             {y0, gy, static_cast<double>(src_h)}};
+                for (const auto& bd : bounds) {
+                    if (bd[1] == 0.0) {
+                        if (!(bd[0] > -1.0 && bd[0] < bd[2])) hi = lo;
+                    } else {
+                        const double t0 = (-1.0 - bd[0]) / bd[1], t1 = (bd[2] - bd[0]) / bd[1];
+                        lo = std::max(lo, std::min(t0, t1));
+                        hi = std::min(hi, std::max(t0, t1));
+                    }
+                }
+                const int p0 = std::max(0, static_cast<int>(std::floor(lo)));
+                const int p1 = std::min(dst_w, static_cast<int>(std::ceil(hi)) + 1);
+                for (int px = p0; px < p1; ++px) {
+                    bilinear(src, src_w, src_h, static_cast<float>(x0 + px * gx),
+                             static_cast<float>(y0 + px * gy), out[px]);
+                }
+            } else {
+                const double h0 = g.m[2][0] * ox + g.m[2][1] * oy + g.m[2][2];
+                for (int px = 0; px < dst_w; ++px) {
+                    const double h = h0 + px * gh;
+                    if (!(h > 0.0)) continue;  // at or behind the horizon
+                    const double inv = 1.0 / h;
+                    bilinear(src, src_w, src_h, static_cast<float>((x0 + px * gx) * inv),
+                             static_cast<float>((y0 + px * gy) * inv), out[px]);
+                }
+            }
+        }
+    }
+    if (tx * ty > 1) {
+        const float norm = 1.0f / static_cast<float>(tx * ty);
+        for (int n = 0; n < dst_w; ++n) out[n] *= norm;
+    }
+}
+
+}  // namespace
+
+void warp_taps(const Homography& g, int width, int height, int max_taps, int& taps_x,
+               int& taps_y) {
+    double lx, ly;
+    footprint(g, width, height, lx, ly);
+    taps_x = taps_for(lx, max_taps);
+    taps_y = taps_for(ly, max_taps);
 }
 
 void warp_image(const float* src, int src_w, int src_h, const Homography& g, float* dst,
                 int dst_w, int dst_h, bool prefilter, int threads) {
+    // Minification: halve the source with a 2x2 box filter while an output pixel's footprint
+    // spans at least kPyramidFootprint source pixels along both output axes, so the area
+    // sampling below needs at most 3 x 3 taps instead of up to 8 x 8 (a mip-map level for
+    // the whole frame, Williams 1983; the box levels and the taps together still average
+    // the footprint, so the output does not alias).
+    const float* level = src;
+    int lw = src_w, lh = src_h;
+    Homography lg = g;
     int tx = 1, ty = 1;
-    if (prefilter) warp_taps(g, dst_w, dst_h, 8, tx, ty);
-    const float norm = 1.0f / static_cast<float>(tx * ty);
-    const bool affine = g.m[2][0] == 0.0 && g.m[2][1] == 0.0 && g.m[2][2] == 1.0;
+    if (prefilter) {
+        double lx, ly;
+        footprint(lg, dst_w, dst_h, lx, ly);
+        Pyramid& pyr = thread_pyramid();
+        // Only for affine maps, whose footprint is the same everywhere: a perspective
+        // footprint varies over the image, and a level chosen for its largest would blur the
+        // rest (those keep the taps at full resolution).
+        const bool uniform = g.m[2][0] == 0.0 && g.m[2][1] == 0.0 && g.m[2][2] == 1.0;
+        for (int n = 0; uniform && lx >= kPyramidFootprint && ly >= kPyramidFootprint && lw >= 2 && lh >= 2;
+             ++n) {
+            const int dw = (lw + 1) / 2, dh = (lh + 1) / 2;
+            std::vector<float>& buf = pyr.level[n & 1];
+            const std::size_t need = 4 * static_cast<std::size_t>(dw) * dh;
+            if (buf.size() < need) buf.resize(need);
+            downsample2(level, lw, lh, buf.data(), dw, dh, threads);
+            level = buf.data();
+            lw = dw;
+            lh = dh;
+            lg = halved(lg);
+            footprint(lg, dst_w, dst_h, lx, ly);
+        }
+        tx = taps_for(lx, 8);
+        ty = taps_for(ly, 8);
+    }
+    const bool affine = lg.m[2][0] == 0.0 && lg.m[2][1] == 0.0 && lg.m[2][2] == 1.0;
     parallel_for(dst_h, threads, [&](long row, int) {
         const int py = static_cast<int>(row);
         Rgba* out = reinterpret_cast<Rgba*>(dst + 4 * static_cast<std::size_t>(py) * dst_w);
-        std::fill(out, out + dst_w, Rgba{});
-        // Taps at the centres of a tx x ty grid over the pixel [px - .5, px + .5]^2.
-        for (int sy = 0; sy < ty; ++sy) {
-            const double oy = py + (sy + 0.5) / ty - 0.5;
-            for (int sx = 0; sx < tx; ++sx) {
-                const double ox = (sx + 0.5) / tx - 0.5;
-                if (affine) {
-                    // Parallel projection: the source point moves by a constant step per pixel.
-                    const double x0 = g.m[0][0] * ox + g.m[0][1] * oy + g.m[0][2];
-                    const double y0 = g.m[1][0] * ox + g.m[1][1] * oy + g.m[1][2];
-                    // Only the pixels whose tap falls within (-1, w) x (-1, h) can be non-zero
-                    // (a conservative range: bilinear() checks the exact grid).
-                    double lo = 0.0, hi = dst_w;
-                    const double bounds[2][3] = {{x0, g.m[0][0], static_cast<double>(src_w)},
-                                                 {y0, g.m[1][0], static_cast<double>(src_h)}};
-                    for (const auto& bd : bounds) {
-                        if (bd[1] == 0.0) {
-                            if (!(bd[0] > -1.0 && bd[0] < bd[2])) hi = lo;
-                        } else {
-                            const double t0 = (-1.0 - bd[0]) / bd[1], t1 = (bd[2] - bd[0]) / bd[1];
-                            lo = std::max(lo, std::min(t0, t1));
-                            hi = std::min(hi, std::max(t0, t1));
-                        }
-                    }
-                    const int p0 = std::max(0, static_cast<int>(std::floor(lo)));
-                    const int p1 = std::min(dst_w, static_cast<int>(std::ceil(hi)) + 1);
-                    for (int px = p0; px < p1; ++px) {
-                        bilinear(src, src_w, src_h, static_cast<float>(x0 + px * g.m[0][0]),
-                                 static_cast<float>(y0 + px * g.m[1][0]), out[px]);
-                    }
-                } else {
-                    for (int px = 0; px < dst_w; ++px) {
-                        double x, y;
-                        if (g.apply(px + ox, oy, x, y)) {
-                            bilinear(src, src_w, src_h, static_cast<float>(x),
-                                     static_cast<float>(y), out[px]);
-                        }
-                    }
-                }
-            }
-        }
-        if (tx * ty > 1) {
-            for (int n = 0; n < dst_w; ++n) out[n] *= norm;
-        }
+        warp_row(level, lw, lh, lg, affine, py, tx, ty, out, dst_w);
     });
 }
 

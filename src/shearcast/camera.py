@@ -19,6 +19,7 @@ volume's centre sits at eye ``(pan offset, distance)`` (see :meth:`Camera.view_m
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Sequence
 from typing import Any, Literal
@@ -134,7 +135,15 @@ class ViewSpec:
         return origins, dirs
 
     def to_native(self) -> Any:
-        """The ``shearcast._native.ViewSpec`` with these fields."""
+        """The ``shearcast._native.ViewSpec`` with these fields.
+
+        Built once per instance when ``index_to_eye`` is read-only (as :meth:`Camera.view_spec`
+        makes it), so repeated frames of one view do not rebuild it; a writable matrix could
+        change after the call, so then it is built every time.
+        """
+        cached = self.__dict__.get("_native")
+        if cached is not None:
+            return cached
         from shearcast import _native
 
         v = _native.ViewSpec()
@@ -144,6 +153,8 @@ class ViewSpec:
         v.focal = float(self.focal)
         v.width = int(self.width)
         v.height = int(self.height)
+        if isinstance(self.index_to_eye, np.ndarray) and not self.index_to_eye.flags.writeable:
+            self.__dict__["_native"] = v  # frozen dataclass: bypass __setattr__
         return v
 
 
@@ -244,39 +255,46 @@ class Camera:
 
     # -- geometry ------------------------------------------------------------------------
 
-    @property
-    def rotation(self) -> np.ndarray:
-        """3x3 matrix whose rows are the eye axes (image right, image down, into the scene)
-        in LPS, roll included."""
+    @functools.cached_property
+    def _rotation_rows(self) -> tuple[tuple[float, float, float], ...]:
+        """:attr:`rotation` as three row tuples, computed once per camera (plain floats: a
+        frame needs it several times and numpy's small-array calls cost more than the math)."""
         az, el, roll = (math.radians(a) for a in (self.azimuth, self.elevation, self.roll))
         ca, sa, ce, se = math.cos(az), math.sin(az), math.cos(el), math.sin(el)
         # Unit vector from the centre towards the camera, and the image's up (its derivative
         # with respect to elevation, so it stays defined looking straight down or up).
-        to_eye = np.array([sa * ce, -ca * ce, se])
-        up = np.array([-sa * se, ca * se, ce])
-        z_eye = -to_eye
-        y_eye = -up
-        x_eye = np.cross(y_eye, z_eye)
-        base = np.stack([x_eye, y_eye, z_eye])
-        # Counter-clockwise roll of the picture as seen on the screen (rows run down).
+        to_eye = (sa * ce, -ca * ce, se)
+        up = (-sa * se, ca * se, ce)
+        z = (-to_eye[0], -to_eye[1], -to_eye[2])
+        y = (-up[0], -up[1], -up[2])
+        x = (y[1] * z[2] - y[2] * z[1], y[2] * z[0] - y[0] * z[2], y[0] * z[1] - y[1] * z[0])
+        # Counter-clockwise roll of the picture as seen on the screen (rows run down):
+        # rows (cr x + sr y, -sr x + cr y, z).
         cr, sr = math.cos(roll), math.sin(roll)
-        turn = np.array([[cr, sr, 0.0], [-sr, cr, 0.0], [0.0, 0.0, 1.0]])
-        return np.asarray(turn @ base)
+        r0 = (cr * x[0] + sr * y[0], cr * x[1] + sr * y[1], cr * x[2] + sr * y[2])
+        r1 = (-sr * x[0] + cr * y[0], -sr * x[1] + cr * y[1], -sr * x[2] + cr * y[2])
+        return (r0, r1, z)
+
+    @property
+    def rotation(self) -> np.ndarray:
+        """3x3 matrix whose rows are the eye axes (image right, image down, into the scene)
+        in LPS, roll included."""
+        return np.array(self._rotation_rows)
 
     @property
     def view_direction(self) -> np.ndarray:
         """Unit vector in LPS along which the camera looks (into the scene)."""
-        return np.asarray(self.rotation[2].copy())
+        return np.array(self._rotation_rows[2])
 
     @property
     def up(self) -> np.ndarray:
         """Unit vector in LPS that points up the image."""
-        return np.asarray(-self.rotation[1])
+        return -np.array(self._rotation_rows[1])
 
     @property
     def right(self) -> np.ndarray:
         """Unit vector in LPS that points to the image's right."""
-        return np.asarray(self.rotation[0].copy())
+        return np.array(self._rotation_rows[0])
 
     @staticmethod
     def bounding_sphere(volume: Volume) -> tuple[np.ndarray, float]:
@@ -301,18 +319,22 @@ class Camera:
         ``pan * 2 * D * tan(fov / 2) / zoom`` for perspective, which both move the centre by
         ``pan`` times the shorter image side in pixels.
         """
-        centre, radius = self.bounding_sphere(volume)
-        d = self.distance(volume)
+        return self._view_matrix(VolumeFrame.of(volume))
+
+    def _view_matrix(self, frame: VolumeFrame) -> np.ndarray:
+        centre, radius = frame.centre, frame.radius
+        d = radius / math.sin(math.radians(self.fov) / 2.0)
         if self.projection == "parallel":
             half_extent = radius / self.zoom
         else:
             half_extent = d * math.tan(math.radians(self.fov) / 2.0) / self.zoom
-        shift = np.array([2.0 * half_extent * self.pan[0], 2.0 * half_extent * self.pan[1], d])
-        rot = self.rotation
-        m = np.eye(4)
-        m[:3, :3] = rot
-        m[:3, 3] = shift - rot @ centre
-        return m
+        shift = (2.0 * half_extent * self.pan[0], 2.0 * half_extent * self.pan[1], d)
+        rows = [
+            [*r, shift[n] - (r[0] * centre[0] + r[1] * centre[1] + r[2] * centre[2])]
+            for n, r in enumerate(self._rotation_rows)
+        ]
+        rows.append([0.0, 0.0, 0.0, 1.0])
+        return np.array(rows)
 
     def eye_position(self, volume: Volume) -> np.ndarray:
         """LPS position of the eye (the perspective centre of projection)."""
@@ -327,11 +349,15 @@ class Camera:
         ``zoom * min(w, h) / (2 tan(fov / 2))`` pixels.
         """
         w, h = validate_size(size)
-        _, radius = self.bounding_sphere(volume)
+        return self._view_spec(VolumeFrame.of(volume), w, h)
+
+    def _view_spec(self, frame: VolumeFrame, w: int, h: int) -> ViewSpec:
+        """:meth:`view_spec` for a validated size and the volume's precomputed frame."""
         short = min(w, h)
-        pixel_size = 2.0 * radius / (self.zoom * short)
+        pixel_size = 2.0 * frame.radius / (self.zoom * short)
         focal = self.zoom * short / (2.0 * math.tan(math.radians(self.fov) / 2.0))
-        index_to_eye = self.view_matrix(volume) @ volume.affine
+        index_to_eye = self._view_matrix(frame) @ frame.affine
+        index_to_eye.flags.writeable = False
         return ViewSpec(
             projection=self.projection,
             index_to_eye=index_to_eye,
@@ -340,3 +366,23 @@ class Camera:
             width=w,
             height=h,
         )
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class VolumeFrame:
+    """What a camera needs of a volume: its affine and bounding sphere, computed once.
+
+    :class:`~shearcast.Renderer` keeps one per volume, so a frame does not recompute the
+    corners of the box; :meth:`Camera.view_spec` builds one per call.
+    """
+
+    affine: np.ndarray
+    centre: tuple[float, float, float]
+    radius: float
+
+    @classmethod
+    def of(cls, volume: Volume) -> VolumeFrame:
+        centre, radius = Camera.bounding_sphere(volume)
+        affine = np.array(volume.affine, dtype=np.float64)
+        affine.flags.writeable = False
+        return cls(affine, (float(centre[0]), float(centre[1]), float(centre[2])), radius)

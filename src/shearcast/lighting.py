@@ -99,6 +99,18 @@ class Lighting:
             to_light = v / np.linalg.norm(v)
         return to_light, to_viewer
 
+    def _direction_tuples(
+        self, camera: Camera
+    ) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        """:meth:`directions` as plain float tuples, without numpy (computed every frame)."""
+        z = camera._rotation_rows[2]
+        to_viewer = (-z[0], -z[1], -z[2])
+        if isinstance(self.light, str):
+            return to_viewer, to_viewer
+        x, y, w = self.light
+        n = math.sqrt(x * x + y * y + w * w)
+        return (x / n, y / n, w / n), to_viewer
+
     def to_native(self, camera: Camera, *, enabled: bool = True) -> Any:
         """The ``shearcast._native.Lighting`` for ``camera``."""
         from shearcast import _native

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from shearcast._validate import finite as _number
-from shearcast.camera import Camera, validate_size
+from shearcast.camera import Camera, ViewSpec, VolumeFrame, validate_size
 from shearcast.errors import ParameterError, RenderError, VolumeError
 from shearcast.lighting import Lighting
 from shearcast.renderers import RendererBackend, get_renderer
@@ -268,7 +268,14 @@ class FrameParams:
     empty_space_skipping: bool
 
     def to_native(self) -> Any:
-        """The ``shearcast._native.RenderParams`` with these fields."""
+        """The ``shearcast._native.RenderParams`` with these fields.
+
+        Built once per instance when ``clip_planes`` is read-only (as :func:`frame_params`
+        makes it), so repeated frames with the same options do not rebuild it.
+        """
+        cached = self.__dict__.get("_native")
+        if cached is not None:
+            return cached
         from shearcast import _native
 
         p = _native.RenderParams()
@@ -289,6 +296,8 @@ class FrameParams:
         p.clip_planes = np.ascontiguousarray(self.clip_planes, dtype=np.float64)
         p.empty_space_skipping = self.empty_space_skipping
         p.threads = self.threads
+        if isinstance(self.clip_planes, np.ndarray) and not self.clip_planes.flags.writeable:
+            self.__dict__["_native"] = p  # frozen dataclass: bypass __setattr__
         return p
 
 
@@ -396,7 +405,9 @@ def frame_params(
         raise ParameterError("iso_value is required for mode='isosurface'")
     iso: float | None = None if iso_value is None else _number(iso_value, "iso_value")
     iso_q = 0.0 if iso is None else float(prepared.to_q(iso))
-    to_light, to_viewer = light.directions(camera)
+    to_light, to_viewer = light._direction_tuples(camera)
+    planes = _clip_planes(crop, clip_plane, prepared.index_to_world)
+    planes.flags.writeable = False
     return FrameParams(
         mode=mode,
         step=s,
@@ -404,12 +415,12 @@ def frame_params(
         max_ray_opacity=mro,
         lighting=light,
         shading=bool(shading),
-        to_light=(float(to_light[0]), float(to_light[1]), float(to_light[2])),
-        to_viewer=(float(to_viewer[0]), float(to_viewer[1]), float(to_viewer[2])),
+        to_light=to_light,
+        to_viewer=to_viewer,
         background=(bg[0], bg[1], bg[2], bg[3]),
         iso_value=iso,
         iso_q=iso_q,
-        clip_planes=_clip_planes(crop, clip_plane, prepared.index_to_world),
+        clip_planes=planes,
         threads=nthreads,
         empty_space_skipping=bool(empty_space_skipping),
     )
@@ -523,6 +534,11 @@ class Renderer:
         self._algorithm = _check_algorithm(algorithm)
         self._classification: Classification | None = None
         self.last_timing: RenderTiming | None = None
+        # Per-frame work that repeats (see _frame_inputs): the volume's frame for the camera,
+        # the last view and the validated options of recent option sets.
+        self._frame = VolumeFrame.of(self._prepared.volume)
+        self._last_view: tuple[tuple[Camera, int, int], ViewSpec] | None = None
+        self._params_cache: dict[tuple[Any, ...], FrameParams] = {}
 
     # -- state -----------------------------------------------------------------------------
 
@@ -630,7 +646,9 @@ class Renderer:
     ) -> np.ndarray:
         """Render one frame as straight ``uint8`` RGBA ``(h, w, 4)``.
 
-        The keywords are those of :func:`shearcast.render`.
+        The keywords are those of :func:`shearcast.render`. Every call returns a new array
+        that later frames never modify (the view, validated options and native parameter
+        objects of repeated frames are reused; the pixels are not).
         """
         options = {
             "mode": mode,
@@ -666,8 +684,7 @@ class Renderer:
                 + ", ".join(sorted(_FRAME_KEYWORDS))
             )
         w, h = validate_size(size)
-        view = cam.view_spec(self.volume, (w, h))
-        params = frame_params(self._prepared, cam, **options)
+        view, params = self._frame_inputs(cam, w, h, options)
         with self._lock:
             slot, _ = self._ready_slot()
             backend = slot.backend
@@ -712,8 +729,57 @@ class Renderer:
             )
         return result
 
+    def _frame_inputs(
+        self, cam: Camera, w: int, h: int, options: dict[str, Any]
+    ) -> tuple[ViewSpec, FrameParams]:
+        """The view and validated options of a frame, reusing those of earlier frames.
+
+        A repeated camera and size reuse the last :class:`ViewSpec` (and with it its native
+        object); a repeated option set reuses its validated :class:`FrameParams`, with only
+        the camera-dependent light directions replaced. Options are matched by value *and*
+        type (``threads=True`` is not ``threads=1``), and unhashable ones (lists, arrays) are
+        validated every time, so every check still runs for every new input.
+        """
+        with self._lock:
+            last = self._last_view
+            if last is not None and last[0] == (cam, w, h):
+                view = last[1]
+            else:
+                view = cam._view_spec(self._frame, w, h)
+                self._last_view = ((cam, w, h), view)
+            key = _options_key(options)
+            base = self._params_cache.get(key) if key is not None else None
+        if base is None:
+            base = frame_params(self._prepared, cam, **options)
+            if key is not None:
+                with self._lock:
+                    if len(self._params_cache) >= 8:
+                        self._params_cache.clear()
+                    self._params_cache[key] = base
+        to_light, to_viewer = base.lighting._direction_tuples(cam)
+        if (to_light, to_viewer) == (base.to_light, base.to_viewer):
+            return view, base
+        return view, dataclasses.replace(base, to_light=to_light, to_viewer=to_viewer)
+
     def __repr__(self) -> str:
         return f"Renderer(algorithm={self._algorithm!r}, volume={self.volume!r})"
+
+
+def _type_key(v: Any) -> Any:
+    """``v``'s type, and its elements' for a tuple: part of an options cache key."""
+    if type(v) is tuple:
+        return (tuple, tuple(_type_key(x) for x in v))
+    return type(v)
+
+
+def _options_key(options: dict[str, Any]) -> tuple[Any, ...] | None:
+    """A cache key for a set of frame options, or None when one is unhashable."""
+    key = tuple((k, _type_key(v), v) for k, v in options.items())
+    try:
+        hash(key)
+    except TypeError:
+        return None
+    return key
 
 
 _FRAME_KEYWORDS = frozenset(
