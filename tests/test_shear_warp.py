@@ -184,6 +184,91 @@ def test_oblique_slab_transmittance(tilt_deg: float) -> None:
     assert alpha == pytest.approx(expected, abs=3e-3)
 
 
+SLAB_TF = TransferFunction(opacity=[(0.0, 0.0), (100.0, 0.1)], color=[(0.0, (1.0, 1.0, 1.0))])
+
+
+def _face_slab(n: int) -> Volume:
+    """A uniform slab filling the whole volume: n slices 2 mm apart (n = 1: one slice, a slab
+    one voxel thick), 0.8 mm in-plane, alpha 0.1 per reference length (0.8 mm)."""
+    return Volume.from_array(np.full((n, 48, 48), 100, np.int16), spacing=(2.0, 0.8, 0.8))
+
+
+def _slab_alpha(
+    volume: Volume, cam: Camera, size: tuple[int, int]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Analytic alpha per pixel of a uniform volume (1 - 0.9^(path / 0.8 mm) through the box
+    between voxel centres, [-0.5, 0.5] along a one-voxel axis) and the mask of pixels whose
+    ray enters and leaves through the two z faces at least 2 voxels inside the side faces
+    (the warp blends neighbouring intermediate pixels)."""
+    view = cam.view_spec(volume, size).to_native()
+    eye_to_index = np.linalg.inv(np.asarray(view.index_to_eye))
+    n = np.array(volume.shape[::-1], dtype=np.float64)
+    lo = np.where(n > 1, 0.0, -0.5)
+    hi = np.where(n > 1, n - 1.0, 0.5)
+    w, h = size
+    py, px = np.mgrid[0:h, 0:w].astype(np.float64)
+    if view.projection == "parallel":
+        ex, ey = (px + 0.5 - w / 2) * view.pixel_size, (py + 0.5 - h / 2) * view.pixel_size
+        o = np.stack([ex, ey, np.zeros_like(ex), np.ones_like(ex)], -1) @ eye_to_index.T
+        d = np.broadcast_to(eye_to_index[:, 2], o.shape)
+    else:
+        o = np.broadcast_to(eye_to_index[:, 3], (h, w, 4))
+        dv = np.stack([px + 0.5 - w / 2, py + 0.5 - h / 2, np.full_like(px, view.focal),
+                       np.zeros_like(px)], -1)
+        d = dv @ eye_to_index.T
+    o, d = o[..., :3], d[..., :3]
+    t0 = (lo[2] - o[..., 2]) / d[..., 2]
+    t1 = (hi[2] - o[..., 2]) / d[..., 2]
+    ta, tb = np.minimum(t0, t1), np.maximum(t0, t1)
+    inside = np.ones(ta.shape, bool)
+    for t in (ta, tb):
+        p = o + t[..., None] * d
+        inside &= np.all((p[..., :2] >= lo[:2] + 2.0) & (p[..., :2] <= hi[:2] - 2.0), axis=-1)
+    mm = np.linalg.norm((tb - ta)[..., None] * d @ np.asarray(volume.affine)[:3, :3].T, axis=-1)
+    return 1.0 - 0.9 ** (mm / 0.8), inside
+
+
+@pytest.mark.parametrize("n", [6, 1])
+@pytest.mark.parametrize("algorithm", ["shear-warp", "ray-cast"])
+@pytest.mark.parametrize("tilt_deg", [0.0, 20.0])
+def test_slab_touching_the_faces(n: int, algorithm: str, tilt_deg: float) -> None:
+    # The volume is the box between voxel centres: 6 slices 2 mm apart are a 10 mm slab (not
+    # 12: the first and last slice weigh half); one slice is a slab one voxel (2 mm) thick.
+    # (Up to a 21.8 degree tilt the slices stay the principal axis of the 2 x 0.8 mm grid.)
+    vol = _face_slab(n)
+    r = Renderer(vol, SLAB_TF, algorithm=algorithm)
+    cam = Camera(elevation=-90.0 + tilt_deg)
+    opts = {"step": 0.05} if algorithm == "ray-cast" else {}
+    img = r.render_float(cam, size=(33, 33), shading=False, max_ray_opacity=1.0, **opts)
+    alpha = float(img[16, 16, 3])
+    expected = 1.0 - 0.9 ** (max(n - 1, 1) * 2.0 / (0.8 * math.cos(math.radians(tilt_deg))))
+    print(f"\n{algorithm} n={n} tilt {tilt_deg}: alpha {alpha:.5f}, analytic {expected:.5f}")
+    assert alpha == pytest.approx(expected, abs=2e-3)
+
+
+@pytest.mark.parametrize("n", [6, 1])
+@pytest.mark.parametrize("fov", [60.0, 90.0])
+@pytest.mark.parametrize("elevation", [-90.0, -80.0])
+def test_perspective_opacity_correction_per_ray(n: int, fov: float, elevation: float) -> None:
+    # Off-centre perspective rays cross the slices obliquely: each ray's opacity correction
+    # must use its own sample distance, so every pixel whose ray crosses both faces has the
+    # analytic alpha, as the ray caster's.
+    vol = _face_slab(n)
+    cam = Camera(elevation=elevation, projection="perspective", fov=fov)
+    size = (48, 48)
+    expected, mask = _slab_alpha(vol, cam, size)
+    assert mask.sum() > 200
+    for algorithm in ("shear-warp", "ray-cast"):
+        r = Renderer(vol, SLAB_TF, algorithm=algorithm)
+        opts = {"step": 0.05} if algorithm == "ray-cast" else {}
+        img = r.render_float(cam, size=size, shading=False, max_ray_opacity=1.0, **opts)
+        err = np.abs(img[..., 3] - expected)[mask]
+        print(f"\n{algorithm} n={n} fov {fov} elevation {elevation}: max |alpha - analytic| "
+              f"{err.max():.4f} over {mask.sum()} pixels (alpha {expected[mask].min():.3f}.."
+              f"{expected[mask].max():.3f})")
+        assert err.max() < 4e-3
+
+
 def test_rle_round_trip(phantom: Volume) -> None:
     sw = Renderer(phantom, TF, algorithm="shear-warp")
     native = sw.backend._native  # type: ignore[attr-defined]
@@ -352,9 +437,10 @@ def test_sample_mr_agrees_with_ray_caster(mode: str, projection: str) -> None:
 
 @pytest.mark.xfail(
     strict=True,
-    reason="sample CT (5 mm slices, bone preset) side views agree at only ~20 dB (composite) "
-    "and ~25-29 dB (mip); not the number of intermediate rows (supersample 4 gives the same); "
-    "open, see docs/shear_warp.md",
+    reason="sample CT (5 mm slices, bone preset): composite ~20 dB, mip 26.5-28.8 dB at the worst "
+    "views. Pre-classification plus one sample per slice against the ray caster's 4 per voxel: "
+    "a post-classified prototype reaches 27 dB with one sample per slice and 34 dB with two; "
+    "see docs/shear_warp.md",
 )
 @pytest.mark.parametrize("projection", ["parallel", "perspective"])
 @pytest.mark.parametrize("mode", ["composite", "mip"])

@@ -87,7 +87,8 @@ void bind_shear_warp(py::module_& m) {
             py::arg("view"), py::arg("params"),
             "Render one frame: float32 (height, width, 4) premultiplied RGBA.")
         .def_property("supersample", &ShearWarp::supersample, &ShearWarp::set_supersample,
-                      "Intermediate pixels per voxel (1: classic; 0: automatic).")
+                      "Intermediate pixels per voxel on both in-slice axes (1: classic; 0, the "
+                      "default: automatic, per view and axis).")
         .def_property("prefilter", &ShearWarp::prefilter, &ShearWarp::set_prefilter,
                       "Area-sampling prefilter in the warp when the intermediate image is "
                       "larger than the output (default True).")
@@ -170,7 +171,7 @@ void bind_shear_warp(py::module_& m) {
                 d["shear"] = py::make_tuple(f.shear_u, f.shear_v);
                 d["intermediate_size"] = py::make_tuple(f.width, f.height);
                 d["sample_distance"] = f.sample_distance;
-                d["supersample"] = f.supersample;
+                d["supersample"] = py::make_tuple(f.supersample_u, f.supersample_v);
                 return d;
             },
             py::arg("view"), "The factorization of `view` (principal axis, shear, sizes).");

@@ -6,6 +6,7 @@
 #include <cmath>
 #include <limits>
 #include <string>
+#include <type_traits>
 
 #include "shearcast/error.hpp"
 #include "shearcast/parallel.hpp"
@@ -117,25 +118,38 @@ struct Scratch {
 // ---------------------------------------------------------------------------------------
 // Factorization
 
-void ShearWarpFactorization::slice_map(int w, double& a, double& b, double& c) const {
+void ShearWarpFactorization::slice_map(int w, double& a_u, double& a_v, double& b,
+                                       double& c) const {
     if (projection == Projection::parallel) {
-        a = 1.0 / supersample;
+        a_u = 1.0 / supersample_u;
+        a_v = 1.0 / supersample_v;
         b = x_min + (w - w_ref) * shear_u;
         c = y_min + (w - w_ref) * shear_v;
     } else {
         const double inv_s = (w - eye.z) / (w_ref - eye.z);  // 1 / s(w)
-        a = inv_s / supersample;
+        a_u = inv_s / supersample_u;
+        a_v = inv_s / supersample_v;
         b = eye.x + (x_min - eye.x) * inv_s;
         c = eye.y + (y_min - eye.y) * inv_s;
     }
 }
 
+double ShearWarpFactorization::slice_distance(double u, double v, int w) const {
+    if (projection == Projection::parallel) return sample_distance;
+    // The ray from the eye through (u, v, w), per unit of w: its length in mm.
+    const double dw = w - eye.z;
+    const Vec3 d = (u - eye.x) * step_u + (v - eye.y) * step_v + dw * step_w;
+    return length(d) / std::fabs(dw);
+}
+
 ShearWarpFactorization factor_view(const VolumeGrid& grid, const ViewSpec& view,
-                                   double supersample) {
+                                   double supersample_u, double supersample_v) {
     grid.validate();
     view.validate();
-    if (!(supersample >= 0.25 && supersample <= 16.0)) {
-        throw ParameterError("supersample must be in [0.25, 16], got " + std::to_string(supersample));
+    for (double ss : {supersample_u, supersample_v}) {
+        if (!(ss >= 0.25 && ss <= 16.0)) {
+            throw ParameterError("supersample must be in [0.25, 16], got " + std::to_string(ss));
+        }
     }
     const Mat3& lin = view.index_to_eye.linear;
     const Vec3 off = view.index_to_eye.offset;
@@ -144,7 +158,8 @@ ShearWarpFactorization factor_view(const VolumeGrid& grid, const ViewSpec& view,
 
     ShearWarpFactorization f;
     f.projection = view.projection;
-    f.supersample = supersample;
+    f.supersample_u = supersample_u;
+    f.supersample_v = supersample_v;
 
     // Principal axis: the index axis most parallel to the rays (the central ray for
     // perspective, among the axes whose slab of slices does not contain the eye).
@@ -180,6 +195,9 @@ ShearWarpFactorization factor_view(const VolumeGrid& grid, const ViewSpec& view,
     const int* ax = f.frame.axes;
     auto perm = [&](const Vec3& p) { return Vec3{p[ax[0]], p[ax[1]], p[ax[2]]}; };
     const int nu = f.frame.n[0], nv = f.frame.n[1], nw = f.frame.n[2];
+    f.step_u = column(lin, ax[0]);
+    f.step_v = column(lin, ax[1]);
+    f.step_w = column(lin, ax[2]);
 
     // Shear (parallel) or eye (perspective), slice order and sample distance.
     const Vec3 d = perm(dir);
@@ -198,8 +216,10 @@ ShearWarpFactorization factor_view(const VolumeGrid& grid, const ViewSpec& view,
     // Extent of the volume's projection on the plane w = w_ref.
     double xmin = std::numeric_limits<double>::infinity(), xmax = -xmin, ymin = xmin, ymax = -xmin;
     for (int n = 0; n < 8; ++n) {
-        const double u = (n & 1) ? nu - 1.0 : 0.0, v = (n & 2) ? nv - 1.0 : 0.0;
-        const double w = (n & 4) ? nw - 1.0 : 0.0;
+        using F = ShearWarpFactorization;
+        const double u = (n & 1) ? F::box_hi(nu) : F::box_lo(nu);
+        const double v = (n & 2) ? F::box_hi(nv) : F::box_lo(nv);
+        const double w = (n & 4) ? nw - 1.0 : 0.0;  // slices: the samples are at the centres
         double x, y;
         if (view.projection == Projection::parallel) {
             x = u - (w - f.w_ref) * f.shear_u;
@@ -216,8 +236,8 @@ ShearWarpFactorization factor_view(const VolumeGrid& grid, const ViewSpec& view,
     }
     f.x_min = xmin;
     f.y_min = ymin;
-    const double wd = std::ceil(supersample * (xmax - xmin) - 1e-9) + 1.0;
-    const double ht = std::ceil(supersample * (ymax - ymin) - 1e-9) + 1.0;
+    const double wd = std::ceil(supersample_u * (xmax - xmin) - 1e-9) + 1.0;
+    const double ht = std::ceil(supersample_v * (ymax - ymin) - 1e-9) + 1.0;
     if (!(wd <= kMaxIntermediate && ht <= kMaxIntermediate)) {
         throw ParameterError("the intermediate image would exceed 16384 pixels per side (" +
                              std::to_string(wd) + " x " + std::to_string(ht) +
@@ -231,8 +251,8 @@ ShearWarpFactorization factor_view(const VolumeGrid& grid, const ViewSpec& view,
     origin[ax[0]] = xmin;
     origin[ax[1]] = ymin;
     origin[ax[2]] = f.w_ref;
-    const Vec3 cx = (1.0 / supersample) * column(lin, ax[0]);
-    const Vec3 cy = (1.0 / supersample) * column(lin, ax[1]);
+    const Vec3 cx = (1.0 / supersample_u) * column(lin, ax[0]);
+    const Vec3 cy = (1.0 / supersample_v) * column(lin, ax[1]);
     const Vec3 c1 = lin * origin + off;
     Mat3 e;  // rows: eye x, y, z as functions of (X, Y, 1)
     for (int r = 0; r < 3; ++r) {
@@ -272,19 +292,30 @@ struct ShearWarp::Frame {
     ShearWarpFactorization f;
     Mode mode = Mode::composite;
     float max_opacity = 0.95f;
-    const float* shade = nullptr;  // kNormalCount x 2
-    const float* alpha = nullptr;  // kAlphaTable + 2
+    const float* shade = nullptr;                // kNormalCount x 2
+    const float* alpha[2] = {nullptr, nullptr};  // parallel: corrected opacity, whole / half slice
+    const float* depth = nullptr;                // perspective: optical depth -ln(1 - alpha)
+    double reference_length = 1.0;               // mm
     const ClassifiedRle* crle = nullptr;
     const ValueRle* vrle = nullptr;
-    std::uint16_t fill = 0;        // value of missing voxels (value modes)
+    std::uint16_t fill = 0;                      // value of missing voxels (value modes)
     const Clip* clip = nullptr;
+
+    // The slab weight h of slice w (shear_warp.hpp): the box [0, n - 1] between voxel centres
+    // gives the first and last slice half a slice distance each; one slice is a whole slab.
+    bool half_slice(int w) const {
+        const int nw = f.frame.n[2];
+        return nw > 1 && (w == 0 || w == nw - 1);
+    }
 };
 
 // Per-frame buffers kept across frames: reallocated only when a size grows.
 struct ShearWarp::Workspace {
-    std::vector<Shaded> image;               // intermediate image, premultiplied RGBA
-    std::vector<int> links;                  // opaque-pixel links, (width + 1) per scanline
-    std::vector<Scratch<Shaded>> scratch;    // per worker
+    std::vector<Shaded> image;                      // intermediate image, premultiplied RGBA
+    std::vector<int> links;                         // opaque-pixel links, (width + 1) per scanline
+    std::vector<float> values;                      // mip/minip: the extremum per pixel
+    std::vector<Scratch<Shaded>> scratch;           // per worker (composite)
+    std::vector<Scratch<std::uint16_t>> value_scratch;  // per worker (mip/minip)
 };
 
 ShearWarp::ShearWarp(VolumeGrid grid, Affine3 index_to_world, double value_scale, int threads)
@@ -417,26 +448,45 @@ std::vector<std::uint8_t> ShearWarp::value_mask(bool max) {
     return hot_mask(grid_, visible_range(table_), max, 0);
 }
 
-ShearWarpFactorization ShearWarp::factorization(const ViewSpec& view) const {
-    double s = supersample_;
-    if (s == 0.0) {
-        // Automatic: the warp's magnification (output pixels per voxel), clamped to [1, 4].
-        const ShearWarpFactorization f1 = factor_view(grid_, view, 1.0);
-        int tx, ty;
-        double lx = 0.0, ly = 0.0, x0, y0, x1, y1, x2, y2;
-        const double cx = 0.5 * view.width, cy = 0.5 * view.height;
-        if (f1.out_to_intermediate.apply(cx, cy, x0, y0) &&
-            f1.out_to_intermediate.apply(cx + 1, cy, x1, y1) &&
-            f1.out_to_intermediate.apply(cx, cy + 1, x2, y2)) {
-            lx = std::hypot(x1 - x0, y1 - y0);
-            ly = std::hypot(x2 - x0, y2 - y0);
+void auto_supersample(const VolumeGrid& grid, const ViewSpec& view, double& supersample_u,
+                      double& supersample_v) {
+    const ShearWarpFactorization f1 = factor_view(grid, view, 1.0, 1.0);
+    // Output pixel pitch along each intermediate axis, in voxels: 1 / |grad X| over output
+    // pixel coordinates (the Jacobian of the inverse warp at the image centre, and the worst
+    // of the corners for perspective).
+    double need[2] = {1.0, 1.0};
+    const double pts[5][2] = {{0.5 * view.width, 0.5 * view.height}, {0.0, 0.0},
+                              {view.width - 1.0, 0.0}, {0.0, view.height - 1.0},
+                              {view.width - 1.0, view.height - 1.0}};
+    const int n_pts = view.projection == Projection::parallel ? 1 : 5;
+    for (int p = 0; p < n_pts; ++p) {
+        double x0, y0, x1, y1, x2, y2;
+        const double px = pts[p][0], py = pts[p][1];
+        if (!f1.out_to_intermediate.apply(px, py, x0, y0) ||
+            !f1.out_to_intermediate.apply(px + 1, py, x1, y1) ||
+            !f1.out_to_intermediate.apply(px, py + 1, x2, y2)) {
+            continue;
         }
-        (void)tx;
-        (void)ty;
-        const double l = std::max(lx, ly);
-        s = l > 0.0 ? std::min(4.0, std::max(1.0, 1.0 / l)) : 1.0;
+        const double gx = std::hypot(x1 - x0, x2 - x0), gy = std::hypot(y1 - y0, y2 - y0);
+        if (gx > 0.0) need[0] = std::max(need[0], 1.0 / gx);
+        if (gy > 0.0) need[1] = std::max(need[1], 1.0 / gy);
     }
-    return factor_view(grid_, view, s);
+    // No coarser than the smallest spacing: a voxel step along u or v in mm over the finest
+    // step of the three axes.
+    const double fine = std::min({length(f1.step_u), length(f1.step_v), length(f1.step_w)});
+    need[0] = std::max(need[0], length(f1.step_u) / fine);
+    need[1] = std::max(need[1], length(f1.step_v) / fine);
+    // Quantize up to quarter steps (fewer distinct intermediate sizes while a view moves) and
+    // bound the cost: the intermediate image grows by S_u S_v.
+    for (double& s : need) s = std::min(kMaxAutoSupersample, std::ceil(4.0 * s - 1e-6) / 4.0);
+    supersample_u = need[0];
+    supersample_v = need[1];
+}
+
+ShearWarpFactorization ShearWarp::factorization(const ViewSpec& view) const {
+    double su = supersample_, sv = supersample_;
+    if (supersample_ == 0.0) auto_supersample(grid_, view, su, sv);
+    return factor_view(grid_, view, su, sv);
 }
 
 // ---------------------------------------------------------------------------------------
@@ -444,44 +494,7 @@ ShearWarpFactorization ShearWarp::factorization(const ViewSpec& view) const {
 
 namespace {
 
-// Gather the runs of one voxel scanline (slot 0 or 1) that can reach a live intermediate
-// pixel: convert the voxels those pixels read into the dense scratch row and record the pixel
-// spans. `live(x0, x1, fn)` calls fn(xs, xe) for each stretch of pixels of [x0, x1) that still
-// accumulates (composite: between opaque pixels; value modes: all of it), so voxels that only
-// feed opaque pixels are never converted (early ray termination, Lacroute & Levoy 1994 §4.2).
-template <typename Voxel, typename Row, typename Live, typename Convert>
-void gather_row(const RleSlice<Voxel>& slice, int v, int ul, int uh, double a, double b,
-                int x_lo, int x_hi, Row* row, std::vector<Span>& spans, Live&& live,
-                Convert&& convert) {
-    const std::uint16_t* runs = slice.runs.data();
-    const Voxel* vox = slice.voxels.data() + slice.row_voxels[static_cast<std::size_t>(v)];
-    const double inv_a = 1.0 / a;
-    int u = 0;
-    for (std::uint32_t p = slice.row_runs[static_cast<std::size_t>(v)];
-         p < slice.row_runs[static_cast<std::size_t>(v) + 1]; p += 2) {
-        u += runs[p];
-        const int count = runs[p + 1];
-        const Voxel* first = vox;  // first[uu - run_u] is the record of voxel uu
-        const int run_u = u;
-        vox += count;
-        u += count;
-        // Clip the run [run_u, run_u + count) to the kept interval [ul, uh].
-        const int u0 = std::max(run_u, ul), u1 = std::min(run_u + count, uh + 1);
-        if (u0 >= u1) continue;
-        // Pixels whose footprint [floor(u), floor(u) + 1] touches the run: u in [u0 - 1, u1).
-        const int x0 = std::max(x_lo, ifloor((u0 - 1 - b) * inv_a));
-        const int x1 = std::min(x_hi, ifloor((u1 - b) * inv_a) + 1);
-        if (x0 >= x1) continue;
-        live(x0, x1, [&](int xs, int xe) {
-            // Voxels read by pixels [xs, xe): floor(u(xs)) .. floor(u(xe - 1)) + 1.
-            const int ua = std::max(u0, ifloor(a * xs + b));
-            const int ub = std::min(u1, ifloor(a * (xe - 1) + b) + 2);
-            if (ua >= ub) return;
-            for (int uu = ua; uu < ub; ++uu) row[uu] = convert(first[uu - run_u]);
-            spans.push_back({xs, xe, ua, ub});
-        });
-    }
-}
+using Frame = ShearWarp::Frame;
 
 // Union of the two sorted span lists (pixel intervals only).
 inline void merge_spans(const std::vector<Span>& s0, const std::vector<Span>& s1,
@@ -500,24 +513,23 @@ inline void merge_spans(const std::vector<Span>& s0, const std::vector<Span>& s1
 
 // Bilinear footprint of a sample at u in a scanline of n voxels: the left voxel and the
 // weight of the right one. At u = n - 1 the right voxel is the scratch row's padding entry
-// (index n) with weight 0, so no clamp is needed inside the box [0, n - 1].
+// (index n) with weight 0, so no clamp is needed inside the box [0, n - 1]. A one-voxel axis
+// is the box [-0.5, 0.5] with the voxel's value throughout.
 inline bool footprint(double u, int n, int& u0, float& fu) {
-    if (u < -kEdge || u > n - 1 + kEdge) return false;
+    if (u < ShearWarpFactorization::box_lo(n) - kEdge ||
+        u > ShearWarpFactorization::box_hi(n) + kEdge) {
+        return false;
+    }
+    if (n == 1) {
+        u0 = 0;
+        fu = 0.0f;
+        return true;
+    }
     u0 = ifloor(u);
     u0 = u0 < 0 ? 0 : (u0 > n - 1 ? n - 1 : u0);
     fu = static_cast<float>(u - u0);
     fu = fu < 0.0f ? 0.0f : (fu > 1.0f ? 1.0f : fu);
     return true;
-}
-
-// One classified voxel, opacity-corrected and shaded (premultiplied colour).
-inline Shaded shade_voxel(const ClassifiedVoxel& vx, const float* shade, const float* alpha_table) {
-    const float x = vx.alpha * kAlphaScale;
-    const int i = static_cast<int>(x);
-    const float a = alpha_table[i] + (x - i) * (alpha_table[i + 1] - alpha_table[i]);
-    const float* s = shade + 2 * vx.normal;
-    const float k = s[0] * a * (1.0f / 255.0f), spec = s[1] * a;
-    return Shaded{vx.r * k + spec, vx.g * k + spec, vx.b * k + spec, a};
 }
 
 // Stretches of live pixels of [x0, x1): fn(xs, xe) from a live pixel up to the next opaque one.
@@ -532,46 +544,161 @@ inline void for_live(int* links, int x0, int x1, Fn&& fn) {
     }
 }
 
-// "Over" of one resampled premultiplied sample into pixel x; links it out when opaque.
-inline void over(Shaded* img, int* links, int x, const Shaded& s, float max_opacity) {
-    Shaded& p = img[x];
-    p += (1.0f - p[3]) * s;
-    // Early ray termination: link the opaque pixel out of every later slice.
-    if (p[3] >= max_opacity) links[x] = x + 1;
+// A linearly interpolated lookup in a table of kAlphaTable + 2 entries over alpha * 65535.
+inline float alpha_lookup(const float* table, std::uint16_t alpha) {
+    const float x = alpha * kAlphaScale;
+    const int i = static_cast<int>(x);
+    return table[i] + (x - i) * (table[i + 1] - table[i]);
 }
 
-// The two voxel scanlines of slice w that feed intermediate scanline y, shaded into the
-// scratch rows where live pixels read them; false when the scanline gets nothing.
-// `unit`: the slice maps pixels to voxels with a = 1 (parallel, supersample 1), so pixel x
-// reads voxels x + ib and x + ib + 1 and no division is needed.
-template <bool Unit>
-bool gather_rows(const ShearWarp::Frame& fr, Scratch<Shaded>& sc, int w, int y, double a,
-                 double b, double c, int x_lo, int x_hi, int* links, float& fv) {
+// Opacity correction, parallel projection: every ray has the same slice distance, so the
+// corrected opacity is a per-frame table (one for whole slices, one for the half-weight first
+// and last slice).
+struct TableCorrection {
+    const float* table;
+    float operator()(std::uint16_t alpha, int) const { return alpha_lookup(table, alpha); }
+};
+
+// Opacity correction, perspective: the slice distance of the ray through voxel u of one voxel
+// scanline, s(u) = sqrt(A u^2 + B u + C) (the ray's direction per unit w, in mm), so
+// alpha' = 1 - exp(-tau(alpha) h s(u) / ref) with tau from the per-frame optical-depth table.
+struct RayCorrection {
+    const float* depth;
+    double A, B, C, k;  // k = h / (reference length)
+    float operator()(std::uint16_t alpha, int u) const {
+        const double e = k * std::sqrt((A * u + B) * u + C);
+        return 1.0f - std::exp(-alpha_lookup(depth, alpha) * static_cast<float>(e));
+    }
+};
+
+// Compositing modes of the one scanline skeleton below (STYLE §4): what the voxel scanlines
+// hold, how live pixels are found, how a resampled sample is folded into its pixel.
+// Composite: classified voxels, opacity-corrected and shaded into premultiplied colour as
+// they are gathered, "over", early ray termination through the opaque-pixel links.
+template <bool Perspective>
+struct CompositeMode {
+    using Voxel = ClassifiedVoxel;
+    using Row = Shaded;
+    using Pixel = Shaded;
+    using Correction = typename std::conditional<Perspective, RayCorrection, TableCorrection>::type;
+
+    static const RleVolume<Voxel>& rle(const Frame& fr) { return *fr.crle; }
+    static Row blank(const Frame&) { return Shaded{}; }
+
+    static Correction correction(const Frame& fr, int v, int w) {
+        if constexpr (Perspective) {
+            const ShearWarpFactorization& f = fr.f;
+            const Vec3 c0 = (-f.eye.x) * f.step_u + (v - f.eye.y) * f.step_v + (w - f.eye.z) * f.step_w;
+            const double h = fr.half_slice(w) ? 0.5 : 1.0;
+            return {fr.depth, dot(f.step_u, f.step_u), 2.0 * dot(f.step_u, c0), dot(c0, c0),
+                    h / (std::fabs(w - f.eye.z) * fr.reference_length)};
+        } else {
+            (void)v;
+            return {fr.alpha[fr.half_slice(w) ? 1 : 0]};
+        }
+    }
+
+    // One classified voxel, opacity-corrected and shaded (premultiplied colour).
+    static Row convert(const Frame& fr, const Correction& corr, const Voxel& vx, int u) {
+        const float a = corr(vx.alpha, u);
+        const float* s = fr.shade + 2 * vx.normal;
+        const float k = s[0] * a * (1.0f / 255.0f), spec = s[1] * a;
+        return Shaded{vx.r * k + spec, vx.g * k + spec, vx.b * k + spec, a};
+    }
+
+    template <typename Fn>
+    static void live(int* links, int x0, int x1, Fn&& fn) {
+        for_live(links, x0, x1, fn);
+    }
+    static int first(int* links, int x) { return find_live(links, x); }
+    static int next(int* links, int x) { return find_live(links, x + 1); }
+
+    static Shaded sample(const Row* r0, const Row* r1, int u, const float* wt) {
+        return wt[0] * r0[u] + wt[1] * r0[u + 1] + wt[2] * r1[u] + wt[3] * r1[u + 1];
+    }
+    // "Over" of one resampled premultiplied sample; an opaque pixel is linked out of every
+    // later slice (early ray termination, Lacroute & Levoy 1994 §4.2).
+    static void fold(const Frame& fr, Pixel* img, int* links, int x, const Shaded& s) {
+        if (!(s[3] > 0.0f)) return;
+        Shaded& p = img[x];
+        p += (1.0f - p[3]) * s;
+        if (p[3] >= fr.max_opacity) links[x] = x + 1;
+    }
+};
+
+// mip (Max) / minip: quantized values, every pixel live, the extremum of the resampled value.
+template <bool Max>
+struct ExtremumMode {
+    using Voxel = std::uint16_t;
+    using Row = std::uint16_t;
+    using Pixel = float;
+    struct Correction {};
+
+    static const RleVolume<Voxel>& rle(const Frame& fr) { return *fr.vrle; }
+    static Row blank(const Frame& fr) { return fr.fill; }
+    static Correction correction(const Frame&, int, int) { return {}; }
+    static Row convert(const Frame&, const Correction&, Voxel q, int) { return q; }
+
+    template <typename Fn>
+    static void live(int*, int x0, int x1, Fn&& fn) {
+        fn(x0, x1);
+    }
+    static int first(int*, int x) { return x; }
+    static int next(int*, int x) { return x + 1; }
+
+    static float sample(const Row* r0, const Row* r1, int u, const float* wt) {
+        return wt[0] * static_cast<float>(r0[u]) + wt[1] * static_cast<float>(r0[u + 1]) +
+               wt[2] * static_cast<float>(r1[u]) + wt[3] * static_cast<float>(r1[u + 1]);
+    }
+    static void fold(const Frame&, Pixel* values, int*, int x, float q) {
+        float& m = values[x];
+        m = Max ? std::max(m, q) : std::min(m, q);
+    }
+};
+
+// The shear-warp scanline skeleton (Lacroute & Levoy 1994 §4.2), one for every mode: fold
+// slice w into intermediate scanline y. `Unit`: parallel projection with S_u = 1, so pixel x
+// samples u = x + b and reads voxels x + floor(b) and + 1 with the same bilinear weights for
+// every pixel of the slice (no per-pixel footprint arithmetic).
+template <typename M, bool Unit>
+void scanline(const Frame& fr, Scratch<typename M::Row>& sc, int w, int y, double a_u,
+              double a_v, double b, double c, int x_lo, int x_hi, typename M::Pixel* img,
+              int* links) {
+    using Row = typename M::Row;
+    using Voxel = typename M::Voxel;
     const ShearWarpFactorization& f = fr.f;
     const int nu = f.frame.n[0], nv = f.frame.n[1];
+
+    // The two voxel scanlines v0, v0 + 1 of the slice that feed scanline y (weight fv of the
+    // second); nothing to do when both are empty.
     int v0;
-    if (!footprint(a * y + c, nv, v0, fv)) return false;
-    const RleSlice<ClassifiedVoxel>& slice = fr.crle->slices[static_cast<std::size_t>(w)];
+    float fv;
+    if (!footprint(a_v * y + c, nv, v0, fv)) return;
+    const RleSlice<Voxel>& slice = M::rle(fr).slices[static_cast<std::size_t>(w)];
     const std::size_t v_end = std::min<std::size_t>(static_cast<std::size_t>(v0) + 2, nv);
-    if (slice.row_runs[static_cast<std::size_t>(v0)] == slice.row_runs[v_end]) return false;
+    if (slice.row_runs[static_cast<std::size_t>(v0)] == slice.row_runs[v_end]) return;
+
+    // Gather the runs of both scanlines that reach live pixels: convert the voxels those
+    // pixels read into the dense scratch rows and record the pixel spans. Voxels that only
+    // feed opaque pixels are never touched (early ray termination).
     const int ib = Unit ? ifloor(b) : 0;
-    const double inv_a = 1.0 / a;
+    const double inv_a = 1.0 / a_u;
     bool any = false;
     for (int s = 0; s < 2; ++s) {
         sc.spans[s].clear();
         const int v = v0 + s;
         int ul = 0, uh = nu - 1;
         if (v >= nv || (fr.clip->active && !fr.clip->row(f.frame, v, w, ul, uh))) continue;
-        Shaded* row = sc.row[s].data() + 1;  // row[u], u in [-1, nu]
+        Row* row = sc.row[s].data() + 1;  // row[u], u in [-1, nu]
+        const typename M::Correction corr = M::correction(fr, v, w);
         const std::uint16_t* runs = slice.runs.data();
-        const ClassifiedVoxel* vox =
-            slice.voxels.data() + slice.row_voxels[static_cast<std::size_t>(v)];
+        const Voxel* vox = slice.voxels.data() + slice.row_voxels[static_cast<std::size_t>(v)];
         int u = 0;
         const std::uint32_t p_end = slice.row_runs[static_cast<std::size_t>(v) + 1];
         for (std::uint32_t p = slice.row_runs[static_cast<std::size_t>(v)]; p < p_end; p += 2) {
             u += runs[p];
             const int count = runs[p + 1];
-            const ClassifiedVoxel* first = vox - u;  // first[uu] is the record of voxel uu
+            const Voxel* first = vox - u;  // first[uu] is the record of voxel uu
             vox += count;
             const int run_end = u + count;
             // Clip the run [u, run_end) to the kept interval [ul, uh].
@@ -582,122 +709,117 @@ bool gather_rows(const ShearWarp::Frame& fr, Scratch<Shaded>& sc, int w, int y, 
             const int x0 = std::max(x_lo, Unit ? u0 - 1 - ib : ifloor((u0 - 1 - b) * inv_a));
             const int x1 = std::min(x_hi, Unit ? u1 - ib : ifloor((u1 - b) * inv_a) + 1);
             if (x0 >= x1) continue;
-            for_live(links, x0, x1, [&](int xs, int xe) {
-                // Voxels read by pixels [xs, xe): floor(u(xs)) .. floor(u(xe - 1)) + 1; only
-                // those are shaded (voxels behind opaque pixels are never touched).
-                const int ua = std::max(u0, Unit ? xs + ib : ifloor(a * xs + b));
-                const int ub = std::min(u1, Unit ? xe + ib + 1 : ifloor(a * (xe - 1) + b) + 2);
+            M::live(links, x0, x1, [&](int xs, int xe) {
+                // Voxels read by pixels [xs, xe): floor(u(xs)) .. floor(u(xe - 1)) + 1.
+                const int ua = std::max(u0, Unit ? xs + ib : ifloor(a_u * xs + b));
+                const int ub = std::min(u1, Unit ? xe + ib + 1 : ifloor(a_u * (xe - 1) + b) + 2);
                 if (ua >= ub) return;
-                for (int uu = ua; uu < ub; ++uu) row[uu] = shade_voxel(first[uu], fr.shade, fr.alpha);
+                for (int uu = ua; uu < ub; ++uu) row[uu] = M::convert(fr, corr, first[uu], uu);
                 sc.spans[s].push_back({xs, xe, ua, ub});
                 any = true;
             });
         }
     }
-    if (!any) return false;
+    if (!any) return;
     merge_spans(sc.spans[0], sc.spans[1], sc.merged);
-    return true;
-}
 
-// Restore the scratch rows to transparent.
-inline void clear_rows(Scratch<Shaded>& sc) {
+    // Resample: every live pixel takes the bilinear combination of its 4 voxels around (u, v).
+    const Row* r0 = sc.row[0].data() + 1;
+    const Row* r1 = sc.row[1].data() + 1;
+    if (Unit) {
+        const float fu = static_cast<float>(b - ib);
+        const float wt[4] = {(1 - fu) * (1 - fv), fu * (1 - fv), (1 - fu) * fv, fu * fv};
+        for (const Span& span : sc.merged) {
+            for (int x = M::first(links, span.x0); x < span.x1; x = M::next(links, x)) {
+                M::fold(fr, img, links, x, M::sample(r0, r1, x + ib, wt));
+            }
+        }
+    } else {
+        for (const Span& span : sc.merged) {
+            for (int x = M::first(links, span.x0); x < span.x1; x = M::next(links, x)) {
+                int u0;
+                float fu;
+                if (!footprint(a_u * x + b, nu, u0, fu)) continue;
+                const float wt[4] = {(1 - fu) * (1 - fv), fu * (1 - fv), (1 - fu) * fv, fu * fv};
+                M::fold(fr, img, links, x, M::sample(r0, r1, u0, wt));
+            }
+        }
+    }
+
+    // Restore the scratch rows to blank (transparent / the missing value).
+    const Row blank = M::blank(fr);
     for (int s = 0; s < 2; ++s) {
-        Shaded* row = sc.row[s].data() + 1;
-        for (const Span& span : sc.spans[s]) {
-            for (int u = span.u0; u < span.u1; ++u) row[u] = Shaded{};
-        }
+        Row* row = sc.row[s].data() + 1;
+        for (const Span& span : sc.spans[s]) std::fill(row + span.u0, row + span.u1, blank);
     }
 }
 
-// Composite slice w into intermediate scanline y (front-to-back over), parallel projection
-// with supersample 1 (the classic case, Lacroute & Levoy 1994 §4.2): pixel x samples the
-// slice at u = x + b, v = y + c, so the bilinear weights are the same for every pixel of the
-// slice and the voxel index is x + floor(b).
-void composite_scanline_unit(const ShearWarp::Frame& fr, Scratch<Shaded>& sc, int w, int y,
-                             double b, double c, int x_lo, int x_hi, Shaded* img, int* links) {
-    float fv;
-    if (!gather_rows<true>(fr, sc, w, y, 1.0, b, c, x_lo, x_hi, links, fv)) return;
-    const int ib = ifloor(b);
-    const float fu = static_cast<float>(b - ib);
-    const float w00 = (1 - fu) * (1 - fv), w10 = fu * (1 - fv), w01 = (1 - fu) * fv, w11 = fu * fv;
-    const Shaded* r0 = sc.row[0].data();  // r0[x + off]: top voxel left of pixel x
-    const Shaded* r1 = sc.row[1].data();
-    const int off = 1 + ib;
-    const float max_opacity = fr.max_opacity;
-    for (const Span& span : sc.merged) {
-        for (int x = find_live(links, span.x0); x < span.x1; x = find_live(links, x + 1)) {
-            // Bilinear combination of the slice's 4 voxels around (u, v).
-            const int u = x + off;
-            const Shaded s = w00 * r0[u] + w10 * r0[u + 1] + w01 * r1[u] + w11 * r1[u + 1];
-            if (s[3] > 0.0f) over(img, links, x, s, max_opacity);
-        }
-    }
-    clear_rows(sc);
+// Range of intermediate pixels x whose sample u = a x + b lies in the box of n voxels.
+inline void pixel_range(double a, double b, int n, int width, int& x_lo, int& x_hi) {
+    x_lo = std::max(0, static_cast<int>(std::ceil((ShearWarpFactorization::box_lo(n) - kEdge - b) / a)));
+    x_hi = std::min(width, static_cast<int>(std::floor((ShearWarpFactorization::box_hi(n) + kEdge - b) / a)) + 1);
 }
 
-// Composite slice w into intermediate scanline y, any slice map (perspective, supersample).
-void composite_scanline(const ShearWarp::Frame& fr, Scratch<Shaded>& sc, int w, int y,
-                        double a, double b, double c, int x_lo, int x_hi, Shaded* img,
-                        int* links) {
-    float fv;
-    if (!gather_rows<false>(fr, sc, w, y, a, b, c, x_lo, x_hi, links, fv)) return;
-    const int nu = fr.f.frame.n[0];
-    const Shaded* r0 = sc.row[0].data() + 1;
-    const Shaded* r1 = sc.row[1].data() + 1;
-    const float max_opacity = fr.max_opacity;
-    for (const Span& span : sc.merged) {
-        for (int x = find_live(links, span.x0); x < span.x1; x = find_live(links, x + 1)) {
-            int u0;
-            float fu;
-            if (!footprint(a * x + b, nu, u0, fu)) continue;
-            // Bilinear combination of the slice's 4 voxels around (u, v).
-            const Shaded s = (1 - fu) * (1 - fv) * r0[u0] + fu * (1 - fv) * r0[u0 + 1] +
-                             (1 - fu) * fv * r1[u0] + fu * fv * r1[u0 + 1];
-            if (s[3] > 0.0f) over(img, links, x, s, max_opacity);
-        }
-    }
-    clear_rows(sc);
-}
-
-// Fold slice w into intermediate scanline Y of a mip (Max = true) or minip value image.
-template <bool Max>
-void extremum_scanline(const ShearWarp::Frame& fr, Scratch<std::uint16_t>& sc, int w, int y,
-                       double a, double b, double c, int x_lo, int x_hi, float* values) {
+// All slices front to back into the intermediate scanlines of every band: bands of kBand
+// scanlines handed out dynamically (Lacroute 1995); each band owns its rows of `img` (cleared
+// to `init`) and, for composite, its opaque-pixel links. A scanline depends only on itself.
+template <typename M, bool Unit>
+void composite_bands(const Frame& fr, std::vector<Scratch<typename M::Row>>& scratch,
+                     typename M::Pixel* img, typename M::Pixel init, int* link_base,
+                     int threads) {
     const ShearWarpFactorization& f = fr.f;
-    const int nu = f.frame.n[0], nv = f.frame.n[1];
-    int v0;
-    float fv;
-    if (!footprint(a * y + c, nv, v0, fv)) return;
-    const RleSlice<std::uint16_t>& slice = fr.vrle->slices[static_cast<std::size_t>(w)];
-    const std::size_t v_end = std::min<std::size_t>(static_cast<std::size_t>(v0) + 2, nv);
-    if (slice.row_runs[static_cast<std::size_t>(v0)] == slice.row_runs[v_end]) return;  // empty
-    auto live = [](int x0, int x1, auto&& fn) { fn(x0, x1); };
-    for (int s = 0; s < 2; ++s) {
-        sc.spans[s].clear();
-        const int v = v0 + s;
-        int ul = 0, uh = nu - 1;
-        if (v >= nv || (fr.clip->active && !fr.clip->row(f.frame, v, w, ul, uh))) continue;
-        gather_row(slice, v, ul, uh, a, b, x_lo, x_hi, sc.row[s].data(), sc.spans[s], live,
-                   [](std::uint16_t q) { return q; });
-    }
-    merge_spans(sc.spans[0], sc.spans[1], sc.merged);
-    const std::uint16_t* r0 = sc.row[0].data();
-    const std::uint16_t* r1 = sc.row[1].data();
-    for (const Span& span : sc.merged) {
-        for (int x = span.x0; x < span.x1; ++x) {
-            int u0;
-            float fu;
-            if (!footprint(a * x + b, nu, u0, fu)) continue;
-            const float top = r0[u0] + fu * (static_cast<float>(r0[u0 + 1]) - r0[u0]);
-            const float bottom = r1[u0] + fu * (static_cast<float>(r1[u0 + 1]) - r1[u0]);
-            const float q = top + fv * (bottom - top);
-            float& m = values[x];
-            m = Max ? std::max(m, q) : std::min(m, q);
+    const int iw = f.width, ih = f.height, nu = f.frame.n[0], nw = f.frame.n[2];
+    constexpr bool kLinks = std::is_same<typename M::Pixel, Shaded>::value;
+    const long bands = (ih + kBand - 1) / kBand;
+    parallel_for(bands, threads, [&](long band, int worker) {
+        Scratch<typename M::Row>& sc = scratch[static_cast<std::size_t>(worker)];
+        const int y0 = static_cast<int>(band) * kBand, y1 = std::min(ih, y0 + kBand);
+        std::fill(img + static_cast<std::size_t>(y0) * iw, img + static_cast<std::size_t>(y1) * iw,
+                  init);
+        if (kLinks) {
+            for (int y = y0; y < y1; ++y) {
+                int* l = link_base + static_cast<std::size_t>(y) * (iw + 1);
+                for (int x = 0; x <= iw; ++x) l[x] = x;
+            }
         }
-    }
-    for (int s = 0; s < 2; ++s) {
-        for (const Span& span : sc.spans[s]) {
-            std::fill(sc.row[s].begin() + span.u0, sc.row[s].begin() + span.u1, fr.fill);
+        bool done[kBand] = {false, false, false, false};
+        for (int step = 0; step < nw; ++step) {
+            const int w = f.forward ? step : nw - 1 - step;
+            double a_u, a_v, b, c;
+            f.slice_map(w, a_u, a_v, b, c);
+            int x_lo, x_hi;
+            pixel_range(a_u, b, nu, iw, x_lo, x_hi);
+            bool any_live = !kLinks;
+            for (int y = y0; y < y1; ++y) {
+                int* l = kLinks ? link_base + static_cast<std::size_t>(y) * (iw + 1) : nullptr;
+                if (kLinks) {
+                    // A scanline whose pixels are all opaque is finished.
+                    if (done[y - y0]) continue;
+                    if (find_live(l, 0) >= iw) {
+                        done[y - y0] = true;
+                        continue;
+                    }
+                    any_live = true;
+                }
+                if (x_lo >= x_hi) continue;
+                scanline<M, Unit>(fr, sc, w, y, a_u, a_v, b, c, x_lo, x_hi,
+                                  img + static_cast<std::size_t>(y) * iw, l);
+            }
+            if (!any_live) break;  // every scanline of the band is opaque
+        }
+    });
+}
+
+// Size every worker's scratch rows for scanlines of nu voxels (index -1 .. nu), all `blank`;
+// `refill` when the blank value changed since the last frame (mip <-> minip).
+template <typename Row>
+void size_scratch(std::vector<Scratch<Row>>& scratch, int threads, int nu, Row blank, bool refill) {
+    scratch.resize(static_cast<std::size_t>(threads));
+    for (auto& s : scratch) {
+        for (auto& row : s.row) {
+            if (refill || row.size() < static_cast<std::size_t>(nu) + 2) {
+                row.assign(static_cast<std::size_t>(nu) + 2, blank);
+            }
         }
     }
 }
@@ -721,12 +843,6 @@ inline float ipow(float x, int n) {
         n >>= 1;
     }
     return r;
-}
-
-// Range of intermediate pixels x whose sample u = a x + b lies in [0, n - 1].
-inline void pixel_range(double a, double b, int n, int width, int& x_lo, int& x_hi) {
-    x_lo = std::max(0, static_cast<int>(std::ceil((-kEdge - b) / a)));
-    x_hi = std::min(width, static_cast<int>(std::floor((n - 1 + kEdge - b) / a)) + 1);
 }
 
 }  // namespace
@@ -755,8 +871,7 @@ void ShearWarp::render(const ViewSpec& view, const RenderParams& params,
     fr.clip = &clip;
     const ShearWarpFactorization& f = fr.f;
     const int axis = f.frame.axis;
-    const int iw = f.width, ih = f.height, nu = f.frame.n[0], nv = f.frame.n[1],
-              nw = f.frame.n[2];
+    const int iw = f.width, ih = f.height, nu = f.frame.n[0];
     // The intermediate image, kept across frames (16-byte aligned: one Shaded per pixel).
     if (!workspace_) workspace_ = std::make_unique<Workspace>();
     workspace_->image.resize(static_cast<std::size_t>(iw) * ih);
@@ -764,17 +879,38 @@ void ShearWarp::render(const ViewSpec& view, const RenderParams& params,
 
     if (params.mode == Mode::composite) {
         fr.crle = &classified(axis, threads);
-        // Opacity correction for this view's slice distance (Lacroute & Levoy 1994 §4.3).
-        const double exponent = f.sample_distance / table_.reference_length();
-        if (exponent != alpha_exponent_) {
-            alpha_table_.resize(kAlphaTable + 2);
-            for (int i = 0; i <= kAlphaTable; ++i) {
-                const double al = static_cast<double>(i) / kAlphaTable;
-                alpha_table_[i] =
-                    al >= 1.0 ? 1.0f : static_cast<float>(1.0 - std::pow(1.0 - al, exponent));
+        fr.reference_length = table_.reference_length();
+        if (f.projection == Projection::parallel) {
+            // Opacity correction for this view's slice distance (Lacroute & Levoy 1994 §4.3),
+            // for whole slices and for the half-weight first and last slice.
+            const double exponent = f.sample_distance / table_.reference_length();
+            if (exponent != alpha_exponent_) {
+                alpha_table_.resize(2 * (kAlphaTable + 2));
+                for (int h = 0; h < 2; ++h) {
+                    float* t = alpha_table_.data() + h * (kAlphaTable + 2);
+                    const double e = h ? 0.5 * exponent : exponent;
+                    for (int n = 0; n <= kAlphaTable; ++n) {
+                        const double al = static_cast<double>(n) / kAlphaTable;
+                        t[n] = al >= 1.0 ? 1.0f : static_cast<float>(1.0 - std::pow(1.0 - al, e));
+                    }
+                    t[kAlphaTable + 1] = t[kAlphaTable];
+                }
+                alpha_exponent_ = exponent;
             }
-            alpha_table_[kAlphaTable + 1] = alpha_table_[kAlphaTable];
-            alpha_exponent_ = exponent;
+            fr.alpha[0] = alpha_table_.data();
+            fr.alpha[1] = alpha_table_.data() + (kAlphaTable + 2);
+        } else {
+            // Perspective: every ray has its own slice distance; per voxel from optical depths.
+            if (depth_table_.empty()) {
+                depth_table_.resize(kAlphaTable + 2);
+                for (int n = 0; n <= kAlphaTable; ++n) {
+                    const double al = static_cast<double>(n) / kAlphaTable;
+                    // alpha 1 is opaque: exp(-30) is 1e-13, below every threshold.
+                    depth_table_[n] = al >= 1.0 ? 30.0f : static_cast<float>(std::min(30.0, -std::log1p(-al)));
+                }
+                depth_table_[kAlphaTable + 1] = depth_table_[kAlphaTable];
+            }
+            fr.depth = depth_table_.data();
         }
         // Shading table over the quantized normals (shading.hpp's model, two-sided).
         if (!shade_valid_ || !same_lighting(shade_lighting_, params.lighting)) {
@@ -815,108 +951,58 @@ void ShearWarp::render(const ViewSpec& view, const RenderParams& params,
             shade_valid_ = true;
         }
         fr.shade = shade_table_.data();
-        fr.alpha = alpha_table_.data();
 
-        // Composite: bands of intermediate scanlines, all slices front to back per band. Each
-        // band clears its own rows of the intermediate image and its opaque-pixel links.
+        // Composite: bands of intermediate scanlines, all slices front to back per band.
         Workspace& ws = *workspace_;
         ws.links.resize(static_cast<std::size_t>(iw + 1) * ih);
-        ws.scratch.resize(static_cast<std::size_t>(threads));
-        for (auto& s : ws.scratch) {
-            for (auto& row : s.row) {
-                if (row.size() < static_cast<std::size_t>(nu) + 2) row.assign(nu + 2, Shaded{});
-            }
-        }
+        size_scratch(ws.scratch, threads, nu, Shaded{}, false);
         Shaded* img = reinterpret_cast<Shaded*>(image);
-        const bool unit = f.projection == Projection::parallel && f.supersample == 1.0;
-        const long bands = (ih + kBand - 1) / kBand;
-        parallel_for(bands, threads, [&](long band, int worker) {
-            Scratch<Shaded>& sc = ws.scratch[static_cast<std::size_t>(worker)];
-            const int y0 = static_cast<int>(band) * kBand, y1 = std::min(ih, y0 + kBand);
-            std::fill(img + static_cast<std::size_t>(y0) * iw, img + static_cast<std::size_t>(y1) * iw,
-                      Shaded{});
-            for (int y = y0; y < y1; ++y) {
-                int* l = ws.links.data() + static_cast<std::size_t>(y) * (iw + 1);
-                for (int x = 0; x <= iw; ++x) l[x] = x;
-            }
-            bool done[kBand] = {false, false, false, false};
-            for (int step = 0; step < nw; ++step) {
-                const int w = f.forward ? step : nw - 1 - step;
-                double a, b, c;
-                f.slice_map(w, a, b, c);
-                int x_lo, x_hi;
-                pixel_range(a, b, nu, iw, x_lo, x_hi);
-                bool any_live = false;
-                for (int y = y0; y < y1; ++y) {
-                    if (done[y - y0]) continue;
-                    int* l = ws.links.data() + static_cast<std::size_t>(y) * (iw + 1);
-                    // A scanline whose pixels are all opaque is finished.
-                    if (find_live(l, 0) >= iw) {
-                        done[y - y0] = true;
-                        continue;
-                    }
-                    any_live = true;
-                    if (x_lo >= x_hi) continue;
-                    Shaded* row = img + static_cast<std::size_t>(y) * iw;
-                    if (unit) {
-                        composite_scanline_unit(fr, sc, w, y, b, c, x_lo, x_hi, row, l);
-                    } else {
-                        composite_scanline(fr, sc, w, y, a, b, c, x_lo, x_hi, row, l);
-                    }
-                }
-                if (!any_live) break;
-            }
-        });
+        int* links = ws.links.data();
+        if (f.projection == Projection::perspective) {
+            composite_bands<CompositeMode<true>, false>(fr, ws.scratch, img, Shaded{}, links, threads);
+        } else if (f.supersample_u == 1.0 && nu > 1) {
+            composite_bands<CompositeMode<false>, true>(fr, ws.scratch, img, Shaded{}, links, threads);
+        } else {
+            composite_bands<CompositeMode<false>, false>(fr, ws.scratch, img, Shaded{}, links, threads);
+        }
     } else {
         // mip / minip: extremum of the resampled value, classified at the end.
-        std::fill(workspace_->image.begin(), workspace_->image.end(), Shaded{});
+        Workspace& ws = *workspace_;
         const bool max = params.mode == Mode::mip;
         fr.vrle = &values(axis, max, threads);
         fr.fill = max ? 0 : 65535;
+        const bool refill = ws.value_scratch.empty() || ws.value_scratch[0].row[0].empty() ||
+                            ws.value_scratch[0].row[0][0] != fr.fill;
+        size_scratch<std::uint16_t>(ws.value_scratch, threads, nu, fr.fill, refill);
         const float none = max ? -1.0f : std::numeric_limits<float>::infinity();
-        std::vector<float> value(static_cast<std::size_t>(iw) * ih, none);
-        std::vector<Scratch<std::uint16_t>> scratch(static_cast<std::size_t>(threads));
-        for (auto& s : scratch) {
-            s.row[0].assign(static_cast<std::size_t>(nu) + 1, fr.fill);
-            s.row[1].assign(static_cast<std::size_t>(nu) + 1, fr.fill);
+        ws.values.resize(static_cast<std::size_t>(iw) * ih);
+        float* value = ws.values.data();
+        const bool unit = f.projection == Projection::parallel && f.supersample_u == 1.0 && nu > 1;
+        if (max) {
+            if (unit) composite_bands<ExtremumMode<true>, true>(fr, ws.value_scratch, value, none, nullptr, threads);
+            else composite_bands<ExtremumMode<true>, false>(fr, ws.value_scratch, value, none, nullptr, threads);
+        } else {
+            if (unit) composite_bands<ExtremumMode<false>, true>(fr, ws.value_scratch, value, none, nullptr, threads);
+            else composite_bands<ExtremumMode<false>, false>(fr, ws.value_scratch, value, none, nullptr, threads);
         }
-        const long bands = (ih + kBand - 1) / kBand;
-        parallel_for(bands, threads, [&](long band, int worker) {
-            Scratch<std::uint16_t>& sc = scratch[static_cast<std::size_t>(worker)];
-            const int y0 = static_cast<int>(band) * kBand, y1 = std::min(ih, y0 + kBand);
-            for (int step = 0; step < nw; ++step) {
-                const int w = f.forward ? step : nw - 1 - step;
-                double a, b, c;
-                f.slice_map(w, a, b, c);
-                int x_lo, x_hi;
-                pixel_range(a, b, nu, iw, x_lo, x_hi);
-                if (x_lo >= x_hi) continue;
-                for (int y = y0; y < y1; ++y) {
-                    float* vals = value.data() + static_cast<std::size_t>(y) * iw;
-                    if (max) {
-                        extremum_scanline<true>(fr, sc, w, y, a, b, c, x_lo, x_hi, vals);
-                    } else {
-                        extremum_scanline<false>(fr, sc, w, y, a, b, c, x_lo, x_hi, vals);
-                    }
+        // Classify the extrema with the uncorrected table, unshaded (as the ray caster does).
+        parallel_for(ih, threads, [&](long y, int) {
+            for (int x = 0; x < iw; ++x) {
+                const std::size_t n = static_cast<std::size_t>(y) * iw + x;
+                const float q = value[n];
+                float* p = image + 4 * n;
+                if (max ? q < 0.0f : !(q < none)) {
+                    p[0] = p[1] = p[2] = p[3] = 0.0f;
+                    continue;
                 }
-            }
-            // Classify the band's extrema with the uncorrected table, unshaded.
-            for (int y = y0; y < y1; ++y) {
-                for (int x = 0; x < iw; ++x) {
-                    const std::size_t n = static_cast<std::size_t>(y) * iw + x;
-                    const float q = value[n];
-                    if (max ? q < 0.0f : !(q < none)) continue;
-                    float rgba[4];
-                    table_.lookup(q, rgba);
-                    float* p = image + 4 * n;
-                    p[0] = rgba[0] * rgba[3];
-                    p[1] = rgba[1] * rgba[3];
-                    p[2] = rgba[2] * rgba[3];
-                    p[3] = rgba[3];
-                }
+                float rgba[4];
+                table_.lookup(q, rgba);
+                p[0] = rgba[0] * rgba[3];
+                p[1] = rgba[1] * rgba[3];
+                p[2] = rgba[2] * rgba[3];
+                p[3] = rgba[3];
             }
         });
-        (void)nv;
     }
 
     last_encode_ms_ = encode_ms_ - encode_before;

@@ -28,9 +28,14 @@
 // floor(v) and floor(v) + 1 of the run-length encoding are walked; each intermediate pixel
 // takes the bilinear combination of its 4 voxels of the slice (weights from the fractional
 // parts of u(X), v(Y)), shaded through a per-frame table over the quantized normals
-// (shading.hpp's Phong model) and opacity-corrected through a per-frame table for the sample
-// distance between slices along the ray, s = |M_lin d| / |d_w| mm (central ray for
-// perspective):  alpha' = 1 - (1 - alpha)^(s / reference_length).  Front-to-back "over":
+// (shading.hpp's Phong model) and opacity-corrected for the sample distance between slices
+// along the ray, s = |M_lin d| / |d_w| mm:  alpha' = 1 - (1 - alpha)^(h s / reference_length).
+// Parallel: one s per view, a per-frame table. Perspective: s depends on the ray, so each voxel
+// gets the s of the ray through it, exp(-h s/ref * tau) from a per-frame table of optical
+// depths tau = -ln(1 - alpha). h is the slab weight: the volume is the box [0, n - 1] between
+// voxel centres (as for the ray caster), so the first and last slice each stand for half a
+// slice distance (h = 1/2) and the others for a whole one; n = 1 is a slab one voxel thick
+// (h = 1).  Front-to-back "over":
 // C += (1 - A) c,  A += (1 - A) a.  Transparent runs are skipped; a pixel whose A reaches
 // max_ray_opacity is opaque and joins a path-compressed link chain (union-find) so later
 // slices jump over opaque spans, and voxel runs that only feed opaque pixels are never touched
@@ -69,23 +74,48 @@ struct ShearWarpFactorization {
     AxisFrame frame;          // principal axis and permutation
     bool forward = true;      // slices visited with increasing w
     int w_ref = 0;            // the front slice: the intermediate image's plane
-    double supersample = 1.0; // S: intermediate pixels per voxel at w_ref
+    // S_u, S_v: intermediate pixels per voxel at w_ref along u (X) and v (Y); different when
+    // the automatic choice supersamples only the coarse in-slice axis of thick-slice data.
+    double supersample_u = 1.0, supersample_v = 1.0;
     double shear_u = 0.0, shear_v = 0.0;  // parallel: d_u / d_w, d_v / d_w
     Vec3 eye{};               // perspective: the eye in permuted index coordinates (u, v, w)
     double x_min = 0.0, y_min = 0.0;      // plane coordinates of intermediate pixel (0, 0)
     int width = 0, height = 0;            // intermediate image
-    double sample_distance = 1.0;         // mm between consecutive slices along the ray
+    double sample_distance = 1.0;         // mm between consecutive slices along the (central) ray
+    Vec3 step_u{}, step_v{}, step_w{};    // eye-space mm per index step along u, v, w
     Homography out_to_intermediate;       // the inverse warp
 
-    // Slice w is sampled at u = a X + b, v = a Y + c.
-    void slice_map(int w, double& a, double& b, double& c) const;
+    // The volume box along a permuted axis of n voxels: [0, n - 1] between voxel centres, and
+    // [-0.5, 0.5] for n = 1 (a single slice is a slab one voxel thick, as for the ray caster).
+    static double box_lo(int n) { return n > 1 ? 0.0 : -0.5; }
+    static double box_hi(int n) { return n > 1 ? n - 1.0 : 0.5; }
+
+    // Slice w is sampled at u = a_u X + b, v = a_v Y + c.
+    void slice_map(int w, double& a_u, double& a_v, double& b, double& c) const;
+
+    // mm along the ray from the slice w to the next one, for the ray through the index point
+    // (u, v, w) of slice w (parallel: the same for every ray).
+    double slice_distance(double u, double v, int w) const;
 };
 
-// Factor `view` for a volume of grid's size. Throws ParameterError for a perspective eye
-// inside the volume, a volume not entirely in front of the eye, or an intermediate image
-// larger than 16384 pixels per side.
+// Factor `view` for a volume of grid's size with S_u = supersample_u, S_v = supersample_v.
+// Throws ParameterError for a perspective eye inside the volume, a volume not entirely in
+// front of the eye, or an intermediate image larger than 16384 pixels per side.
 ShearWarpFactorization factor_view(const VolumeGrid& grid, const ViewSpec& view,
-                                   double supersample);
+                                   double supersample_u, double supersample_v);
+inline ShearWarpFactorization factor_view(const VolumeGrid& grid, const ViewSpec& view,
+                                          double supersample) {
+    return factor_view(grid, view, supersample, supersample);
+}
+
+// The automatic supersampling (supersample = 0) of `view`: per in-slice axis, enough
+// intermediate pixels that one is no coarser than the output pixel along that axis and no
+// coarser than the volume's smallest spacing (so the 5 mm rows of thick-slice CT are resampled
+// at the in-plane spacing before compositing instead of being magnified by the warp), each
+// factor in [1, kMaxAutoSupersample].
+constexpr double kMaxAutoSupersample = 8.0;
+void auto_supersample(const VolumeGrid& grid, const ViewSpec& view, double& supersample_u,
+                      double& supersample_v);
 
 class ShearWarp {
   public:
@@ -109,9 +139,9 @@ class ShearWarp {
     // RenderError when no transfer table is set. Calls on one renderer are serialized.
     void render(const ViewSpec& view, const RenderParams& params, float* out_premultiplied_rgba);
 
-    // Intermediate-image supersampling S (intermediate pixels per voxel): 1 is the classic
-    // algorithm; > 1 for high-resolution output; 0 = automatic (the warp's magnification,
-    // clamped to [1, 4], so the intermediate image matches the output resolution).
+    // Intermediate-image supersampling S (intermediate pixels per voxel, both in-slice axes):
+    // 1 is the classic algorithm; > 1 for high-resolution output; 0 (the default) = automatic
+    // and anisotropic, per view and in-slice axis (auto_supersample above).
     double supersample() const { return supersample_; }
     void set_supersample(double s);
 
@@ -162,15 +192,16 @@ class ShearWarp {
     std::unique_ptr<ClassifiedRle> classified_[3];
     std::unique_ptr<ValueRle> values_[2][3];          // [minip, mip][axis]
     std::vector<std::uint8_t> masks_[2];              // hot masks, [minip, mip]
-    double supersample_ = 1.0;
+    double supersample_ = 0.0;
     bool prefilter_ = true;
     double gradient_ms_ = 0.0, encode_ms_ = 0.0, last_encode_ms_ = 0.0;
     // Per-frame tables cached across frames with the same lighting / sample distance.
     std::vector<float> shade_table_;   // kNormalCount x (k = ka + kd |n.l|, spec)
     Lighting shade_lighting_;
     bool shade_valid_ = false;
-    std::vector<float> alpha_table_;   // kAlphaTable + 2 corrected opacities
+    std::vector<float> alpha_table_;   // 2 x (kAlphaTable + 2): full and half slice weight
     double alpha_exponent_ = -1.0;
+    std::vector<float> depth_table_;   // kAlphaTable + 2 optical depths -ln(1 - alpha)
     std::unique_ptr<Workspace> workspace_;
     mutable std::mutex mutex_;
 };
