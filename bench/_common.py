@@ -222,22 +222,42 @@ def save_side_by_side(
     images: Sequence[np.ndarray], labels: Sequence[str], path: str | os.PathLike[str]
 ) -> None:
     """Save uint8 images next to each other with a caption strip under each."""
+    save_grid([list(zip(images, labels, strict=True))], path)
+
+
+def save_grid(
+    rows: Sequence[Sequence[tuple[np.ndarray, str]]], path: str | os.PathLike[str]
+) -> None:
+    """Save rows of captioned uint8 images (``(image, caption)`` pairs) as one PNG."""
     from PIL import Image, ImageDraw
 
-    tiles = [Image.fromarray(to_rgb(im)) for im in images]
     gap, caption = 8, 22
-    w = sum(t.width for t in tiles) + gap * (len(tiles) - 1)
-    h = max(t.height for t in tiles) + caption
-    canvas = Image.new("RGB", (w, h), (40, 40, 40))
+    tiled = [[(Image.fromarray(to_rgb(im)), label) for im, label in row] for row in rows]
+    widths = [sum(t.width for t, _ in row) + gap * (len(row) - 1) for row in tiled]
+    heights = [max(t.height for t, _ in row) + caption for row in tiled]
+    canvas = Image.new("RGB", (max(widths), sum(heights) + gap * (len(rows) - 1)), (40, 40, 40))
     draw = ImageDraw.Draw(canvas)
-    x = 0
-    for tile, label in zip(tiles, labels, strict=False):
-        canvas.paste(tile, (x, 0))
-        draw.text((x + 6, tile.height + 5), label, fill=(230, 230, 230))
-        x += tile.width + gap
+    y = 0
+    for row, h in zip(tiled, heights, strict=True):
+        x = 0
+        for tile, label in row:
+            canvas.paste(tile, (x, y))
+            draw.text((x + 6, y + tile.height + 5), label, fill=(230, 230, 230))
+            x += tile.width + gap
+        y += h + gap
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     canvas.save(path)
     print(f"wrote {Path(path).relative_to(REPO) if Path(path).is_relative_to(REPO) else path}")
+
+
+def magnified_crop(image: np.ndarray, fraction: float, factor: int) -> np.ndarray:
+    """The central ``fraction`` of ``image`` enlarged ``factor`` times by pixel replication,
+    so resampling artefacts (pinholes, aliasing, blocky edges) stay visible."""
+    h, w = image.shape[:2]
+    ch, cw = int(h * fraction), int(w * fraction)
+    y0, x0 = (h - ch) // 2, (w - cw) // 2
+    crop = image[y0:y0 + ch, x0:x0 + cw]
+    return np.repeat(np.repeat(crop, factor, axis=0), factor, axis=1)
 
 
 # -- views --------------------------------------------------------------------------------

@@ -276,10 +276,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"\nPSNR shearcast vs VTK, {volumes[-1][0]}, azimuth {SHOWN_AZIMUTH:.0f}, "
               f"{SHOWN_SIZE}^2: {p:.1f} dB (two different renderers: a measure of likeness)")
         if not args.no_image:
-            common.save_side_by_side(
-                [shown["shearcast"], shown["vtk"]],
-                [f"shearcast ray-cast ({p:.1f} dB PSNR vs VTK)",
-                 "VTK FixedPointVolumeRayCastMapper"],
+            sc_img, vtk_img = shown["shearcast"], shown["vtk"]
+            common.save_grid(
+                [[(sc_img, f"shearcast ray-cast ({p:.1f} dB PSNR vs VTK)"),
+                  (vtk_img, "VTK FixedPointVolumeRayCastMapper")],
+                 [(common.magnified_crop(sc_img, 0.5, 2), "shearcast, centre x2"),
+                  (common.magnified_crop(vtk_img, 0.5, 2), "VTK, centre x2")]],
                 common.IMAGES / "bench_raycast_vs_vtk.png")
         worst = min(r[7] for r in rows)
         print(f"target shearcast >= 3x faster than VTK's mapper: worst ratio {worst:.2f}x -> "

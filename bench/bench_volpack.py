@@ -177,8 +177,14 @@ class VolPack:
 # -- shearcast ------------------------------------------------------------------------------
 
 
+#: The classic algorithm's setting: one intermediate pixel per voxel (VolPack's); the default
+#: (``supersample=0``) supersamples the intermediate image to the output resolution.
+CLASSIC = "shear-warp S=1"
+
+
 class Shearcast:
-    """shear-warp and ray-cast renderers sharing one prepared volume."""
+    """shear-warp (default and classic S=1) and ray-cast renderers sharing one prepared
+    volume; keys are the labels of ``algorithms`` (``CLASSIC`` is shear-warp, supersample 1)."""
 
     def __init__(
         self, array: np.ndarray, ramp: list[tuple[int, float]], algorithms: list[str]
@@ -193,7 +199,10 @@ class Shearcast:
         self.renderers: dict[str, Any] = {}
         prepared = None
         for alg in algorithms:
-            r = self.sc.Renderer(vol if prepared is None else prepared, self.tf, algorithm=alg)
+            name = "shear-warp" if alg == CLASSIC else alg
+            r = self.sc.Renderer(vol if prepared is None else prepared, self.tf, algorithm=name)
+            if alg == CLASSIC:
+                r.backend.supersample = 1.0
             prepared = r.prepared
             self.renderers[alg] = r
         self.images: dict[str, list[np.ndarray]] = {alg: [] for alg in algorithms}
@@ -244,6 +253,20 @@ class Shearcast:
             int(sum(enc)) if enc is not None else None)
 
 
+def side_by_side_row(
+    ours: Shearcast | None, vp: VolPack, azimuth: float, vname: str, size: int
+) -> list[tuple[np.ndarray, str]]:
+    """Our image and VolPack's of one view, then the central half of each magnified 2x."""
+    vimg = vp.snapshot(azimuth, ELEVATION)
+    if ours is None or "shear-warp" not in ours.renderers:
+        return [(vimg, f"VolPack, {vname}, {size}^2")]
+    img = gray(ours.render("shear-warp", azimuth, size))
+    p = common.psnr(img, vimg)
+    return [(img, f"shear-warp {vname}, {size}^2"), (vimg, f"VolPack ({p:.1f} dB vs ours)"),
+            (common.magnified_crop(img, 0.5, 2), "shear-warp, centre x2"),
+            (common.magnified_crop(vimg, 0.5, 2), "VolPack, centre x2")]
+
+
 def gray(image: np.ndarray) -> np.ndarray:
     """shearcast's white-transfer-function RGBA (straight, over black) -> one channel."""
     return common.to_rgb(image)[:, :, 0]
@@ -267,6 +290,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"SKIP: {common.BRAINSMALL} is missing (it ships with libvolpack1-dev)")
         return 0
     algorithms = [a for a in ("shear-warp", "ray-cast") if common.shearcast_status(a) is None]
+    if "shear-warp" in algorithms:
+        algorithms.insert(1, CLASSIC)
     info = common.machine()
     common.print_machine(info)
     azimuths = common.QUICK_AZIMUTHS if args.quick else common.FULL_AZIMUTHS
@@ -286,7 +311,7 @@ def main(argv: list[str] | None = None) -> int:
     speed_rows: list[list[Any]] = []
     prep_rows: list[list[Any]] = []
     results: list[dict[str, Any]] = []
-    shown: list[tuple[str, np.ndarray]] = []
+    shown: list[list[tuple[np.ndarray, str]]] = []
     with tempfile.TemporaryDirectory(prefix="volpack-bench-") as tmp:
         vp = VolPack(Path(tmp))
         try:
@@ -315,6 +340,7 @@ def main(argv: list[str] | None = None) -> int:
                         res = common.interleaved_sweep(frames, len(azimuths), warmup=1)
                         v = res["volpack"]
                         sw = res.get("shear-warp", common.Samples())
+                        s1 = res.get(CLASSIC, common.Samples())
                         rc = res.get("ray-cast", common.Samples())
                         if ours is not None and sw.ms and rc.ms:
                             pairs = zip(ours.images["shear-warp"], ours.images["ray-cast"],
@@ -325,27 +351,20 @@ def main(argv: list[str] | None = None) -> int:
                             p_med = p_min = float("nan")
                         ratio = sw.median / v.median if sw.ms else float("nan")
                         rc_sw = rc.median / sw.median if sw.ms and rc.ms else float("nan")
+                        s1_ratio = s1.median / v.median if s1.ms else float("nan")
                         speed_rows.append([ramp_name, vname, f"{size}^2", v.median, v.min,
-                                           sw.median, sw.min, ratio, rc.median, rc_sw, p_med,
-                                           p_min])
+                                           sw.median, sw.min, ratio, s1.median, s1_ratio,
+                                           rc.median, rc_sw, p_med, p_min])
                         results.append({"ramp": ramp_name, "volume": vname, "size": size,
-                                        "volpack": v, "shear_warp": sw, "ray_cast": rc,
+                                        "volpack": v, "shear_warp": sw,
+                                        "shear_warp_s1": s1, "ray_cast": rc,
                                         "psnr_sw_rc_median": p_med, "psnr_sw_rc_min": p_min})
                         print(f"  {ramp_name} {vname} -> {size}^2: VolPack {v.median:.2f} ms, "
                               f"shear-warp {sw.median:.2f} ms, ray-cast {rc.median:.2f} ms",
                               flush=True)
                         for az, sshape, ssize in SHOWN:
                             if ramp_name == "opaque" and sshape == shape and ssize == size:
-                                label = f"{vname}, {size}^2"
-                                if "shear-warp" in algorithms:
-                                    img = gray(ours.render("shear-warp", az, size))  # type: ignore[union-attr]
-                                    shown.append((f"shear-warp {label}", img))
-                                vimg = vp.snapshot(az, ELEVATION)
-                                if "shear-warp" in algorithms:
-                                    p = common.psnr(img, vimg)
-                                    shown.append((f"VolPack ({p:.1f} dB vs ours)", vimg))
-                                else:
-                                    shown.append((f"VolPack, {label}", vimg))
+                                shown.append(side_by_side_row(ours, vp, az, vname, size))
                     vp_cls = cls["classify_ms"]
                     sw_grad, sw_cls, sw_enc = pre.get("shear-warp", (float("nan"),) * 2 + (None,))
                     sw_mem = (ours.renderers["shear-warp"].memory_bytes
@@ -365,12 +384,15 @@ def main(argv: list[str] | None = None) -> int:
             vp.close()
 
     print()
-    print("Frame time, ms/frame over the sweep (ratio = shear-warp / VolPack, target <= 0.5); "
-          "ray-cast on the same views (rc/sw = ray-cast / shear-warp time); PSNR = shear-warp "
-          "vs ray-cast (dB, median and worst view)")
+    print("Frame time, ms/frame over the sweep (ratio = shear-warp / VolPack, target <= 0.5; "
+          "shear-warp at its default, which supersamples the intermediate image to the output "
+          "resolution, and S=1, the classic one pixel per voxel as VolPack); ray-cast on the "
+          "same views (rc/sw = ray-cast / shear-warp time); PSNR = shear-warp vs ray-cast (dB, "
+          "median and worst view)")
     common.print_table(
         ["ramp", "volume", "image", "VolPack median", "VolPack min", "shear-warp median",
-         "shear-warp min", "ratio", "ray-cast median", "rc/sw", "PSNR median", "PSNR worst"],
+         "shear-warp min", "ratio", "S=1 median", "S=1 ratio", "ray-cast median", "rc/sw",
+         "PSNR median", "PSNR worst"],
         speed_rows)
     print()
     print("Preprocessing (ms; ratios = shearcast / VolPack, target <= 0.5): normals / gradients "
@@ -387,7 +409,7 @@ def main(argv: list[str] | None = None) -> int:
               f"preprocessing ratio worst {worst_pre:.2f} "
               f"({'met' if worst_pre <= 0.5 else 'NOT met'})")
     if shown and not args.no_image:
-        common.save_side_by_side([im for _, im in shown], [lab for lab, _ in shown],
+        common.save_grid(shown,
                                  common.IMAGES / "bench_shearwarp_vs_volpack.png")
     common.write_json(args.json, {"machine": info, "results": results})
     return 0
