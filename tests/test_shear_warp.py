@@ -435,15 +435,22 @@ def test_sample_mr_agrees_with_ray_caster(mode: str, projection: str) -> None:
     assert _sample_worst(vol, "mr-default", mode, projection)[0] >= 30.0
 
 
-@pytest.mark.xfail(
+_CT_XFAIL = pytest.mark.xfail(
     strict=True,
-    reason="sample CT (5 mm slices, bone preset): composite ~20 dB, mip 26.5-28.8 dB at the worst "
-    "views. Pre-classification plus one sample per slice against the ray caster's 4 per voxel: "
-    "a post-classified prototype reaches 27 dB with one sample per slice and 34 dB with two; "
-    "see docs/shear_warp.md",
+    reason="sample CT (5 mm slices, bone preset) at 96^2: post-classification (auto) reaches "
+    "26-28 dB composite, 28.8 dB mip parallel; see docs/shear_warp.md",
 )
-@pytest.mark.parametrize("projection", ["parallel", "perspective"])
-@pytest.mark.parametrize("mode", ["composite", "mip"])
+
+
+@pytest.mark.parametrize(
+    ("mode", "projection"),
+    [
+        pytest.param("composite", "parallel", marks=_CT_XFAIL),
+        pytest.param("composite", "perspective", marks=_CT_XFAIL),
+        pytest.param("mip", "parallel", marks=_CT_XFAIL),
+        ("mip", "perspective"),
+    ],
+)
 def test_sample_ct_agrees_with_ray_caster(mode: str, projection: str) -> None:
     vol = _sample("ct_head_phantom_philips", 4)
     assert _sample_worst(vol, "ct-bone", mode, projection)[0] >= 30.0

@@ -89,6 +89,24 @@ void bind_shear_warp(py::module_& m) {
         .def_property("supersample", &ShearWarp::supersample, &ShearWarp::set_supersample,
                       "Intermediate pixels per voxel on both in-slice axes (1: classic; 0, the "
                       "default: automatic, per view and axis).")
+        .def_property(
+            "classification",
+            [](const ShearWarp& self) { return std::string(classification_name(self.classification())); },
+            [](ShearWarp& self, const std::string& name) {
+                self.set_classification(parse_classification(name));
+            },
+            "'pre' (classified voxels, one sample per slice), 'post' (interpolated sample planes "
+            "classified per sample, Sweeney & Mueller 2002) or 'auto' (the default: post when "
+            "the largest spacing is >= 2.5x the smallest).")
+        .def_property("slice_samples", &ShearWarp::slice_samples, &ShearWarp::set_slice_samples,
+                      "Post-classification sample planes per slice distance, 1..4; 0 (the "
+                      "default) = automatic (2).")
+        .def_property_readonly("post_classified", &ShearWarp::post_classified,
+                               "Whether frames are post-classified now (resolves 'auto').")
+        .def_property_readonly("effective_slice_samples", &ShearWarp::effective_slice_samples,
+                               "Sample planes per slice distance frames use now (1 for pre).")
+        .def_property_readonly("anisotropy", &ShearWarp::anisotropy,
+                               "Largest spacing over smallest (the 'auto' rule's measure).")
         .def_property("prefilter", &ShearWarp::prefilter, &ShearWarp::set_prefilter,
                       "Area-sampling prefilter in the warp when the intermediate image is "
                       "larger than the output (default True).")
@@ -172,6 +190,8 @@ void bind_shear_warp(py::module_& m) {
                 d["intermediate_size"] = py::make_tuple(f.width, f.height);
                 d["sample_distance"] = f.sample_distance;
                 d["supersample"] = py::make_tuple(f.supersample_u, f.supersample_v);
+                d["classification"] = self.post_classified() ? "post" : "pre";
+                d["slice_samples"] = self.effective_slice_samples();
                 return d;
             },
             py::arg("view"), "The factorization of `view` (principal axis, shear, sizes).");

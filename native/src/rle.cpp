@@ -307,6 +307,82 @@ std::vector<std::uint8_t> hot_mask(const VolumeGrid& grid, const VisibleRange& r
     return b;
 }
 
+std::vector<std::uint8_t> cell_mask(const VolumeGrid& grid, const TransferTable& table,
+                                    CellKind kind, int threads) {
+    grid.validate();
+    const int nx = grid.nx, ny = grid.ny, nz = grid.nz;
+    const std::size_t sy = grid.stride_y(), sz = grid.stride_z();
+    const VisibleRange range = visible_range(table);
+    std::vector<std::uint8_t> mask(grid.voxel_count(), 0);
+    const int cx = std::max(nx - 1, 1), cy = std::max(ny - 1, 1), cz = std::max(nz - 1, 1);
+    parallel_for(cz, threads, [&](long kk, int) {
+        const int k = static_cast<int>(kk), k1 = nz > 1 ? k + 1 : k;
+        // Min and max over the 2 x 2 voxel rows (j, j + 1) x (k, k + 1) of each cell row, then
+        // over the voxel pair (i, i + 1).
+        std::vector<std::uint16_t> lo(static_cast<std::size_t>(nx)), hi(static_cast<std::size_t>(nx));
+        for (int j = 0; j < cy; ++j) {
+            const int j1 = ny > 1 ? j + 1 : j;
+            const std::uint16_t* r[4] = {grid.data + k * sz + j * sy, grid.data + k * sz + j1 * sy,
+                                         grid.data + k1 * sz + j * sy, grid.data + k1 * sz + j1 * sy};
+            for (int i = 0; i < nx; ++i) {
+                lo[i] = std::min(std::min(r[0][i], r[1][i]), std::min(r[2][i], r[3][i]));
+                hi[i] = std::max(std::max(r[0][i], r[1][i]), std::max(r[2][i], r[3][i]));
+            }
+            std::uint8_t* out = mask.data() + k * sz + j * sy;
+            for (int i = 0; i < cx; ++i) {
+                const int i1 = nx > 1 ? i + 1 : i;
+                const std::uint16_t a = std::min(lo[i], lo[i1]), b = std::max(hi[i], hi[i1]);
+                bool visible = false;
+                if (kind == CellKind::composite) visible = table.any_visible(a, b);
+                else if (kind == CellKind::mip) visible = range.any && b >= range.lo;
+                else visible = range.any && a <= range.hi;
+                out[i] = visible;
+            }
+        }
+    });
+    return mask;
+}
+
+CellRuns encode_cells(const VolumeGrid& grid, const std::vector<std::uint8_t>& mask, int axis,
+                      int threads) {
+    if (mask.size() != grid.voxel_count()) throw RenderError("cell mask has the wrong size");
+    CellRuns cells;
+    cells.frame = AxisFrame::of(grid, axis);
+    const AxisFrame& f = cells.frame;
+    for (int a = 0; a < 3; ++a) cells.nc[a] = std::max(f.n[a] - 1, 1);
+    const std::size_t strides[3] = {1, grid.stride_y(), grid.stride_z()};
+    const std::size_t su = strides[f.axes[0]], sv = strides[f.axes[1]], sw = strides[f.axes[2]];
+    const int ncu = cells.nc[0], ncv = cells.nc[1], ncw = cells.nc[2];
+    cells.slabs.resize(static_cast<std::size_t>(ncw));
+    parallel_for(ncw, threads, [&](long wc, int) {
+        CellSlab& s = cells.slabs[static_cast<std::size_t>(wc)];
+        s.row_runs.assign(static_cast<std::size_t>(ncv) + 1, 0);
+        for (int vc = 0; vc < ncv; ++vc) {
+            const std::uint8_t* m = mask.data() + static_cast<std::size_t>(wc) * sw + vc * sv;
+            int start = -1;
+            for (int uc = 0; uc < ncu; ++uc) {
+                const bool on = m[uc * su] != 0;
+                if (on && start < 0) start = uc;
+                if (!on && start >= 0) {
+                    s.runs.push_back(static_cast<std::uint16_t>(start));
+                    s.runs.push_back(static_cast<std::uint16_t>(uc));
+                    start = -1;
+                }
+            }
+            if (start >= 0) {
+                s.runs.push_back(static_cast<std::uint16_t>(start));
+                s.runs.push_back(static_cast<std::uint16_t>(ncu));
+            }
+            s.row_runs[static_cast<std::size_t>(vc) + 1] = static_cast<std::uint32_t>(s.runs.size());
+        }
+        s.runs.shrink_to_fit();
+    });
+    for (const auto& s : cells.slabs) {
+        for (std::size_t p = 0; p < s.runs.size(); p += 2) cells.visible += s.runs[p + 1] - s.runs[p];
+    }
+    return cells;
+}
+
 std::vector<ClassifiedVoxel> classify_dense(const VolumeGrid& grid, const Classifier& classifier,
                                             int threads) {
     grid.validate();

@@ -40,11 +40,14 @@ bool same_lighting(const Lighting& a, const Lighting& b) {
 struct Clip {
     bool active = false;
     double lo[3] = {0, 0, 0}, hi[3] = {0, 0, 0};  // per index axis
+    double crop_lo[3] = {0, 0, 0}, crop_hi[3] = {0, 0, 0};  // the crop box as given
     std::vector<ClipPlane> planes;
 
     Clip(const RenderParams& p, const VolumeGrid& g) {
         const int dims[3] = {g.nx, g.ny, g.nz};
         for (int a = 0; a < 3; ++a) {
+            crop_lo[a] = p.crop[2 * a];
+            crop_hi[a] = p.crop[2 * a + 1];
             lo[a] = std::max(0.0, std::ceil(p.crop[2 * a] - kEdge));
             hi[a] = std::min(dims[a] - 1.0, std::floor(p.crop[2 * a + 1] + kEdge));
             if (lo[a] > 0.0 || hi[a] < dims[a] - 1.0) active = true;
@@ -73,6 +76,22 @@ struct Clip {
         if (l > h) return false;
         ul = static_cast<int>(l);
         uh = static_cast<int>(h);
+        return true;
+    }
+
+    // Post-classification samples anywhere between voxels: is the point (u, v, w) of frame f
+    // (permuted index space) inside the crop box and on the kept side of every plane?
+    bool keeps(const AxisFrame& f, double u, double v, double w) const {
+        double p[3];
+        p[f.axes[0]] = u;
+        p[f.axes[1]] = v;
+        p[f.axes[2]] = w;
+        for (int a = 0; a < 3; ++a) {
+            if (p[a] < crop_lo[a] - kEdge || p[a] > crop_hi[a] + kEdge) return false;
+        }
+        for (const ClipPlane& c : planes) {
+            if (c.a * p[0] + c.b * p[1] + c.c * p[2] + c.d < 0.0) return false;
+        }
         return true;
     }
 };
@@ -108,7 +127,9 @@ typedef float Shaded __attribute__((vector_size(16)));
 // Per-worker scratch, kept across frames (resized only when the volume's axis changes).
 template <typename Row>
 struct Scratch {
-    std::vector<Row> row[2];          // the two voxel scanlines, dense (index u + 1)
+    // The voxel scanlines, dense (index u + 1): two of one slice (pre-classification), or two
+    // of each of the two slices around a sample plane (post-classification).
+    std::vector<Row> row[4];
     std::vector<Span> spans[2];
     std::vector<Span> merged;
 };
@@ -118,7 +139,7 @@ struct Scratch {
 // ---------------------------------------------------------------------------------------
 // Factorization
 
-void ShearWarpFactorization::slice_map(int w, double& a_u, double& a_v, double& b,
+void ShearWarpFactorization::slice_map(double w, double& a_u, double& a_v, double& b,
                                        double& c) const {
     if (projection == Projection::parallel) {
         a_u = 1.0 / supersample_u;
@@ -301,6 +322,44 @@ struct ShearWarp::Frame {
     std::uint16_t fill = 0;                      // value of missing voxels (value modes)
     const Clip* clip = nullptr;
 
+    // Post-classification (Sweeney & Mueller 2002): `samples` planes per slice distance,
+    // `planes` in all; cells to skip; the volume read in place with the permuted strides.
+    int samples = 1, planes = 0;
+    const CellRuns* cells = nullptr;
+    const std::uint16_t* q = nullptr;
+    const std::uint16_t* normal = nullptr;       // NormalField, volume order
+    const std::uint16_t* magnitude = nullptr;
+    float magnitude_scale = 0.0f;
+    const float* units = nullptr;                // kNormalCount x 4 unit normals (0 for none)
+    std::size_t stride[3] = {1, 1, 1};           // volume strides of u, v, w
+    const TransferTable* table = nullptr;        // uncorrected (perspective, value modes)
+    const TransferTable* post_table[2] = {nullptr, nullptr};  // parallel: whole / half weight
+    bool gradient_opacity = false;
+
+    // Sample plane p: the slices wa, wb around it (traversal order), the fraction t of wb, its
+    // position w and whether it weighs half (the first and last plane of the box [0, nw - 1]).
+    struct Plane {
+        int wa, wb, wc;  // wc: the cell slab min(wa, wb)
+        float t;
+        double w;
+        bool half;
+    };
+    Plane plane(int p) const {
+        const int nw = f.frame.n[2];
+        if (nw == 1) return {0, 0, 0, 0.0f, 0.0, false};
+        int k = p / samples, j = p % samples;
+        if (k >= nw - 1) k = nw - 2, j = samples;  // the last plane: t = 1
+        const double t = static_cast<double>(j) / samples;
+        Plane pl;
+        pl.wa = f.forward ? k : nw - 1 - k;
+        pl.wb = f.forward ? pl.wa + 1 : pl.wa - 1;
+        pl.wc = std::min(pl.wa, pl.wb);
+        pl.t = static_cast<float>(t);
+        pl.w = f.forward ? k + t : nw - 1 - k - t;
+        pl.half = p == 0 || p == planes - 1;
+        return pl;
+    }
+
     // The slab weight h of slice w (shear_warp.hpp): the box [0, n - 1] between voxel centres
     // gives the first and last slice half a slice distance each; one slice is a whole slab.
     bool half_slice(int w) const {
@@ -316,6 +375,9 @@ struct ShearWarp::Workspace {
     std::vector<float> values;                      // mip/minip: the extremum per pixel
     std::vector<Scratch<Shaded>> scratch;           // per worker (composite)
     std::vector<Scratch<std::uint16_t>> value_scratch;  // per worker (mip/minip)
+    // Post-classification leaves its gathered voxels in `scratch`; pre-classification needs
+    // blank rows, so the first pre frame after a post frame refills them.
+    bool scratch_dirty = false;
 };
 
 ShearWarp::ShearWarp(VolumeGrid grid, Affine3 index_to_world, double value_scale, int threads)
@@ -339,6 +401,56 @@ ShearWarp::ShearWarp(VolumeGrid grid, Affine3 index_to_world, double value_scale
     (void)count;
     normals_ = compute_normals(grid_, index_to_world_.linear, value_scale_, threads);
     gradient_ms_ = now_ms() - t0;
+    // Spacings: the lengths of the affine's columns (mm per index step).
+    double lo = std::numeric_limits<double>::infinity(), hi = 0.0;
+    for (int a = 0; a < 3; ++a) {
+        const double len = length(column(index_to_world_.linear, a));
+        lo = std::min(lo, len);
+        hi = std::max(hi, len);
+    }
+    anisotropy_ = hi / lo;
+}
+
+const char* classification_name(Classification c) {
+    switch (c) {
+        case Classification::pre: return "pre";
+        case Classification::post: return "post";
+        default: return "auto";
+    }
+}
+
+Classification parse_classification(const std::string& name) {
+    if (name == "pre") return Classification::pre;
+    if (name == "post") return Classification::post;
+    if (name == "auto") return Classification::automatic;
+    throw ParameterError("classification must be one of pre, post, auto; got '" + name + "'");
+}
+
+void ShearWarp::set_classification(Classification c) {
+    if (c != Classification::pre && c != Classification::post && c != Classification::automatic) {
+        throw ParameterError("classification must be one of pre, post, auto");
+    }
+    std::lock_guard<std::mutex> lock(mutex_);
+    classification_ = c;
+}
+
+void ShearWarp::set_slice_samples(int n) {
+    if (n < 0 || n > kMaxSliceSamples) {
+        throw ParameterError("slice_samples must be 1, 2, 3, 4 or 0 (automatic), got " +
+                             std::to_string(n));
+    }
+    std::lock_guard<std::mutex> lock(mutex_);
+    slice_samples_ = n;
+}
+
+bool ShearWarp::post_classified() const {
+    return classification_ == Classification::post ||
+           (classification_ == Classification::automatic && anisotropy_ >= kAutoPostAnisotropy);
+}
+
+int ShearWarp::effective_slice_samples() const {
+    if (!post_classified()) return 1;
+    return slice_samples_ > 0 ? slice_samples_ : kAutoSliceSamples;
 }
 
 ShearWarp::~ShearWarp() = default;
@@ -351,6 +463,10 @@ void ShearWarp::set_transfer(const TransferTable& table) {
     for (auto& side : values_)
         for (auto& v : side) v.reset();
     for (auto& m : masks_) m = std::vector<std::uint8_t>();
+    for (auto& kind : cells_)
+        for (auto& c : kind) c.reset();
+    for (auto& m : cell_masks_) m = std::vector<std::uint8_t>();
+    post_step_ = -1.0;
     table_ = table;
     has_table_ = true;
     encode_ms_ = 0.0;
@@ -395,13 +511,30 @@ const ValueRle& ShearWarp::values(int axis, bool max, int threads) {
     return *slot;
 }
 
+const CellRuns& ShearWarp::cells(int axis, CellKind kind, int threads) {
+    if (!has_table_) throw RenderError("set_transfer must be called before rendering");
+    const int k = static_cast<int>(kind);
+    auto& slot = cells_[k][axis];
+    if (!slot) {
+        const double t0 = now_ms();
+        auto& mask = cell_masks_[k];
+        if (mask.empty()) mask = cell_mask(grid_, table_, kind, threads);
+        slot = std::make_unique<CellRuns>(encode_cells(grid_, mask, axis, threads));
+        encode_ms_ += now_ms() - t0;
+    }
+    return *slot;
+}
+
 void ShearWarp::prepare(Mode mode, int threads) {
     std::lock_guard<std::mutex> lock(mutex_);
+    const bool post = post_classified();
     for (int a = 0; a < 3; ++a) {
         if (mode == Mode::composite) {
-            classified(a, threads);
+            if (post) cells(a, CellKind::composite, threads);
+            else classified(a, threads);
         } else if (mode == Mode::mip || mode == Mode::minip) {
-            values(a, mode == Mode::mip, threads);
+            if (post) cells(a, mode == Mode::mip ? CellKind::mip : CellKind::minip, threads);
+            else values(a, mode == Mode::mip, threads);
         } else {
             throw ParameterError(std::string("shear-warp does not support mode '") +
                                  mode_name(mode) + "' (composite, mip, minip)");
@@ -414,6 +547,7 @@ std::size_t ShearWarp::encoding_bytes(int axis) const {
     std::lock_guard<std::mutex> lock(mutex_);
     std::size_t b = classified_[axis] ? classified_[axis]->bytes() : 0;
     for (const auto& side : values_) b += side[axis] ? side[axis]->bytes() : 0;
+    for (const auto& kind : cells_) b += kind[axis] ? kind[axis]->bytes() : 0;
     return b;
 }
 
@@ -422,6 +556,7 @@ std::size_t ShearWarp::memory_bytes() const {
     for (int a = 0; a < 3; ++a) b += encoding_bytes(a);
     std::lock_guard<std::mutex> lock(mutex_);
     for (const auto& m : masks_) b += m.size();
+    for (const auto& m : cell_masks_) b += m.size();
     return b;
 }
 
@@ -571,12 +706,22 @@ struct RayCorrection {
     }
 };
 
+// Front-to-back "over" of premultiplied sample s into pixel x; a pixel whose opacity reaches
+// max_ray_opacity is linked out of every later slice (early ray termination, Lacroute & Levoy
+// 1994 §4.2).
+inline void over(const Frame& fr, Shaded* img, int* links, int x, const Shaded& s) {
+    Shaded& p = img[x];
+    p += (1.0f - p[3]) * s;
+    if (p[3] >= fr.max_opacity) links[x] = x + 1;
+}
+
 // Compositing modes of the one scanline skeleton below (STYLE §4): what the voxel scanlines
 // hold, how live pixels are found, how a resampled sample is folded into its pixel.
 // Composite: classified voxels, opacity-corrected and shaded into premultiplied colour as
 // they are gathered, "over", early ray termination through the opaque-pixel links.
 template <bool Perspective>
 struct CompositeMode {
+    static constexpr bool kPost = false;
     using Voxel = ClassifiedVoxel;
     using Row = Shaded;
     using Pixel = Shaded;
@@ -619,16 +764,14 @@ struct CompositeMode {
     // "Over" of one resampled premultiplied sample; an opaque pixel is linked out of every
     // later slice (early ray termination, Lacroute & Levoy 1994 §4.2).
     static void fold(const Frame& fr, Pixel* img, int* links, int x, const Shaded& s) {
-        if (!(s[3] > 0.0f)) return;
-        Shaded& p = img[x];
-        p += (1.0f - p[3]) * s;
-        if (p[3] >= fr.max_opacity) links[x] = x + 1;
+        if (s[3] > 0.0f) over(fr, img, links, x, s);
     }
 };
 
 // mip (Max) / minip: quantized values, every pixel live, the extremum of the resampled value.
 template <bool Max>
 struct ExtremumMode {
+    static constexpr bool kPost = false;
     using Voxel = std::uint16_t;
     using Row = std::uint16_t;
     using Pixel = float;
@@ -754,6 +897,195 @@ void scanline(const Frame& fr, Scratch<typename M::Row>& sc, int w, int y, doubl
     }
 }
 
+// ---------------------------------------------------------------------------------------
+// Post-classification (Sweeney & Mueller 2002): sample planes between slices, classified per
+// sample. Scratch rows hold (q, gradient) per voxel as one 4-float vector, so the trilinear
+// combination is 4-wide.
+
+// Cell coordinate of a sample at u on an axis of n voxels: the cell c in [0, max(n - 2, 0)]
+// and the weight f of voxel c + 1 (0 along a one-voxel axis, whose box is [-0.5, 0.5]).
+inline void cell_coord(double u, int n, int& c, float& f) {
+    if (n == 1) {
+        c = 0;
+        f = 0.0f;
+        return;
+    }
+    c = ifloor(u);
+    c = c < 0 ? 0 : (c > n - 2 ? n - 2 : c);
+    f = static_cast<float>(u - c);
+    f = f < 0.0f ? 0.0f : (f > 1.0f ? 1.0f : f);
+}
+
+// Composite: classify the interpolated value, correct its opacity for the plane distance,
+// shade with the interpolated gradient, "over" with early ray termination.
+template <bool Perspective>
+struct PostCompositeMode {
+    static constexpr bool kPost = true;
+    static constexpr bool kGradient = true;
+    using Row = Shaded;
+    using Pixel = Shaded;
+
+    // Per plane and scanline: the opacity correction (parallel: the table of the plane's
+    // weight; perspective: s(u) = sqrt(A u^2 + B u + C) mm per unit w, k = h / (S |w - E_w| ref)).
+    struct Correction {
+        const TransferTable* table;
+        double A, B, C, k;
+    };
+    static Correction correction(const Frame& fr, double v, double w, bool half) {
+        if constexpr (Perspective) {
+            const ShearWarpFactorization& f = fr.f;
+            const Vec3 c0 = (-f.eye.x) * f.step_u + (v - f.eye.y) * f.step_v + (w - f.eye.z) * f.step_w;
+            const double h = half ? 0.5 : 1.0;
+            return {fr.table, dot(f.step_u, f.step_u), 2.0 * dot(f.step_u, c0), dot(c0, c0),
+                    h / (fr.samples * std::fabs(w - f.eye.z) * fr.reference_length)};
+        } else {
+            (void)v, (void)w;
+            return {fr.post_table[half ? 1 : 0], 0.0, 0.0, 0.0, 0.0};
+        }
+    }
+
+    template <typename Fn>
+    static void live(int* links, int x0, int x1, Fn&& fn) {
+        for_live(links, x0, x1, fn);
+    }
+
+    // Classify, correct, shade and composite one interpolated sample s = (q, g) at u.
+    static void fold(const Frame& fr, const Correction& corr, Pixel* img, int* links, int x,
+                     const Shaded& s, double u) {
+        float rgba[4];
+        corr.table->lookup(s[0], rgba);
+        float a = rgba[3];
+        if (!(a > 0.0f)) return;
+        if constexpr (Perspective) {
+            const double e = corr.k * std::sqrt((corr.A * u + corr.B) * u + corr.C);
+            const float x_a = a * static_cast<float>(kAlphaTable);
+            const int i = std::min(static_cast<int>(x_a), kAlphaTable);
+            const float tau = fr.depth[i] + (x_a - i) * (fr.depth[i + 1] - fr.depth[i]);
+            a = 1.0f - std::exp(-tau * static_cast<float>(e));
+        } else {
+            (void)u;
+        }
+        if (fr.gradient_opacity) {
+            a *= corr.table->gradient_factor(std::sqrt(s[1] * s[1] + s[2] * s[2] + s[3] * s[3]));
+            if (!(a > 0.0f)) return;
+        }
+        const float* sh = fr.shade + 2 * encode_normal(s[1], s[2], s[3]);
+        const float k = sh[0] * a, spec = sh[1] * a;
+        over(fr, img, links, x, Shaded{rgba[0] * k + spec, rgba[1] * k + spec, rgba[2] * k + spec, a});
+    }
+};
+
+// mip (Max) / minip: the extremum of the interpolated values; every pixel live.
+template <bool Max>
+struct PostExtremumMode {
+    static constexpr bool kPost = true;
+    static constexpr bool kGradient = false;
+    using Row = Shaded;
+    using Pixel = float;
+    struct Correction {};
+    static Correction correction(const Frame&, double, double, bool) { return {}; }
+
+    template <typename Fn>
+    static void live(int*, int x0, int x1, Fn&& fn) {
+        fn(x0, x1);
+    }
+    static void fold(const Frame&, const Correction&, Pixel* values, int*, int x, const Shaded& s,
+                     double) {
+        float& m = values[x];
+        m = Max ? std::max(m, s[0]) : std::min(m, s[0]);
+    }
+};
+
+// Gather voxels [u0, u1) of the voxel scanline starting at volume index `base` into `row`
+// (index u + 1): the value and, when the mode needs it, the gradient (quantized direction
+// times magnitude, value units per mm).
+template <typename M>
+inline void gather_post(const Frame& fr, std::size_t base, int u0, int u1, Shaded* row) {
+    const std::size_t su = fr.stride[0];
+    for (int u = u0; u < u1; ++u) {
+        const std::size_t i = base + static_cast<std::size_t>(u) * su;
+        const float q = static_cast<float>(fr.q[i]);
+        if constexpr (M::kGradient) {
+            const float m = fr.magnitude_scale * static_cast<float>(fr.magnitude[i]);
+            const float* n = fr.units + 4 * static_cast<std::size_t>(fr.normal[i]);
+            row[u] = Shaded{q, n[0] * m, n[1] * m, n[2] * m};
+        } else {
+            row[u] = Shaded{q, 0.0f, 0.0f, 0.0f};
+        }
+    }
+}
+
+// The scanline skeleton of post-classification (templated on the mode like scanline<> above):
+// fold sample plane `pl` into intermediate scanline y. The cell row under the plane's v is
+// walked run by run of visible cells; for the live pixels whose sample falls in a run, the
+// voxels they read (two scanlines of each of the two slices) are gathered into the scratch
+// rows and every pixel takes the trilinear sample at (u, v, w) of its sheared ray.
+template <typename M>
+void post_scanline(const Frame& fr, Scratch<Shaded>& sc, const Frame::Plane& pl, int y,
+                   double a_u, double a_v, double b, double c, int x_lo, int x_hi,
+                   typename M::Pixel* img, int* links) {
+    const ShearWarpFactorization& f = fr.f;
+    const int nu = f.frame.n[0], nv = f.frame.n[1];
+    const double v = a_v * y + c;
+    if (v < ShearWarpFactorization::box_lo(nv) - kEdge ||
+        v > ShearWarpFactorization::box_hi(nv) + kEdge) {
+        return;
+    }
+    int vc;
+    float fv;
+    cell_coord(v, nv, vc, fv);
+    const CellSlab& slab = fr.cells->slabs[static_cast<std::size_t>(pl.wc)];
+    const std::uint32_t p0 = slab.row_runs[static_cast<std::size_t>(vc)];
+    const std::uint32_t p1 = slab.row_runs[static_cast<std::size_t>(vc) + 1];
+    if (p0 == p1) return;
+
+    // Volume index of voxel u = 0 of the four voxel scanlines: (vc, vc + 1) of slices wa, wb.
+    const std::size_t sv = fr.stride[1], sw = fr.stride[2];
+    const int v1 = nv > 1 ? vc + 1 : vc;
+    const std::size_t bases[4] = {vc * sv + pl.wa * sw, v1 * sv + pl.wa * sw,
+                                  vc * sv + pl.wb * sw, v1 * sv + pl.wb * sw};
+    Shaded* rows[4];
+    for (int r = 0; r < 4; ++r) rows[r] = sc.row[r].data() + 1;
+    const typename M::Correction corr = M::correction(fr, v, pl.w, pl.half);
+    const float t = pl.t;
+    const float w00 = (1 - t) * (1 - fv), w01 = (1 - t) * fv, w10 = t * (1 - fv), w11 = t * fv;
+    const double inv_a = 1.0 / a_u;
+    const bool clip = fr.clip->active;
+    for (std::uint32_t p = p0; p < p1; p += 2) {
+        const int c0 = slab.runs[p], c1 = slab.runs[p + 1];
+        // Pixels whose sample can fall in cells [c0, c1) (one more either side for rounding;
+        // the per-pixel cell test below decides).
+        const int xs = std::max(x_lo, ifloor((c0 - b) * inv_a));
+        const int xe = std::min(x_hi, ifloor((c1 + 1 - b) * inv_a) + 2);
+        if (xs >= xe) continue;
+        M::live(links, xs, xe, [&](int ls, int le) {
+            int ca, cb;
+            float fu;
+            cell_coord(a_u * ls + b, nu, ca, fu);
+            cell_coord(a_u * (le - 1) + b, nu, cb, fu);
+            ca = std::max(ca, c0);
+            cb = std::min(cb, c1 - 1);
+            if (ca > cb) return;
+            // The voxels these pixels read: cells ca .. cb and their right neighbours.
+            const int ub = std::min(cb + 2, nu);
+            for (int r = 0; r < 4; ++r) gather_post<M>(fr, bases[r], ca, ub, rows[r]);
+            for (int x = ls; x < le; ++x) {
+                const double u = a_u * x + b;
+                int cu;
+                cell_coord(u, nu, cu, fu);
+                if (cu < ca || cu > cb) continue;
+                if (clip && !fr.clip->keeps(f.frame, u, v, pl.w)) continue;
+                const float g = 1.0f - fu;
+                const Shaded s = w00 * (g * rows[0][cu] + fu * rows[0][cu + 1]) +
+                                 w01 * (g * rows[1][cu] + fu * rows[1][cu + 1]) +
+                                 w10 * (g * rows[2][cu] + fu * rows[2][cu + 1]) +
+                                 w11 * (g * rows[3][cu] + fu * rows[3][cu + 1]);
+                M::fold(fr, corr, img, links, x, s, u);
+            }
+        });
+    }
+}
+
 // Range of intermediate pixels x whose sample u = a x + b lies in the box of n voxels.
 inline void pixel_range(double a, double b, int n, int width, int& x_lo, int& x_hi) {
     x_lo = std::max(0, static_cast<int>(std::ceil((ShearWarpFactorization::box_lo(n) - kEdge - b) / a)));
@@ -770,6 +1102,7 @@ void composite_bands(const Frame& fr, std::vector<Scratch<typename M::Row>>& scr
     const ShearWarpFactorization& f = fr.f;
     const int iw = f.width, ih = f.height, nu = f.frame.n[0], nw = f.frame.n[2];
     constexpr bool kLinks = std::is_same<typename M::Pixel, Shaded>::value;
+    (void)nw;
     const long bands = (ih + kBand - 1) / kBand;
     parallel_for(bands, threads, [&](long band, int worker) {
         Scratch<typename M::Row>& sc = scratch[static_cast<std::size_t>(worker)];
@@ -783,10 +1116,14 @@ void composite_bands(const Frame& fr, std::vector<Scratch<typename M::Row>>& scr
             }
         }
         bool done[kBand] = {false, false, false, false};
-        for (int step = 0; step < nw; ++step) {
+        // Pre-classification visits the slices, post-classification the sample planes.
+        const int steps = M::kPost ? fr.planes : nw;
+        for (int step = 0; step < steps; ++step) {
             const int w = f.forward ? step : nw - 1 - step;
+            Frame::Plane pl{};
+            if constexpr (M::kPost) pl = fr.plane(step);
             double a_u, a_v, b, c;
-            f.slice_map(w, a_u, a_v, b, c);
+            f.slice_map(M::kPost ? pl.w : static_cast<double>(w), a_u, a_v, b, c);
             int x_lo, x_hi;
             pixel_range(a_u, b, nu, iw, x_lo, x_hi);
             bool any_live = !kLinks;
@@ -802,8 +1139,13 @@ void composite_bands(const Frame& fr, std::vector<Scratch<typename M::Row>>& scr
                     any_live = true;
                 }
                 if (x_lo >= x_hi) continue;
-                scanline<M, Unit>(fr, sc, w, y, a_u, a_v, b, c, x_lo, x_hi,
-                                  img + static_cast<std::size_t>(y) * iw, l);
+                if constexpr (M::kPost) {
+                    post_scanline<M>(fr, sc, pl, y, a_u, a_v, b, c, x_lo, x_hi,
+                                     img + static_cast<std::size_t>(y) * iw, l);
+                } else {
+                    scanline<M, Unit>(fr, sc, w, y, a_u, a_v, b, c, x_lo, x_hi,
+                                      img + static_cast<std::size_t>(y) * iw, l);
+                }
             }
             if (!any_live) break;  // every scanline of the band is opaque
         }
@@ -829,6 +1171,17 @@ const std::vector<float>& normal_directions() {
     static const std::vector<float> units = [] {
         std::vector<float> u(3 * static_cast<std::size_t>(kZeroNormal));
         for (int n = 0; n < kZeroNormal; ++n) decode_normal(n, u.data() + 3 * n);
+        return u;
+    }();
+    return units;
+}
+
+// The same unit directions, 4 floats per normal index and a zero vector for kZeroNormal: the
+// post-classified gather rebuilds gradients as direction * magnitude.
+const std::vector<float>& post_units() {
+    static const std::vector<float> units = [] {
+        std::vector<float> u(4 * static_cast<std::size_t>(kNormalCount), 0.0f);
+        for (int n = 0; n < kZeroNormal; ++n) decode_normal(n, u.data() + 4 * n);
         return u;
     }();
     return units;
@@ -877,10 +1230,39 @@ void ShearWarp::render(const ViewSpec& view, const RenderParams& params,
     workspace_->image.resize(static_cast<std::size_t>(iw) * ih);
     float* image = reinterpret_cast<float*>(workspace_->image.data());
 
+    // Post-classification: sample planes per slice distance, the volume and its normals read
+    // in place through the permuted strides.
+    const bool post = post_classified();
+    const int nw = f.frame.n[2];
+    if (post) {
+        fr.samples = nw > 1 ? effective_slice_samples() : 1;
+        fr.planes = nw > 1 ? (nw - 1) * fr.samples + 1 : 1;
+        fr.q = grid_.data;
+        fr.normal = normals_.normal.data();
+        fr.magnitude = normals_.magnitude.data();
+        fr.magnitude_scale = normals_.magnitude_scale;
+        fr.units = post_units().data();
+        const std::size_t strides[3] = {1, grid_.stride_y(), grid_.stride_z()};
+        for (int a = 0; a < 3; ++a) fr.stride[a] = strides[f.frame.axes[a]];
+        fr.table = &table_;
+        fr.gradient_opacity = table_.has_gradient_opacity();
+    }
+
     if (params.mode == Mode::composite) {
-        fr.crle = &classified(axis, threads);
+        if (post) fr.cells = &cells(axis, CellKind::composite, threads);
+        else fr.crle = &classified(axis, threads);
         fr.reference_length = table_.reference_length();
-        if (f.projection == Projection::parallel) {
+        if (post && f.projection == Projection::parallel) {
+            // Opacity correction for the plane distance (s / S), whole and half weight: the
+            // transfer table corrected once per view (Sweeney & Mueller 2002 §4).
+            const double step = f.sample_distance / fr.samples;
+            if (step != post_step_) {
+                post_tables_ = {table_.corrected(step), table_.corrected(0.5 * step)};
+                post_step_ = step;
+            }
+            fr.post_table[0] = &post_tables_[0];
+            fr.post_table[1] = &post_tables_[1];
+        } else if (f.projection == Projection::parallel) {
             // Opacity correction for this view's slice distance (Lacroute & Levoy 1994 §4.3),
             // for whole slices and for the half-weight first and last slice.
             const double exponent = f.sample_distance / table_.reference_length();
@@ -955,10 +1337,17 @@ void ShearWarp::render(const ViewSpec& view, const RenderParams& params,
         // Composite: bands of intermediate scanlines, all slices front to back per band.
         Workspace& ws = *workspace_;
         ws.links.resize(static_cast<std::size_t>(iw + 1) * ih);
-        size_scratch(ws.scratch, threads, nu, Shaded{}, false);
+        size_scratch(ws.scratch, threads, nu, Shaded{}, ws.scratch_dirty && !post);
+        ws.scratch_dirty = post;
         Shaded* img = reinterpret_cast<Shaded*>(image);
         int* links = ws.links.data();
-        if (f.projection == Projection::perspective) {
+        if (post) {
+            if (f.projection == Projection::perspective) {
+                composite_bands<PostCompositeMode<true>, false>(fr, ws.scratch, img, Shaded{}, links, threads);
+            } else {
+                composite_bands<PostCompositeMode<false>, false>(fr, ws.scratch, img, Shaded{}, links, threads);
+            }
+        } else if (f.projection == Projection::perspective) {
             composite_bands<CompositeMode<true>, false>(fr, ws.scratch, img, Shaded{}, links, threads);
         } else if (f.supersample_u == 1.0 && nu > 1) {
             composite_bands<CompositeMode<false>, true>(fr, ws.scratch, img, Shaded{}, links, threads);
@@ -969,21 +1358,29 @@ void ShearWarp::render(const ViewSpec& view, const RenderParams& params,
         // mip / minip: extremum of the resampled value, classified at the end.
         Workspace& ws = *workspace_;
         const bool max = params.mode == Mode::mip;
+        const float none = max ? -1.0f : std::numeric_limits<float>::infinity();
+        ws.values.resize(static_cast<std::size_t>(iw) * ih);
+        float* value = ws.values.data();
+        const bool unit = f.projection == Projection::parallel && f.supersample_u == 1.0 && nu > 1;
+        if (post) {
+            fr.cells = &cells(axis, max ? CellKind::mip : CellKind::minip, threads);
+            size_scratch(ws.scratch, threads, nu, Shaded{}, false);
+            ws.scratch_dirty = true;
+            if (max) composite_bands<PostExtremumMode<true>, false>(fr, ws.scratch, value, none, nullptr, threads);
+            else composite_bands<PostExtremumMode<false>, false>(fr, ws.scratch, value, none, nullptr, threads);
+        } else {
         fr.vrle = &values(axis, max, threads);
         fr.fill = max ? 0 : 65535;
         const bool refill = ws.value_scratch.empty() || ws.value_scratch[0].row[0].empty() ||
                             ws.value_scratch[0].row[0][0] != fr.fill;
         size_scratch<std::uint16_t>(ws.value_scratch, threads, nu, fr.fill, refill);
-        const float none = max ? -1.0f : std::numeric_limits<float>::infinity();
-        ws.values.resize(static_cast<std::size_t>(iw) * ih);
-        float* value = ws.values.data();
-        const bool unit = f.projection == Projection::parallel && f.supersample_u == 1.0 && nu > 1;
         if (max) {
             if (unit) composite_bands<ExtremumMode<true>, true>(fr, ws.value_scratch, value, none, nullptr, threads);
             else composite_bands<ExtremumMode<true>, false>(fr, ws.value_scratch, value, none, nullptr, threads);
         } else {
             if (unit) composite_bands<ExtremumMode<false>, true>(fr, ws.value_scratch, value, none, nullptr, threads);
             else composite_bands<ExtremumMode<false>, false>(fr, ws.value_scratch, value, none, nullptr, threads);
+        }
         }
         // Classify the extrema with the uncorrected table, unshaded (as the ray caster does).
         parallel_for(ih, threads, [&](long y, int) {

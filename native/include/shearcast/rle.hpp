@@ -156,6 +156,38 @@ struct VisibleRange {
 };
 VisibleRange visible_range(const TransferTable& table);
 
+// Cell runs for post-classification (Sweeney & Mueller 2002, "Shear-Warp Deluxe" §3): a cell
+// is the box [i, i + 1] x [j, j + 1] x [k, k + 1] between 8 voxel centres (one voxel wide, with
+// offset 0, along an axis of one voxel), the footprint of every trilinear sample inside it. A
+// cell is visible when the value range [min, max] of its 8 corners can be visible: composite
+// `TransferTable::any_visible(min, max)` (exact: a trilinear value lies in the corners' range),
+// mip `max > lo`, minip `min < hi` (VisibleRange), so skipping invisible cells is exact. The
+// mask is dense in volume order (cell (i, j, k) at voxel index (i, j, k)).
+enum class CellKind { composite = 0, mip = 1, minip = 2 };
+std::vector<std::uint8_t> cell_mask(const VolumeGrid& grid, const TransferTable& table,
+                                    CellKind kind, int threads);
+
+// The visible cells of one principal axis as runs: per cell slab wc (between slices wc and
+// wc + 1) and cell row vc, (first, end) pairs of visible cells along u.
+struct CellSlab {
+    std::vector<std::uint32_t> row_runs;  // ncv + 1: index of each row's first pair
+    std::vector<std::uint16_t> runs;      // (first, end) pairs, end exclusive
+};
+struct CellRuns {
+    AxisFrame frame;
+    int nc[3] = {0, 0, 0};         // cells per permuted axis: max(n - 1, 1)
+    std::vector<CellSlab> slabs;   // nc[2] slabs
+    std::size_t visible = 0;       // number of visible cells
+
+    std::size_t bytes() const {
+        std::size_t b = 0;
+        for (const auto& s : slabs) b += s.row_runs.size() * 4 + s.runs.size() * 2;
+        return b;
+    }
+};
+CellRuns encode_cells(const VolumeGrid& grid, const std::vector<std::uint8_t>& mask, int axis,
+                      int threads);
+
 // Classified encoding of axis `axis` (0, 1, 2). Threads split blocks of slices.
 ClassifiedRle encode_classified(const VolumeGrid& grid, const Classifier& classifier, int axis,
                                 int threads);

@@ -47,6 +47,20 @@
 // parallel_for; a scanline depends only on itself, so images are bit-identical for any
 // thread count and any band size.
 //
+// Post-classification (Sweeney & Mueller, "Shear-Warp Deluxe: The Shear-Warp Algorithm
+// Revisited", VisSym 2002, §3-4): instead of compositing pre-classified voxels one sample per
+// slice, S sample planes per slice distance are composited (w = w_ref + p / S along the
+// traversal, p = 0 .. (nw - 1) S). A sample of plane p between slices w_a and w_b (fraction t)
+// interpolates the quantized value and the gradient (reconstructed from the quantized normal
+// and magnitude) bilinearly in both slices at the sheared ray's (u, v) and linearly between
+// them (trilinear along the ray, as the ray caster samples), then classifies the value through
+// the transfer table (opacity corrected for the plane distance s / S; the first and last plane
+// weigh half), shades it with the same Phong model (the interpolated gradient quantized to a
+// normal index of the per-frame shading table) and composites it front to back. Transparent
+// regions are skipped with cell runs (rle.hpp): a cell whose 8 corners' value range is
+// invisible is never sampled; early ray termination uses the same opaque-pixel links. mip and
+// minip take the extremum over the same interpolated samples.
+//
 // Clipping. The crop box and clip planes (index space) remove voxels: per voxel scanline the
 // kept voxels are one interval of u, intersected with the runs.
 #pragma once
@@ -55,6 +69,7 @@
 #include <cstdint>
 #include <memory>
 #include <mutex>
+#include <string>
 #include <vector>
 
 #include "shearcast/classify.hpp"
@@ -90,8 +105,9 @@ struct ShearWarpFactorization {
     static double box_lo(int n) { return n > 1 ? 0.0 : -0.5; }
     static double box_hi(int n) { return n > 1 ? n - 1.0 : 0.5; }
 
-    // Slice w is sampled at u = a_u X + b, v = a_v Y + c.
-    void slice_map(int w, double& a_u, double& a_v, double& b, double& c) const;
+    // Slice w is sampled at u = a_u X + b, v = a_v Y + c (w fractional for the interpolated
+    // sample planes of post-classification).
+    void slice_map(double w, double& a_u, double& a_v, double& b, double& c) const;
 
     // mm along the ray from the slice w to the next one, for the ray through the index point
     // (u, v, w) of slice w (parallel: the same for every ray).
@@ -116,6 +132,19 @@ inline ShearWarpFactorization factor_view(const VolumeGrid& grid, const ViewSpec
 constexpr double kMaxAutoSupersample = 8.0;
 void auto_supersample(const VolumeGrid& grid, const ViewSpec& view, double& supersample_u,
                       double& supersample_v);
+
+// Classification: "pre" (classified voxels, one sample per slice: Lacroute & Levoy 1994),
+// "post" (interpolated sample planes classified per sample: Sweeney & Mueller 2002) or
+// automatic: post when the volume's largest spacing is at least kAutoPostAnisotropy times its
+// smallest (thick-slice data, where one sample per slice under-samples a sharp ramp along the
+// ray), else pre.
+enum class Classification { pre, post, automatic };
+constexpr double kAutoPostAnisotropy = 2.5;
+constexpr int kAutoSliceSamples = 2;  // sample planes per slice distance chosen by "auto"
+constexpr int kMaxSliceSamples = 4;
+const char* classification_name(Classification c);
+// Throws ParameterError listing the choices for anything but "pre", "post", "auto".
+Classification parse_classification(const std::string& name);
 
 class ShearWarp {
   public:
@@ -144,6 +173,20 @@ class ShearWarp {
     // and anisotropic, per view and in-slice axis (auto_supersample above).
     double supersample() const { return supersample_; }
     void set_supersample(double s);
+
+    // Classification (see Classification above; default automatic) and sample planes per
+    // slice distance for post-classification (1 .. 4, 0 = automatic: kAutoSliceSamples).
+    // Setters throw ParameterError for other values.
+    Classification classification() const { return classification_; }
+    void set_classification(Classification c);
+    int slice_samples() const { return slice_samples_; }
+    void set_slice_samples(int n);
+    // What frames use now: post-classified or not, and the sample planes per slice distance
+    // (1 for pre-classification).
+    bool post_classified() const;
+    int effective_slice_samples() const;
+    // Largest spacing over smallest (the automatic rule's measure).
+    double anisotropy() const { return anisotropy_; }
 
     // Warp prefilter (area sampling when the intermediate image is larger than the output).
     bool prefilter() const { return prefilter_; }
@@ -180,6 +223,7 @@ class ShearWarp {
     const ClassifiedRle& classified(int axis, int threads);
     const ValueRle& values(int axis, bool max, int threads);
     const Classifier& classifier();
+    const CellRuns& cells(int axis, CellKind kind, int threads);
 
     VolumeGrid grid_;
     Affine3 index_to_world_;
@@ -192,6 +236,13 @@ class ShearWarp {
     std::unique_ptr<ClassifiedRle> classified_[3];
     std::unique_ptr<ValueRle> values_[2][3];          // [minip, mip][axis]
     std::vector<std::uint8_t> masks_[2];              // hot masks, [minip, mip]
+    std::unique_ptr<CellRuns> cells_[3][3];           // [CellKind][axis] (post-classification)
+    std::vector<std::uint8_t> cell_masks_[3];         // [CellKind]
+    Classification classification_ = Classification::automatic;
+    int slice_samples_ = 0;
+    double anisotropy_ = 1.0;
+    std::vector<TransferTable> post_tables_;          // parallel post: whole / half plane weight
+    double post_step_ = -1.0;
     double supersample_ = 0.0;
     bool prefilter_ = true;
     double gradient_ms_ = 0.0, encode_ms_ = 0.0, last_encode_ms_ = 0.0;

@@ -7,8 +7,8 @@ transfer-function change), front-to-back compositing of sheared slices into an i
 image with early ray termination, then a 2D warp (with an area-sampling prefilter when the
 intermediate image is larger than the output). Parallel and perspective projection; modes
 ``composite``, ``mip`` and ``minip``. Pre-classification with bilinear resampling within each
-slice, so images differ slightly from the ray caster's post-classified trilinear ones; see
-``docs/shear_warp.md``. ``render`` releases the GIL.
+slice, or post-classification with interpolated sample planes between slices (Sweeney &
+Mueller 2002; automatic for thick-slice data); see ``docs/shear_warp.md``. ``render`` releases the GIL.
 """
 
 from __future__ import annotations
@@ -43,6 +43,20 @@ class ShearWarpBackend:
     prefilter : bool
         Area sampling in the warp when the intermediate image is larger than the output
         (default True; False is VolPack's plain bilinear warp).
+    classification : {"auto", "pre", "post"}
+        ``"pre"``: Lacroute's pre-classified voxels, one sample per slice (fastest).
+        ``"post"``: Sweeney & Mueller's "Shear-Warp Deluxe" (VisSym 2002): sample planes
+        between the slices, values and gradients interpolated trilinearly along the sheared
+        ray, classified and shaded per sample, as the ray caster does. ``"auto"`` (the
+        default) is ``"post"`` when the volume's largest spacing is at least 2.5 times its
+        smallest (thick-slice CT and MR, where one sample per slice under-samples a sharp
+        ramp along the ray) and ``"pre"`` otherwise; :attr:`post_classified` tells which.
+    slice_samples : int or "auto"
+        Sample planes per slice distance under post-classification, 1..4; ``"auto"`` (the
+        default) chooses per view from the data (see ``docs/shear_warp.md``).
+
+    Set them on the renderer's active backend, e.g.
+    ``renderer.backend.classification = "post"`` (``Renderer(..., algorithm="shear-warp")``).
     """
 
     name: ClassVar[str] = "shear-warp"
@@ -81,6 +95,41 @@ class ShearWarpBackend:
     @prefilter.setter
     def prefilter(self, value: bool) -> None:
         self._native.prefilter = bool(value)
+
+    classifications: ClassVar[tuple[str, ...]] = ("auto", "pre", "post")
+
+    @property
+    def classification(self) -> str:
+        return str(self._native.classification)
+
+    @classification.setter
+    def classification(self, value: str) -> None:
+        if not isinstance(value, str) or value not in self.classifications:
+            raise ParameterError(
+                f"classification must be one of {', '.join(self.classifications)}; got {value!r}"
+            )
+        self._native.classification = value
+
+    @property
+    def slice_samples(self) -> int | str:
+        n = int(self._native.slice_samples)
+        return "auto" if n == 0 else n
+
+    @slice_samples.setter
+    def slice_samples(self, value: int | str) -> None:
+        if value == "auto":
+            self._native.slice_samples = 0
+            return
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not (
+            1 <= int(value) <= 4
+        ):
+            raise ParameterError(f"slice_samples must be one of 1, 2, 3, 4, 'auto'; got {value!r}")
+        self._native.slice_samples = int(value)
+
+    @property
+    def post_classified(self) -> bool:
+        """Whether frames are post-classified now (``classification`` with "auto" resolved)."""
+        return bool(self._native.post_classified)
 
     @property
     def encoding_bytes(self) -> tuple[int, int, int]:
