@@ -438,7 +438,9 @@ def test_sample_mr_agrees_with_ray_caster(mode: str, projection: str) -> None:
 _CT_XFAIL = pytest.mark.xfail(
     strict=True,
     reason="sample CT (5 mm slices, bone preset) at 96^2: post-classification (auto) reaches "
-    "26-28 dB composite, 28.8 dB mip parallel; see docs/shear_warp.md",
+    "26.4 / 29.6 dB composite (parallel / perspective), 28.8 dB mip parallel (35.1 with "
+    "prefilter=False): the warp's area prefilter against the ray caster's point sampling; "
+    "see docs/shear_warp.md",
 )
 
 
@@ -469,3 +471,88 @@ def test_sample_ct_front_view_has_no_edge_band() -> None:
     rows_rc = np.flatnonzero(b[..., 3].max(axis=1) > 0.01)
     assert abs(int(rows_sw[0]) - int(rows_rc[0])) <= 1
     assert abs(int(rows_sw[-1]) - int(rows_rc[-1])) <= 1
+
+
+# -- classification: pre, post (Sweeney & Mueller 2002), auto -------------------------------
+
+
+def test_post_classification_agrees_better_on_ct() -> None:
+    vol = _sample("ct_head_phantom_philips", 4)
+    tf = TransferFunction.preset("ct-bone", volume=vol)
+    sw = Renderer(vol, tf, algorithm="shear-warp")
+    rc = Renderer(sw.prepared, tf, algorithm="ray-cast")
+    for az, el in ((270.0, 0.0), (0.0, 89.0), (45.0, 30.0)):
+        cam = _camera(az, el, "parallel")
+        ref = np.clip(rc.render_float(cam, size=(96, 96), step=0.25), 0.0, 1.0)
+        psnr = {}
+        for cls in ("pre", "post"):
+            sw.backend.classification = cls  # type: ignore[attr-defined]
+            psnr[cls] = _psnr(np.clip(sw.render_float(cam, size=(96, 96)), 0.0, 1.0), ref)
+        print(f"\nCT ({az}, {el}): pre {psnr['pre']:.1f} dB, post {psnr['post']:.1f} dB")
+        assert psnr["post"] >= psnr["pre"] + 3.0
+
+
+def test_auto_classification_rule(phantom: Volume) -> None:
+    # Post when the largest spacing is >= 2.5x the smallest: the 5 mm CT (1.8 mm in-plane
+    # after averaging, 2.78x) is post-classified, the 1.2/0.9 mm phantom is not.
+    ct = Renderer(_sample("ct_head_phantom_philips", 4), TF, algorithm="shear-warp").backend
+    ph = Renderer(phantom, TF, algorithm="shear-warp").backend
+    assert ct.classification == "auto" and ct.slice_samples == "auto"  # type: ignore[attr-defined]
+    assert ct.post_classified and not ph.post_classified  # type: ignore[attr-defined]
+    ph.classification = "post"  # type: ignore[attr-defined]
+    assert ph.post_classified  # type: ignore[attr-defined]
+    ct.classification = "pre"  # type: ignore[attr-defined]
+    assert not ct.post_classified  # type: ignore[attr-defined]
+    # Automatic planes per slice distance: no further apart than the smallest spacing, 2..4.
+    ct.classification = "post"  # type: ignore[attr-defined]
+    vol = _sample("ct_head_phantom_philips", 4)
+    along_z = ct._native.factorization(Camera(elevation=89.9).view_spec(vol, SIZE).to_native())  # type: ignore[attr-defined]
+    side = ct._native.factorization(Camera(azimuth=90.0).view_spec(vol, SIZE).to_native())  # type: ignore[attr-defined]
+    assert (along_z["axis"], along_z["classification"], along_z["slice_samples"]) == (2, "post", 3)
+    assert (side["axis"], side["slice_samples"]) == (0, 2)
+
+
+@pytest.mark.parametrize("n", [6, 1])
+@pytest.mark.parametrize("samples", [1, 3])
+def test_post_classified_slab(n: int, samples: int) -> None:
+    # The interpolated sample planes carry the same opacity as the slices they replace.
+    r = Renderer(_face_slab(n), SLAB_TF, algorithm="shear-warp")
+    r.backend.classification = "post"  # type: ignore[attr-defined]
+    r.backend.slice_samples = samples  # type: ignore[attr-defined]
+    img = r.render_float(Camera(elevation=-70.0), size=(33, 33), shading=False, max_ray_opacity=1.0)
+    expected = 1.0 - 0.9 ** (max(n - 1, 1) * 2.0 / (0.8 * math.cos(math.radians(20.0))))
+    assert float(img[16, 16, 3]) == pytest.approx(expected, abs=2e-3)
+
+
+@pytest.mark.parametrize("mode", ["composite", "mip", "minip"])
+@pytest.mark.parametrize("projection", ["parallel", "perspective"])
+def test_post_thread_determinism(phantom: Volume, mode: str, projection: str) -> None:
+    sw = Renderer(phantom, TF, algorithm="shear-warp")
+    sw.backend.classification = "post"  # type: ignore[attr-defined]
+    cam = _camera(33.0, 21.0, projection)
+    ref = sw.render_float(cam, size=(64, 48), mode=mode, threads=1)
+    assert mode == "minip" or ref[..., 3].max() > 0.1  # minip: the TF hides the minimum
+    for threads in (2, 3, 7):
+        assert np.array_equal(sw.render_float(cam, size=(64, 48), mode=mode, threads=threads), ref)
+    # Switching back to pre-classification renders what a fresh pre renderer renders.
+    sw.backend.classification = "pre"  # type: ignore[attr-defined]
+    fresh = Renderer(phantom, TF, algorithm="shear-warp")
+    assert np.array_equal(sw.render_float(cam, size=(64, 48), mode=mode),
+                          fresh.render_float(cam, size=(64, 48), mode=mode))
+
+
+def test_classification_option_errors(phantom: Volume) -> None:
+    backend = Renderer(phantom, TF, algorithm="shear-warp").backend
+    for bad in ("none", "Post", 1):
+        with pytest.raises(ParameterError, match="auto, pre, post"):
+            backend.classification = bad  # type: ignore[attr-defined]
+    for bad_n in (0, 5, -1, 2.5, "two", True):
+        with pytest.raises(ParameterError, match="1, 2, 3, 4, 'auto'"):
+            backend.slice_samples = bad_n  # type: ignore[attr-defined]
+    native = backend._native  # type: ignore[attr-defined]
+    with pytest.raises(ParameterError, match="pre, post, auto"):
+        native.classification = "bogus"
+    with pytest.raises(ParameterError, match="slice_samples"):
+        native.slice_samples = 9
+    backend.slice_samples = 3  # type: ignore[attr-defined]
+    assert backend.slice_samples == 3  # type: ignore[attr-defined]

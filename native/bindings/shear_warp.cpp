@@ -100,11 +100,10 @@ void bind_shear_warp(py::module_& m) {
             "the largest spacing is >= 2.5x the smallest).")
         .def_property("slice_samples", &ShearWarp::slice_samples, &ShearWarp::set_slice_samples,
                       "Post-classification sample planes per slice distance, 1..4; 0 (the "
-                      "default) = automatic (2).")
+                      "default) = automatic per view: planes no further apart than the "
+                      "smallest spacing, 2..4.")
         .def_property_readonly("post_classified", &ShearWarp::post_classified,
                                "Whether frames are post-classified now (resolves 'auto').")
-        .def_property_readonly("effective_slice_samples", &ShearWarp::effective_slice_samples,
-                               "Sample planes per slice distance frames use now (1 for pre).")
         .def_property_readonly("anisotropy", &ShearWarp::anisotropy,
                                "Largest spacing over smallest (the 'auto' rule's measure).")
         .def_property("prefilter", &ShearWarp::prefilter, &ShearWarp::set_prefilter,
@@ -191,7 +190,7 @@ void bind_shear_warp(py::module_& m) {
                 d["sample_distance"] = f.sample_distance;
                 d["supersample"] = py::make_tuple(f.supersample_u, f.supersample_v);
                 d["classification"] = self.post_classified() ? "post" : "pre";
-                d["slice_samples"] = self.effective_slice_samples();
+                d["slice_samples"] = self.slice_samples_for(f);
                 return d;
             },
             py::arg("view"), "The factorization of `view` (principal axis, shear, sizes).");

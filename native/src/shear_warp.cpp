@@ -409,6 +409,7 @@ ShearWarp::ShearWarp(VolumeGrid grid, Affine3 index_to_world, double value_scale
         hi = std::max(hi, len);
     }
     anisotropy_ = hi / lo;
+    min_spacing_ = lo;
 }
 
 const char* classification_name(Classification c) {
@@ -448,9 +449,11 @@ bool ShearWarp::post_classified() const {
            (classification_ == Classification::automatic && anisotropy_ >= kAutoPostAnisotropy);
 }
 
-int ShearWarp::effective_slice_samples() const {
+int ShearWarp::slice_samples_for(const ShearWarpFactorization& f) const {
     if (!post_classified()) return 1;
-    return slice_samples_ > 0 ? slice_samples_ : kAutoSliceSamples;
+    if (slice_samples_ > 0) return slice_samples_;
+    const int n = static_cast<int>(std::ceil(length(f.step_w) / min_spacing_ - 1e-6));
+    return std::min(kMaxSliceSamples, std::max(kMinAutoSliceSamples, n));
 }
 
 ShearWarp::~ShearWarp() = default;
@@ -1235,7 +1238,7 @@ void ShearWarp::render(const ViewSpec& view, const RenderParams& params,
     const bool post = post_classified();
     const int nw = f.frame.n[2];
     if (post) {
-        fr.samples = nw > 1 ? effective_slice_samples() : 1;
+        fr.samples = nw > 1 ? slice_samples_for(f) : 1;
         fr.planes = nw > 1 ? (nw - 1) * fr.samples + 1 : 1;
         fr.q = grid_.data;
         fr.normal = normals_.normal.data();

@@ -140,7 +140,10 @@ void auto_supersample(const VolumeGrid& grid, const ViewSpec& view, double& supe
 // ray), else pre.
 enum class Classification { pre, post, automatic };
 constexpr double kAutoPostAnisotropy = 2.5;
-constexpr int kAutoSliceSamples = 2;  // sample planes per slice distance chosen by "auto"
+// slice_samples "auto": per view, enough sample planes that they are no further apart than the
+// volume's smallest spacing (as auto_supersample does in-slice), at least 2 (Sweeney & Mueller
+// 2002 §4: one plane per slice under-samples a sharp transfer function), at most 4.
+constexpr int kMinAutoSliceSamples = 2;
 constexpr int kMaxSliceSamples = 4;
 const char* classification_name(Classification c);
 // Throws ParameterError listing the choices for anything but "pre", "post", "auto".
@@ -175,16 +178,17 @@ class ShearWarp {
     void set_supersample(double s);
 
     // Classification (see Classification above; default automatic) and sample planes per
-    // slice distance for post-classification (1 .. 4, 0 = automatic: kAutoSliceSamples).
+    // slice distance for post-classification (1 .. 4, 0 = automatic, per view: see
+    // kMinAutoSliceSamples).
     // Setters throw ParameterError for other values.
     Classification classification() const { return classification_; }
     void set_classification(Classification c);
     int slice_samples() const { return slice_samples_; }
     void set_slice_samples(int n);
     // What frames use now: post-classified or not, and the sample planes per slice distance
-    // (1 for pre-classification).
+    // of a view's factorization (1 for pre-classification).
     bool post_classified() const;
-    int effective_slice_samples() const;
+    int slice_samples_for(const ShearWarpFactorization& f) const;
     // Largest spacing over smallest (the automatic rule's measure).
     double anisotropy() const { return anisotropy_; }
 
@@ -241,6 +245,7 @@ class ShearWarp {
     Classification classification_ = Classification::automatic;
     int slice_samples_ = 0;
     double anisotropy_ = 1.0;
+    double min_spacing_ = 1.0;
     std::vector<TransferTable> post_tables_;          // parallel post: whole / half plane weight
     double post_step_ = -1.0;
     double supersample_ = 0.0;
