@@ -410,9 +410,12 @@ def _sample(name: str, factor: int) -> Volume:
     return Volume(a.astype(np.int16), aff)
 
 
-def _sample_worst(vol: Volume, preset: str, mode: str, projection: str) -> tuple[float, tuple]:
+def _sample_worst(
+    vol: Volume, preset: str, mode: str, projection: str, *, supersample: float = 1.0
+) -> tuple[float, tuple]:
     tf = TransferFunction.preset(preset if mode == "composite" else "mip", volume=vol)
     sw = Renderer(vol, tf, algorithm="shear-warp")
+    sw.backend.supersample = supersample  # type: ignore[attr-defined]
     rc = Renderer(sw.prepared, tf, algorithm="ray-cast")
     worst: tuple[float, tuple] = (99.0, ())
     for az in range(0, 360, 45):
@@ -454,8 +457,10 @@ _CT_XFAIL = pytest.mark.xfail(
     ],
 )
 def test_sample_ct_agrees_with_ray_caster(mode: str, projection: str) -> None:
+    # At the quality setting (automatic supersampling); the default supersample=1 trades
+    # agreement on thick-slice data for speed (docs/shear_warp.md, "Defaults").
     vol = _sample("ct_head_phantom_philips", 4)
-    assert _sample_worst(vol, "ct-bone", mode, projection)[0] >= 30.0
+    assert _sample_worst(vol, "ct-bone", mode, projection, supersample=0.0)[0] >= 30.0
 
 
 def test_sample_ct_front_view_has_no_edge_band() -> None:
@@ -480,6 +485,7 @@ def test_post_classification_agrees_better_on_ct() -> None:
     vol = _sample("ct_head_phantom_philips", 4)
     tf = TransferFunction.preset("ct-bone", volume=vol)
     sw = Renderer(vol, tf, algorithm="shear-warp")
+    sw.backend.supersample = 0.0  # type: ignore[attr-defined]  # automatic: the quality setting
     rc = Renderer(sw.prepared, tf, algorithm="ray-cast")
     for az, el in ((270.0, 0.0), (0.0, 89.0), (45.0, 30.0)):
         cam = _camera(az, el, "parallel")

@@ -248,7 +248,7 @@ class ShearWarp {
     double min_spacing_ = 1.0;
     std::vector<TransferTable> post_tables_;          // parallel post: whole / half plane weight
     double post_step_ = -1.0;
-    double supersample_ = 0.0;
+    double supersample_ = 1.0;
     bool prefilter_ = true;
     double gradient_ms_ = 0.0, encode_ms_ = 0.0, last_encode_ms_ = 0.0;
     // Per-frame tables cached across frames with the same lighting / sample distance.

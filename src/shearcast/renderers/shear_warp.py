@@ -33,9 +33,9 @@ class ShearWarpBackend:
     Attributes
     ----------
     supersample : float
-        Intermediate-image pixels per voxel on both in-slice axes, in [0.25, 16]: 1 is the
-        classic algorithm; larger values sharpen high-resolution output at proportional cost.
-        0 (the default) chooses per view and per in-slice axis: enough pixels that one is no
+        Intermediate-image pixels per voxel on both in-slice axes, in [0.25, 16]: 1 (the
+        default) is the classic algorithm; larger values sharpen high-resolution output at
+        proportional cost. 0 chooses per view and per in-slice axis: enough pixels that one is no
         coarser than the output pixel along that axis nor than the volume's smallest spacing
         (so the 5 mm rows of thick-slice CT are resampled before compositing, not magnified by
         the warp), each factor at most 8. Cost: the intermediate image, the per-frame time
