@@ -8,7 +8,8 @@ image with early ray termination, then a 2D warp (with an area-sampling prefilte
 intermediate image is larger than the output). Parallel and perspective projection; modes
 ``composite``, ``mip`` and ``minip``. Pre-classification with bilinear resampling within each
 slice, or post-classification with interpolated sample planes between slices (Sweeney &
-Mueller 2002; automatic for thick-slice data); see ``docs/shear_warp.md``. ``render`` releases the GIL.
+Mueller 2002; automatic for thick-slice data); see ``docs/shear_warp.md``. ``render``
+releases the GIL.
 """
 
 from __future__ import annotations
