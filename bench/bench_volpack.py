@@ -177,14 +177,16 @@ class VolPack:
 # -- shearcast ------------------------------------------------------------------------------
 
 
-#: The classic algorithm's setting: one intermediate pixel per voxel (VolPack's); the default
-#: (``supersample=0``) supersamples the intermediate image to the output resolution.
-CLASSIC = "shear-warp S=1"
+#: The quality variant: ``supersample=0`` supersamples the intermediate image to the output
+#: resolution (sharper when a small volume fills a large image); the default is 1, the
+#: classic one intermediate pixel per voxel, as VolPack.
+SUPERSAMPLED = "shear-warp S=auto"
 
 
 class Shearcast:
-    """shear-warp (default and classic S=1) and ray-cast renderers sharing one prepared
-    volume; keys are the labels of ``algorithms`` (``CLASSIC`` is shear-warp, supersample 1)."""
+    """shear-warp (default and supersampled) and ray-cast renderers sharing one prepared
+    volume; keys are the labels of ``algorithms`` (``SUPERSAMPLED``: shear-warp with
+    ``supersample=0``)."""
 
     def __init__(
         self, array: np.ndarray, ramp: list[tuple[int, float]], algorithms: list[str]
@@ -199,10 +201,10 @@ class Shearcast:
         self.renderers: dict[str, Any] = {}
         prepared = None
         for alg in algorithms:
-            name = "shear-warp" if alg == CLASSIC else alg
+            name = "shear-warp" if alg == SUPERSAMPLED else alg
             r = self.sc.Renderer(vol if prepared is None else prepared, self.tf, algorithm=name)
-            if alg == CLASSIC:
-                r.backend.supersample = 1.0
+            if alg == SUPERSAMPLED:
+                r.backend.supersample = 0.0
             prepared = r.prepared
             self.renderers[alg] = r
         self.images: dict[str, list[np.ndarray]] = {alg: [] for alg in algorithms}
@@ -291,7 +293,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     algorithms = [a for a in ("shear-warp", "ray-cast") if common.shearcast_status(a) is None]
     if "shear-warp" in algorithms:
-        algorithms.insert(1, CLASSIC)
+        algorithms.insert(1, SUPERSAMPLED)
     info = common.machine()
     common.print_machine(info)
     azimuths = common.QUICK_AZIMUTHS if args.quick else common.FULL_AZIMUTHS
@@ -340,7 +342,7 @@ def main(argv: list[str] | None = None) -> int:
                         res = common.interleaved_sweep(frames, len(azimuths), warmup=1)
                         v = res["volpack"]
                         sw = res.get("shear-warp", common.Samples())
-                        s1 = res.get(CLASSIC, common.Samples())
+                        s1 = res.get(SUPERSAMPLED, common.Samples())
                         rc = res.get("ray-cast", common.Samples())
                         if ours is not None and sw.ms and rc.ms:
                             pairs = zip(ours.images["shear-warp"], ours.images["ray-cast"],
@@ -357,7 +359,7 @@ def main(argv: list[str] | None = None) -> int:
                                            rc.median, rc_sw, p_med, p_min])
                         results.append({"ramp": ramp_name, "volume": vname, "size": size,
                                         "volpack": v, "shear_warp": sw,
-                                        "shear_warp_s1": s1, "ray_cast": rc,
+                                        "shear_warp_supersampled": s1, "ray_cast": rc,
                                         "psnr_sw_rc_median": p_med, "psnr_sw_rc_min": p_min})
                         print(f"  {ramp_name} {vname} -> {size}^2: VolPack {v.median:.2f} ms, "
                               f"shear-warp {sw.median:.2f} ms, ray-cast {rc.median:.2f} ms",
@@ -385,13 +387,13 @@ def main(argv: list[str] | None = None) -> int:
 
     print()
     print("Frame time, ms/frame over the sweep (ratio = shear-warp / VolPack, target <= 0.5; "
-          "shear-warp at its default, which supersamples the intermediate image to the output "
-          "resolution, and S=1, the classic one pixel per voxel as VolPack); ray-cast on the "
+          "shear-warp at its default, one intermediate pixel per voxel as VolPack, and S=auto, "
+          "the intermediate image supersampled to the output resolution); ray-cast on the "
           "same views (rc/sw = ray-cast / shear-warp time); PSNR = shear-warp vs ray-cast (dB, "
           "median and worst view)")
     common.print_table(
         ["ramp", "volume", "image", "VolPack median", "VolPack min", "shear-warp median",
-         "shear-warp min", "ratio", "S=1 median", "S=1 ratio", "ray-cast median", "rc/sw",
+         "shear-warp min", "ratio", "S=auto median", "S=auto ratio", "ray-cast median", "rc/sw",
          "PSNR median", "PSNR worst"],
         speed_rows)
     print()
