@@ -1190,6 +1190,17 @@ const std::vector<float>& post_units() {
     return units;
 }
 
+// ln(1 - n / kAlphaTable) for n < kAlphaTable (computed once): the opacity-correction table
+// of a view is then one exp per entry.
+const std::vector<double>& log_transmittance() {
+    static const std::vector<double> table = [] {
+        std::vector<double> t(kAlphaTable);
+        for (int n = 0; n < kAlphaTable; ++n) t[static_cast<std::size_t>(n)] = std::log1p(-static_cast<double>(n) / kAlphaTable);
+        return t;
+    }();
+    return table;
+}
+
 // x^n for a small non-negative integer n, by squaring.
 inline float ipow(float x, int n) {
     float r = 1.0f;
@@ -1270,14 +1281,18 @@ void ShearWarp::render(const ViewSpec& view, const RenderParams& params,
             // for whole slices and for the half-weight first and last slice.
             const double exponent = f.sample_distance / table_.reference_length();
             if (exponent != alpha_exponent_) {
+                // The view changes the exponent every frame: 1 - (1 - al)^e as
+                // -expm1(e ln(1 - al)) from a fixed table of logarithms, one exp per entry
+                // instead of a pow (the same float after rounding).
+                const std::vector<double>& log_t = log_transmittance();
                 alpha_table_.resize(2 * (kAlphaTable + 2));
                 for (int h = 0; h < 2; ++h) {
                     float* t = alpha_table_.data() + h * (kAlphaTable + 2);
                     const double e = h ? 0.5 * exponent : exponent;
-                    for (int n = 0; n <= kAlphaTable; ++n) {
-                        const double al = static_cast<double>(n) / kAlphaTable;
-                        t[n] = al >= 1.0 ? 1.0f : static_cast<float>(1.0 - std::pow(1.0 - al, e));
+                    for (int n = 0; n < kAlphaTable; ++n) {
+                        t[n] = static_cast<float>(-std::expm1(e * log_t[static_cast<std::size_t>(n)]));
                     }
+                    t[kAlphaTable] = 1.0f;
                     t[kAlphaTable + 1] = t[kAlphaTable];
                 }
                 alpha_exponent_ = exponent;
