@@ -81,11 +81,13 @@ def test_view_matrix_centres_the_volume_and_is_rigid() -> None:
     )
 
 
-def _project(cam: Camera, size: tuple[int, int], points: np.ndarray) -> np.ndarray:
+def _project(
+    cam: Camera, size: tuple[int, int], points: np.ndarray, volume: Volume = VOL
+) -> np.ndarray:
     """Pixel coordinates (x, y), continuous, of LPS points under the camera's ViewSpec."""
-    spec = cam.view_spec(VOL, size)
+    spec = cam.view_spec(volume, size)
     w, h = size
-    world_to_eye = spec.index_to_eye @ np.linalg.inv(VOL.affine)
+    world_to_eye = spec.index_to_eye @ np.linalg.inv(volume.affine)
     eye = points @ world_to_eye[:3, :3].T + world_to_eye[:3, 3]
     if spec.projection == "parallel":
         xy = eye[:, :2] / spec.pixel_size
@@ -94,21 +96,84 @@ def _project(cam: Camera, size: tuple[int, int], points: np.ndarray) -> np.ndarr
     return xy + np.array([w / 2.0, h / 2.0])
 
 
-@pytest.mark.parametrize("projection", ["parallel", "perspective"])
-def test_zoom_one_fits_the_bounding_sphere_for_any_rotation(projection: str) -> None:
-    rng = np.random.default_rng(1)
-    _, radius = Camera.bounding_sphere(VOL)
-    assert radius == pytest.approx(np.max(np.linalg.norm(VOL.corners - VOL.center, axis=1)))
-    for _ in range(20):
-        cam = Camera(
+def _random_cameras(seed: int, count: int, projection: str) -> list[Camera]:
+    """``count`` cameras at random azimuths, elevations and rolls."""
+    rng = np.random.default_rng(seed)
+    return [
+        Camera(
             azimuth=rng.uniform(-180, 180),
             elevation=rng.uniform(-90, 90),
             roll=rng.uniform(0, 360),
             projection=projection,  # type: ignore[arg-type]
         )
+        for _ in range(count)
+    ]
+
+
+@pytest.mark.parametrize("projection", ["parallel", "perspective"])
+def test_zoom_one_fits_the_bounding_sphere_for_any_rotation(projection: str) -> None:
+    _, radius = Camera.bounding_sphere(VOL)
+    assert radius == pytest.approx(np.max(np.linalg.norm(VOL.corners - VOL.center, axis=1)))
+    for cam in _random_cameras(1, 20, projection):
         px = _project(cam, (80, 50), VOL.corners)
         assert px[:, 1].min() >= -1e-6 and px[:, 1].max() <= 50 + 1e-6
         assert px[:, 0].min() >= 15 - 1e-6 and px[:, 0].max() <= 65 + 1e-6
+
+
+def _rendered_box_corners(volume: Volume) -> np.ndarray:
+    """LPS corners of the box the renderers draw (an axis of one voxel is [-0.5, 0.5])."""
+    nz, ny, nx = volume.shape
+    ranges = [(0.0, n - 1.0) if n > 1 else (-0.5, 0.5) for n in (nx, ny, nz)]
+    idx = [[i, j, k] for k in ranges[2] for j in ranges[1] for i in ranges[0]]
+    return volume.index_to_world(np.array(idx, float))
+
+
+THIN = [
+    Volume.from_array(np.zeros((1, 1, 1), np.int16), spacing=(3.0, 1.0, 1.0)),
+    Volume.from_array(np.zeros((1, 30, 40), np.int16), spacing=(2.0, 1.0, 0.5), origin=(5, -3, 7)),
+    Volume.from_array(np.zeros((20, 1, 40), np.int16), spacing=(2.0, 4.0, 0.5)),
+    Volume.from_array(np.zeros((20, 30, 1), np.int16), spacing=(0.5, 1.0, 6.0)),
+]
+
+
+def test_bounding_sphere_of_a_single_voxel_is_its_slab() -> None:
+    # One voxel of spacing (3, 1, 1): a 1 x 1 x 3 mm box, half-diagonal sqrt(11) / 2 mm.
+    centre, radius = Camera.bounding_sphere(THIN[0])
+    assert radius == pytest.approx(0.5 * math.sqrt(3.0**2 + 1.0 + 1.0))
+    np.testing.assert_allclose(centre, THIN[0].center, atol=1e-12)
+
+
+@pytest.mark.parametrize("vol", THIN, ids=["voxel", "slice-k", "slice-j", "slice-i"])
+def test_bounding_sphere_holds_the_rendered_box_of_thin_volumes(vol: Volume) -> None:
+    corners = _rendered_box_corners(vol)
+    centre, radius = Camera.bounding_sphere(vol)
+    np.testing.assert_allclose(centre, corners.mean(axis=0), atol=1e-12)
+    np.testing.assert_allclose(centre, vol.center, atol=1e-12)  # the slab is centred
+    assert radius == pytest.approx(np.max(np.linalg.norm(corners - centre, axis=1)))
+    # Zoom 1 fits the whole slab for every rotation.
+    for projection in ("parallel", "perspective"):
+        for cam in _random_cameras(2, 10, projection):
+            px = _project(cam, (40, 40), corners, vol)
+            assert px.min() >= -1e-6 and px.max() <= 40 + 1e-6
+
+
+def test_bounding_sphere_of_thick_volumes_is_the_corner_sphere() -> None:
+    # Between voxel centres, exactly as before the slab rule (same corners, same order).
+    centre, radius = Camera.bounding_sphere(VOL)
+    corners = VOL.corners
+    assert radius == float(np.max(np.linalg.norm(corners - corners.mean(axis=0), axis=1)))
+    np.testing.assert_array_equal(centre, corners.mean(axis=0))
+
+
+def test_view_spec_to_native_carries_every_field() -> None:
+    for cam in (Camera(azimuth=30.0, zoom=1.3), Camera(projection="perspective", fov=50.0)):
+        spec = cam.view_spec(VOL, (64, 48))
+        native = spec.to_native()
+        assert native.projection == spec.projection
+        np.testing.assert_array_equal(native.index_to_eye, spec.index_to_eye)
+        assert (native.pixel_size, native.focal) == (spec.pixel_size, spec.focal)
+        assert (native.width, native.height) == (64, 48)
+        assert spec.to_native() is native  # read-only matrix: built once
 
 
 def test_parallel_zoom_one_touches_the_shorter_side() -> None:

@@ -71,6 +71,135 @@ def test_non_finite_voxels_raise_volume_error_with_the_count() -> None:
         PreparedVolume.from_volume(Volume.from_array(arr))
 
 
+def _reference_quantize(a: np.ndarray) -> tuple[np.ndarray, float, float, float, bool]:
+    """The original numpy implementation of PreparedVolume.from_volume, kept as the oracle
+    the native quantization must match byte for byte (non-finite values already excluded)."""
+    levels = 65535
+    is_float = a.dtype.kind == "f"
+    vmin, vmax = float(a.min()), float(a.max())
+    integral = not is_float or bool(np.all(np.mod(a, np.float64(1.0)) == 0))
+    q = np.empty(a.shape, dtype=np.uint16)
+    chunk = max(1, (1 << 22) // max(1, a.shape[1] * a.shape[2]))
+    if vmax == vmin:
+        scale, exact = 1.0, True
+        q.fill(0)
+    elif integral and vmax - vmin <= levels:
+        scale, exact = 1.0, True
+        work = np.int64 if a.dtype.itemsize >= 4 or a.dtype.kind == "f" else np.int32
+        for k in range(0, a.shape[0], chunk):
+            q[k : k + chunk] = a[k : k + chunk] - work(vmin)
+    else:
+        scale, exact = (vmax - vmin) / levels, False
+        for k in range(0, a.shape[0], chunk):
+            part = (a[k : k + chunk].astype(np.float64) - vmin) / scale
+            q[k : k + chunk] = np.clip(np.rint(part), np.float64(0), np.float64(levels))
+    return q, vmin, scale, max(1.0, (vmax - vmin) / scale), exact
+
+
+def _quantization_cases() -> list[tuple[str, np.ndarray]]:
+    rng = np.random.default_rng(11)
+    shape = (5, 7, 9)
+    cases: list[tuple[str, np.ndarray]] = []
+    ints = [np.uint8, np.int8, np.uint16, np.int16, np.uint32, np.int32, np.int64, np.uint64]
+    for dt in ints:
+        info = np.iinfo(dt)
+        name = np.dtype(dt).name
+        full = rng.integers(info.min, info.max, size=shape, dtype=dt, endpoint=True)
+        full.flat[:2] = (info.min, info.max)  # the extremes of the type
+        cases.append((f"{name}-full-range", full))
+        # (below 2^63: the numpy reference cannot take vmin beyond int64)
+        span = min(65535, int(info.max) - int(info.min))
+        top = min(int(info.max) - span, (1 << 63) - 1)
+        lo = int(rng.integers(info.min, top, dtype=dt, endpoint=True))
+        narrow = rng.integers(lo, lo + span, size=shape, dtype=dt, endpoint=True)
+        cases.append((f"{name}-narrow", narrow))
+        cases.append((f"{name}-constant", np.full(shape, info.max, dt)))
+        cases.append((f"{name}-two-levels", rng.integers(0, 2, size=shape).astype(dt)))
+    # int32 ranges just over and at the exact limit; int64/uint64 near 2^62, where vmin is
+    # the minimum rounded to a double.
+    cases.append(("int32-65536-levels", np.arange(315, dtype=np.int32).reshape(5, 7, 9) * 208))
+    for span in (65535, 65536):
+        pair = np.array([-70000, -70000 + span], np.int32).reshape(2, 1, 1)
+        cases.append((f"int32-{span}-span", pair))
+    big = (1 << 62) + 1 + rng.integers(0, 60000, size=shape)
+    cases.append(("int64-near-2^62", big.astype(np.int64)))
+    cases.append(("uint64-near-2^62", big.astype(np.uint64)))
+    for dt in (np.float16, np.float32, np.float64):
+        name = np.dtype(dt).name
+        cases.append((f"{name}-normal", (rng.standard_normal(shape) * 300).astype(dt)))
+        integral = rng.integers(-2000, 2000, size=shape).astype(dt)
+        integral.flat[0] = -0.0
+        cases.append((f"{name}-integral", integral))
+        cases.append((f"{name}-constant", np.full(shape, 0.3, dt)))
+        cases.append((f"{name}-half-levels", (rng.integers(0, 9, size=shape) / 2).astype(dt)))
+    wide = rng.integers(-100000, 100000, size=shape).astype(np.float32)  # integral, > 65535
+    cases.append(("float32-integral-wide", wide))
+    extreme = rng.uniform(-1, 1, size=shape) * np.finfo(np.float64).max / 2
+    cases.append(("float64-extreme", extreme))
+    cases.append(("float32-tiny", (rng.standard_normal(shape) * 1e-30).astype(np.float32)))
+    return cases
+
+
+QUANTIZATION_CASES = _quantization_cases()
+
+
+@pytest.mark.parametrize(
+    "arr", [c[1] for c in QUANTIZATION_CASES], ids=[c[0] for c in QUANTIZATION_CASES]
+)
+def test_native_quantization_matches_the_numpy_reference(arr: np.ndarray) -> None:
+    q_ref, offset, scale, q_max, exact = _reference_quantize(arr)
+    p = PreparedVolume.from_volume(Volume.from_array(arr))
+    assert p.q.dtype == np.uint16 and p.q.shape == arr.shape
+    assert p.q.tobytes() == q_ref.tobytes()
+    assert (p.value_offset, p.value_scale, p.q_max, p.exact) == (offset, scale, q_max, exact)
+
+
+def test_quantization_of_other_layouts_and_byte_orders() -> None:
+    rng = np.random.default_rng(12)
+    base = (rng.standard_normal((6, 8, 10)) * 100).astype(np.float32)
+    layouts = (base.transpose(2, 0, 1), base[:, ::2, ::-1], base.astype(">f4"), base.astype(">i2"))
+    for arr in layouts:
+        q_ref = _reference_quantize(arr)[0]
+        np.testing.assert_array_equal(PreparedVolume.from_volume(Volume.from_array(arr)).q, q_ref)
+
+
+def test_native_quantization_is_thread_count_independent() -> None:
+    from shearcast import _native
+
+    rng = np.random.default_rng(13)
+    # Several chunks of 2^18 voxels, the last one partial.
+    for arr in (
+        (rng.standard_normal((9, 300, 301)) * 500).astype(np.float32),
+        rng.integers(-1024, 3072, size=(9, 300, 301)).astype(np.int16),
+    ):
+        results = [_native.quantize(arr, threads=t) for t in (1, 2, 3, 8)]
+        for r in results[1:]:
+            assert r[0].tobytes() == results[0][0].tobytes() and r[1:] == results[0][1:]
+        assert results[0][0].tobytes() == _reference_quantize(arr)[0].tobytes()
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.uint64])
+def test_integral_volumes_beyond_int64_are_exact(dtype: type) -> None:
+    # The numpy implementation overflowed converting vmin to int64 here.
+    arr = (np.float64(2.0**63) + np.array([0.0, 2048.0, 4096.0])).astype(dtype).reshape(3, 1, 1)
+    p = PreparedVolume.from_volume(Volume.from_array(arr))
+    assert p.exact and p.value_offset == 2.0**63 and p.q.ravel().tolist() == [0, 2048, 4096]
+
+
+def test_a_value_range_wider_than_a_double_is_a_volume_error() -> None:
+    arr = np.array([-1e308, 1e308], np.float64).reshape(2, 1, 1)
+    with pytest.raises(VolumeError, match="value range"):
+        PreparedVolume.from_volume(Volume.from_array(arr))
+
+
+@pytest.mark.parametrize(("bad", "text"), [(1, "1 non-finite voxel"), (64, "64 non-finite voxels")])
+def test_non_finite_count_message(bad: int, text: str) -> None:
+    arr = np.zeros((4, 4, 4), np.float64)
+    arr.flat[:bad] = -np.inf
+    with pytest.raises(VolumeError, match=text + r" \(NaN or infinity\); replace them first"):
+        PreparedVolume.from_volume(Volume.from_array(arr))
+
+
 # -- analytic phantoms ------------------------------------------------------------------------
 
 
@@ -329,6 +458,64 @@ def test_renderer_reuses_preprocessing_and_reclassifies_on_change() -> None:
     assert r.backend is backend and r._classification is not classification
     assert not np.array_equal(first, second)
     assert r.render(size=(32, 32), threads=1).shape == (32, 32, 4)
+
+
+def test_frame_params_to_native_carries_every_field() -> None:
+    from shearcast.render import frame_params
+
+    vol = _smooth_phantom()
+    prepared = PreparedVolume.from_volume(vol)
+    light = Lighting(ambient=0.1, diffuse=0.6, specular=0.25, shininess=7.0, light=(0, 0, 2))
+    cam = Camera(azimuth=40.0)
+    fp = frame_params(
+        prepared,
+        cam,
+        mode="isosurface",
+        lighting=light,
+        shading=False,
+        step=0.5,
+        max_ray_opacity=0.8,
+        threads=3,
+        background=(0.1, 0.2, 0.3, 0.5),
+        iso_value=450.0,
+        crop=(-1e3, 10.0, -1e3, 1e3, -1e3, 1e3),
+        clip_plane=(0.0, 1.0, 0.0, 2.0),
+        empty_space_skipping=False,
+    )
+    n = fp.to_native()
+    assert (n.mode, n.step, n.max_ray_opacity, n.threads) == ("isosurface", fp.step_mm, 0.8, 3)
+    assert n.background == pytest.approx(fp.background) and not n.empty_space_skipping
+    assert n.iso_value == pytest.approx(fp.iso_q)
+    np.testing.assert_array_equal(n.clip_planes, fp.clip_planes)
+    assert n.clip_planes.shape == (7, 4)  # six crop planes and the clip plane
+    nl = n.lighting
+    assert not nl.enabled
+    assert (nl.ambient, nl.diffuse, nl.specular, nl.shininess) == pytest.approx(
+        (0.1, 0.6, 0.25, 7.0)
+    )
+    assert nl.to_light == pytest.approx((0.0, 0.0, 1.0))
+    assert nl.to_viewer == pytest.approx(tuple(-cam.view_direction))
+    assert fp.to_native() is n  # built once per FrameParams
+
+
+def test_a_single_voxel_fits_the_image_at_zoom_one() -> None:
+    # One voxel of spacing (3, 1, 1) is a 1 x 1 x 3 mm slab; seen from the front it is 3 mm
+    # tall and must fit in the image (a sphere of radius 0.5 mm cropped it to its middle).
+    vol = Volume.from_array(np.full((1, 1, 1), 100, np.int16), spacing=(3.0, 1.0, 1.0))
+    tf = TransferFunction(opacity=[(0.0, 1.0)])
+    for algorithm in shearcast.available_renderers():
+        alpha = shearcast.render(
+            vol, tf, size=(33, 33), algorithm=algorithm, shading=False, background=(0, 0, 0, 0)
+        )[..., 3]
+        rows = np.flatnonzero(alpha.max(axis=1) > 0)
+        cols = np.flatnonzero(alpha.max(axis=0) > 0)
+        assert rows.size and cols.size, algorithm
+        # Nothing touches the image's edges: all of the slab is in view.
+        assert rows[0] > 0 and rows[-1] < 32 and cols[0] > 0 and cols[-1] < 32, algorithm
+        if algorithm == "ray-cast":
+            # 3 mm of the sqrt(11) mm sphere diameter are rows; 1 mm are columns.
+            assert rows.size == pytest.approx(33 * 3 / math.sqrt(11), abs=1)
+            assert cols.size == pytest.approx(33 * 1 / math.sqrt(11), abs=1)
 
 
 def test_render_function_matches_renderer_and_composes_over_background() -> None:

@@ -6,8 +6,10 @@
 
 #include <array>
 #include <cmath>
+#include <optional>
 #include <sstream>
 #include <string>
+#include <vector>
 
 #include "common.hpp"
 #include "shearcast/classify.hpp"
@@ -25,6 +27,8 @@ namespace {
 py::tuple vec_tuple(const Vec3& v) { return py::make_tuple(v.x, v.y, v.z); }
 
 Vec3 tuple_vec(const std::array<double, 3>& t) { return {t[0], t[1], t[2]}; }
+
+std::array<double, 3> vec_array(const Vec3& v) { return {v.x, v.y, v.z}; }
 
 const char* projection_name(Projection p) {
     return p == Projection::parallel ? "parallel" : "perspective";
@@ -59,6 +63,18 @@ py::array_t<double> affine_to_array(const Affine3& a) {
     d[12] = d[13] = d[14] = 0.0;
     d[15] = 1.0;
     return out;
+}
+
+// A float64 (n, 4) array of rows (a, b, c, d) as clip planes.
+std::vector<ClipPlane> clip_planes_from_array(const py::array& a) {
+    const CArray<double> planes = require_array<double>(a, "clip_planes", {-1, 4});
+    std::vector<ClipPlane> v(static_cast<std::size_t>(planes.shape(0)));
+    const double* d = planes.data();
+    for (ClipPlane& c : v) {
+        c = {d[0], d[1], d[2], d[3]};
+        d += 4;
+    }
+    return v;
 }
 
 std::string lighting_repr(const Lighting& l) {
@@ -123,8 +139,31 @@ void bind_core(py::module_& m) {
         });
 
     // Phong lighting (shading.hpp); directions in patient space.
+    // Every class below also takes all its fields at once, keyword-only, so a frame builds
+    // each object in one call instead of one attribute set per field; the defaults are those
+    // of the default-constructed C++ struct.
+    const Lighting default_lighting;
     py::class_<Lighting>(m, "Lighting", "Phong lighting coefficients and directions.")
-        .def(py::init<>())
+        .def(py::init([](bool enabled, float ambient, float diffuse, float specular,
+                         float shininess, const std::array<double, 3>& to_light,
+                         const std::array<double, 3>& to_viewer) {
+                 Lighting l;
+                 l.enabled = enabled;
+                 l.ambient = ambient;
+                 l.diffuse = diffuse;
+                 l.specular = specular;
+                 l.shininess = shininess;
+                 l.to_light = tuple_vec(to_light);
+                 l.to_viewer = tuple_vec(to_viewer);
+                 return l;
+             }),
+             py::kw_only(), py::arg("enabled") = default_lighting.enabled,
+             py::arg("ambient") = default_lighting.ambient,
+             py::arg("diffuse") = default_lighting.diffuse,
+             py::arg("specular") = default_lighting.specular,
+             py::arg("shininess") = default_lighting.shininess,
+             py::arg("to_light") = vec_array(default_lighting.to_light),
+             py::arg("to_viewer") = vec_array(default_lighting.to_viewer))
         .def_readwrite("enabled", &Lighting::enabled)
         .def_readwrite("ambient", &Lighting::ambient)
         .def_readwrite("diffuse", &Lighting::diffuse)
@@ -140,8 +179,24 @@ void bind_core(py::module_& m) {
         .def("__repr__", &lighting_repr);
 
     // The camera as the core sees it (view.hpp).
+    const ViewSpec default_view;
     py::class_<ViewSpec>(m, "ViewSpec", "Projection, image size and the index -> eye matrix.")
-        .def(py::init<>())
+        .def(py::init([](const std::string& projection, const std::optional<py::array>& index_to_eye,
+                         double pixel_size, double focal, int width, int height) {
+                 ViewSpec v;
+                 v.projection = parse_projection(projection);
+                 if (index_to_eye) v.index_to_eye = affine_from_array(*index_to_eye, "index_to_eye");
+                 v.pixel_size = pixel_size;
+                 v.focal = focal;
+                 v.width = width;
+                 v.height = height;
+                 return v;
+             }),
+             py::kw_only(), py::arg("projection") = projection_name(default_view.projection),
+             py::arg("index_to_eye") = py::none(), py::arg("pixel_size") = default_view.pixel_size,
+             py::arg("focal") = default_view.focal, py::arg("width") = default_view.width,
+             py::arg("height") = default_view.height,
+             "All fields keyword-only; index_to_eye None is the identity.")
         .def_property(
             "projection", [](const ViewSpec& v) { return projection_name(v.projection); },
             [](ViewSpec& v, const std::string& s) { v.projection = parse_projection(s); })
@@ -165,8 +220,36 @@ void bind_core(py::module_& m) {
         });
 
     // Per-frame options (render_params.hpp).
+    const RenderParams default_params;
     py::class_<RenderParams>(m, "RenderParams", "Per-frame rendering options.")
-        .def(py::init<>())
+        .def(py::init([](const std::string& mode, double step, double max_ray_opacity,
+                         const Lighting& lighting, const std::array<float, 4>& background,
+                         float iso_value, const std::array<double, 6>& crop,
+                         const std::optional<py::array>& clip_planes, bool empty_space_skipping,
+                         int threads) {
+                 RenderParams p;
+                 p.mode = parse_mode(mode);
+                 p.step = step;
+                 p.max_ray_opacity = max_ray_opacity;
+                 p.lighting = lighting;
+                 p.background = background;
+                 p.iso_value = iso_value;
+                 p.crop = crop;
+                 if (clip_planes) p.clip_planes = clip_planes_from_array(*clip_planes);
+                 p.empty_space_skipping = empty_space_skipping;
+                 p.threads = threads;
+                 return p;
+             }),
+             py::kw_only(), py::arg("mode") = mode_name(default_params.mode),
+             py::arg("step") = default_params.step,
+             py::arg("max_ray_opacity") = default_params.max_ray_opacity,
+             py::arg("lighting") = default_params.lighting,
+             py::arg("background") = default_params.background,
+             py::arg("iso_value") = default_params.iso_value, py::arg("crop") = default_params.crop,
+             py::arg("clip_planes") = py::none(),
+             py::arg("empty_space_skipping") = default_params.empty_space_skipping,
+             py::arg("threads") = default_params.threads,
+             "All fields keyword-only; clip_planes None is no plane.")
         .def_property(
             "mode", [](const RenderParams& p) { return mode_name(p.mode); },
             [](RenderParams& p, const std::string& s) { p.mode = parse_mode(s); })
@@ -203,16 +286,7 @@ void bind_core(py::module_& m) {
                 }
                 return out;
             },
-            [](RenderParams& p, const py::array& a) {
-                const CArray<double> planes = require_array<double>(a, "clip_planes", {-1, 4});
-                std::vector<ClipPlane> v(static_cast<std::size_t>(planes.shape(0)));
-                const double* d = planes.data();
-                for (ClipPlane& c : v) {
-                    c = {d[0], d[1], d[2], d[3]};
-                    d += 4;
-                }
-                p.clip_planes = std::move(v);
-            },
+            [](RenderParams& p, const py::array& a) { p.clip_planes = clip_planes_from_array(a); },
             "float64 (n, 4) rows (a, b, c, d) in index space; a*i + b*j + c*k + d < 0 is "
             "removed.")
         .def_readwrite("empty_space_skipping", &RenderParams::empty_space_skipping)

@@ -6,6 +6,7 @@ namespace py = pybind11;
 
 void bind_errors(py::module_& m);
 void bind_stats(py::module_& m);
+void bind_quantize(py::module_& m);
 void bind_core(py::module_& m);
 void bind_raycast(py::module_& m);
 void bind_shear_warp(py::module_& m);
@@ -14,6 +15,7 @@ PYBIND11_MODULE(_native, m) {
     m.doc() = "shearcast's native core (C++17): statistics, classification and renderers.";
     bind_errors(m);
     bind_stats(m);
+    bind_quantize(m);
     bind_core(m);
     bind_raycast(m);
     bind_shear_warp(m);

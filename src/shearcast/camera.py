@@ -9,8 +9,9 @@ the patient's head up and the patient's left on the image's right: the eye axes 
 towards the patient's left (azimuth 90 views the left side); elevation raises it towards
 superior (elevation 90 looks down on the head); roll turns the picture counter-clockwise on
 the image by ``roll`` degrees. Zoom 1 fits the bounding sphere of the volume (all eight
-corners of the box spanned by the voxel centres) into the shorter image side, so no rotation
-crops it. Pan moves the picture right and down by fractions of the shorter image side.
+corners of the box the renderers draw: the box spanned by the voxel centres, with an axis of
+one voxel a slab one voxel thick) into the shorter image side, so no rotation crops it. Pan
+moves the picture right and down by fractions of the shorter image side.
 
 Eye space is millimetres: x to the image's right, y down the rows, z into the scene; the
 volume's centre sits at eye ``(pan offset, distance)`` (see :meth:`Camera.view_matrix`).
@@ -146,13 +147,14 @@ class ViewSpec:
             return cached
         from shearcast import _native
 
-        v = _native.ViewSpec()
-        v.projection = self.projection
-        v.index_to_eye = np.ascontiguousarray(self.index_to_eye, dtype=np.float64)
-        v.pixel_size = float(self.pixel_size)
-        v.focal = float(self.focal)
-        v.width = int(self.width)
-        v.height = int(self.height)
+        v = _native.ViewSpec(
+            projection=self.projection,
+            index_to_eye=np.ascontiguousarray(self.index_to_eye, dtype=np.float64),
+            pixel_size=float(self.pixel_size),
+            focal=float(self.focal),
+            width=int(self.width),
+            height=int(self.height),
+        )
         if isinstance(self.index_to_eye, np.ndarray) and not self.index_to_eye.flags.writeable:
             self.__dict__["_native"] = v  # frozen dataclass: bypass __setattr__
         return v
@@ -298,12 +300,20 @@ class Camera:
 
     @staticmethod
     def bounding_sphere(volume: Volume) -> tuple[np.ndarray, float]:
-        """Centre (LPS) and radius (mm) of the sphere through the volume's farthest corner."""
-        corners = volume.corners
+        """Centre (LPS) and radius (mm) of the sphere through the farthest corner of the box
+        the renderers draw.
+
+        That box (``docs/architecture.md``, "Volume box") lies between the voxel centres,
+        ``[0, n - 1]`` in index space, except along an axis of one voxel, which is a slab
+        ``[-0.5, 0.5]`` one voxel thick: a single slice of spacing ``(3, 1, 1)`` mm has
+        radius ``0.5 * sqrt(3**2 + 1 + 1)`` mm, so zoom 1 shows all of it.
+        """
+        n = np.array(volume.shape[::-1], dtype=np.float64)  # (nx, ny, nz) = axes i, j, k
+        lower, upper = np.where(n > 1, 0.0, -0.5), np.where(n > 1, n - 1.0, 0.5)
+        unit = np.array([[i, j, k] for k in (0, 1) for j in (0, 1) for i in (0, 1)], float)
+        corners = volume.index_to_world(lower + unit * (upper - lower))
         centre = corners.mean(axis=0)
         radius = float(np.max(np.linalg.norm(corners - centre, axis=1)))
-        # A single-voxel-thick axis still needs a finite extent to fit.
-        radius = max(radius, 0.5 * min(volume.spacing))
         return np.asarray(centre), radius
 
     def distance(self, volume: Volume) -> float:

@@ -113,18 +113,28 @@ class Lighting:
 
     def to_native(self, camera: Camera, *, enabled: bool = True) -> Any:
         """The ``shearcast._native.Lighting`` for ``camera``."""
+        to_light, to_viewer = self.directions(camera)
+        return self._native_for(bool(enabled), _triple(to_light), _triple(to_viewer))
+
+    def _native_for(
+        self,
+        enabled: bool,
+        to_light: tuple[float, float, float],
+        to_viewer: tuple[float, float, float],
+    ) -> Any:
+        """The ``shearcast._native.Lighting`` with these coefficients and directions (LPS unit
+        vectors), built in one call."""
         from shearcast import _native
 
-        to_light, to_viewer = self.directions(camera)
-        n = _native.Lighting()
-        n.enabled = bool(enabled)
-        n.ambient = self.ambient
-        n.diffuse = self.diffuse
-        n.specular = self.specular
-        n.shininess = self.shininess
-        n.to_light = _triple(to_light)
-        n.to_viewer = _triple(to_viewer)
-        return n
+        return _native.Lighting(
+            enabled=enabled,
+            ambient=self.ambient,
+            diffuse=self.diffuse,
+            specular=self.specular,
+            shininess=self.shininess,
+            to_light=to_light,
+            to_viewer=to_viewer,
+        )
 
 
 def _triple(v: Sequence[float] | np.ndarray) -> tuple[float, float, float]:

@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from shearcast import _native
 from shearcast._validate import finite as _number
 from shearcast.camera import Camera, ViewSpec, VolumeFrame, validate_size
 from shearcast.errors import ParameterError, RenderError, VolumeError
@@ -53,7 +54,14 @@ MODES = ("composite", "mip", "minip", "average", "isosurface")
 #: Valid range of ``step`` (sample distance in reference lengths).
 MIN_STEP, MAX_STEP = 0.01, 100.0
 
-_LEVELS = 65535  # largest uint16 code
+
+
+def _native_scalars(a: np.ndarray) -> np.ndarray:
+    """``a`` as :func:`shearcast._native.quantize` takes it: C-contiguous, native byte order,
+    float16 widened to float32. Every conversion is exact (float32 holds every float16), and
+    arrays that need none are passed as they are."""
+    dtype = np.dtype(np.float32) if a.dtype == np.float16 else a.dtype.newbyteorder("=")
+    return np.ascontiguousarray(a, dtype=dtype)
 
 
 # -- the prepared volume -------------------------------------------------------------------
@@ -96,7 +104,7 @@ class PreparedVolume:
 
     @classmethod
     def from_volume(cls, volume: Volume) -> PreparedVolume:
-        """Quantize ``volume``.
+        """Quantize ``volume`` (natively, on every core: ``shearcast/quantize.hpp``).
 
         Raises
         ------
@@ -106,37 +114,8 @@ class PreparedVolume:
         if not isinstance(volume, Volume):
             raise VolumeError(f"volume must be a shearcast.Volume, got {type(volume).__name__}")
         t0 = time.perf_counter()
-        a = volume.array
-        is_float = a.dtype.kind == "f"
-        if is_float:
-            bad = int(a.size - np.count_nonzero(np.isfinite(a)))
-            if bad:
-                raise VolumeError(
-                    f"volume has {bad} non-finite voxel{'s' if bad != 1 else ''} (NaN or "
-                    "infinity); replace them first, e.g. with numpy.nan_to_num"
-                )
-        vmin, vmax = float(a.min()), float(a.max())
-        integral = not is_float or bool(np.all(np.mod(a, np.float64(1.0)) == 0))
-        q = np.empty(a.shape, dtype=np.uint16)
-        chunk = max(1, (1 << 22) // max(1, a.shape[1] * a.shape[2]))
-        if vmax == vmin:
-            # A constant volume (integral or not) is one level, exactly.
-            scale, exact = 1.0, True
-            q.fill(0)
-        elif integral and vmax - vmin <= _LEVELS:
-            # Exact: one code per integer value.
-            scale, exact = 1.0, True
-            work = np.int64 if a.dtype.itemsize >= 4 or a.dtype.kind == "f" else np.int32
-            for k in range(0, a.shape[0], chunk):
-                q[k : k + chunk] = a[k : k + chunk] - work(vmin)
-        else:
-            # 65536 uniform levels over the value range, rounded to nearest.
-            scale, exact = (vmax - vmin) / _LEVELS, False
-            for k in range(0, a.shape[0], chunk):
-                part = (a[k : k + chunk].astype(np.float64) - vmin) / scale
-                q[k : k + chunk] = np.clip(np.rint(part), np.float64(0), np.float64(_LEVELS))
+        q, vmin, scale, q_max, exact = _native.quantize(_native_scalars(volume.array))
         q.flags.writeable = False
-        q_max = max(1.0, (vmax - vmin) / scale)
         affine = np.array(volume.affine, dtype=np.float64)
         affine.flags.writeable = False
         return cls(
@@ -208,8 +187,6 @@ class Classification:
         """The ``shearcast._native.TransferTable`` (built on first use, then shared)."""
         with self._lock:
             if self._native is None:
-                from shearcast import _native
-
                 t = self.tables
                 table = _native.TransferTable(t.rgba, t.q_max, self.reference_length)
                 if t.gradient_factors is not None:
@@ -276,26 +253,18 @@ class FrameParams:
         cached = self.__dict__.get("_native")
         if cached is not None:
             return cached
-        from shearcast import _native
-
-        p = _native.RenderParams()
-        p.mode = self.mode
-        p.step = self.step_mm
-        p.max_ray_opacity = self.max_ray_opacity
-        light = _native.Lighting()
-        light.enabled = self.shading
-        light.ambient = self.lighting.ambient
-        light.diffuse = self.lighting.diffuse
-        light.specular = self.lighting.specular
-        light.shininess = self.lighting.shininess
-        light.to_light = self.to_light
-        light.to_viewer = self.to_viewer
-        p.lighting = light
-        p.background = self.background
-        p.iso_value = float(self.iso_q)
-        p.clip_planes = np.ascontiguousarray(self.clip_planes, dtype=np.float64)
-        p.empty_space_skipping = self.empty_space_skipping
-        p.threads = self.threads
+        # One constructor call per object (an attribute set costs about as much as a call).
+        p = _native.RenderParams(
+            mode=self.mode,
+            step=self.step_mm,
+            max_ray_opacity=self.max_ray_opacity,
+            lighting=self.lighting._native_for(self.shading, self.to_light, self.to_viewer),
+            background=self.background,
+            iso_value=self.iso_q,
+            clip_planes=np.ascontiguousarray(self.clip_planes, dtype=np.float64),
+            empty_space_skipping=self.empty_space_skipping,
+            threads=self.threads,
+        )
         if isinstance(self.clip_planes, np.ndarray) and not self.clip_planes.flags.writeable:
             self.__dict__["_native"] = p  # frozen dataclass: bypass __setattr__
         return p
@@ -434,8 +403,6 @@ def compose(
     Returns straight (non-premultiplied) ``uint8`` RGBA, as PNG expects
     (``native/include/shearcast/compose.hpp``).
     """
-    from shearcast import _native
-
     img = np.ascontiguousarray(premultiplied, dtype=np.float32)
     if img.ndim != 3 or img.shape[2] != 4:
         raise ParameterError(f"premultiplied must have shape (h, w, 4), got {img.shape}")

@@ -1,0 +1,60 @@
+// SPDX-License-Identifier: BSD-3-Clause
+// Binding of the volume quantization (quantize.hpp), what shearcast.PreparedVolume calls.
+#include "shearcast/quantize.hpp"
+
+#include <string>
+
+#include "common.hpp"
+
+namespace py = pybind11;
+using namespace shearcast;
+using namespace shearcast::bindings;
+
+namespace {
+
+// fn(T{}) for the scalar types quantize() takes, matched by equivalence (numpy's long long
+// arrays are int64 too); a non-native byte order or any other dtype is a VolumeError.
+template <typename Fn>
+decltype(auto) dispatch_quantize_dtype(const py::array& a, Fn&& fn) {
+    const py::dtype dt = a.dtype();
+    if (dt.equal(py::dtype::of<std::uint8_t>())) return fn(std::uint8_t{});
+    if (dt.equal(py::dtype::of<std::int8_t>())) return fn(std::int8_t{});
+    if (dt.equal(py::dtype::of<std::uint16_t>())) return fn(std::uint16_t{});
+    if (dt.equal(py::dtype::of<std::int16_t>())) return fn(std::int16_t{});
+    if (dt.equal(py::dtype::of<std::uint32_t>())) return fn(std::uint32_t{});
+    if (dt.equal(py::dtype::of<std::int32_t>())) return fn(std::int32_t{});
+    if (dt.equal(py::dtype::of<std::uint64_t>())) return fn(std::uint64_t{});
+    if (dt.equal(py::dtype::of<std::int64_t>())) return fn(std::int64_t{});
+    if (dt.equal(py::dtype::of<float>())) return fn(float{});
+    if (dt.equal(py::dtype::of<double>())) return fn(double{});
+    throw VolumeError("volume must have a native-byte-order integer or float32/float64 dtype, got " +
+                      std::string(py::str(dt)) + " (convert it explicitly with astype)");
+}
+
+}  // namespace
+
+void bind_quantize(py::module_& m) {
+    m.def(
+        "quantize",
+        [](const py::array& volume, int threads) {
+            require_c_contiguous(volume, "volume");
+            if (volume.ndim() != 3) {
+                throw VolumeError("volume must be 3-dimensional (z, y, x), got " +
+                                  std::to_string(volume.ndim()) + " dimensions");
+            }
+            const auto count = static_cast<std::size_t>(volume.size());
+            py::array_t<std::uint16_t> q({volume.shape(0), volume.shape(1), volume.shape(2)});
+            std::uint16_t* out = q.mutable_data();
+            const Quantization r = dispatch_quantize_dtype(volume, [&](auto tag) {
+                using T = decltype(tag);
+                const T* data = static_cast<const T*>(volume.data());
+                py::gil_scoped_release release;
+                return quantize(data, count, out, threads);
+            });
+            return py::make_tuple(q, r.value_offset, r.value_scale, r.q_max, r.exact);
+        },
+        py::arg("volume").noconvert(), py::arg("threads") = 0,
+        "Quantize a C-contiguous (nz, ny, nx) volume to uint16 codes, value = value_offset + "
+        "value_scale * q. Returns (q, value_offset, value_scale, q_max, exact); raises "
+        "VolumeError for NaN or infinite values.");
+}
