@@ -115,3 +115,14 @@ def test_repr_names_shape_spacing_and_modality() -> None:
     v = Volume.from_array(np.zeros((2, 3, 4), np.int16), spacing=(5, 0.5, 0.5), modality="CT")
     text = repr(v)
     assert "(2, 3, 4)" in text and "'CT'" in text and "5" in text
+
+
+def test_render_box_is_between_voxel_centres_and_one_voxel_thick_on_thin_axes() -> None:
+    v = Volume.from_array(np.zeros((1, 4, 6), np.int16))
+    lower, upper = v.render_box
+    np.testing.assert_array_equal(lower, (0.0, 0.0, -0.5))  # (i, j, k)
+    np.testing.assert_array_equal(upper, (5.0, 3.0, 0.5))
+    corners = v.render_box_corners
+    assert corners.shape == (8, 3)
+    np.testing.assert_array_equal(corners.min(axis=0), lower)
+    np.testing.assert_array_equal(corners.max(axis=0), upper)

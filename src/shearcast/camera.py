@@ -308,10 +308,7 @@ class Camera:
         ``[-0.5, 0.5]`` one voxel thick: a single slice of spacing ``(3, 1, 1)`` mm has
         radius ``0.5 * sqrt(3**2 + 1 + 1)`` mm, so zoom 1 shows all of it.
         """
-        n = np.array(volume.shape[::-1], dtype=np.float64)  # (nx, ny, nz) = axes i, j, k
-        lower, upper = np.where(n > 1, 0.0, -0.5), np.where(n > 1, n - 1.0, 0.5)
-        unit = np.array([[i, j, k] for k in (0, 1) for j in (0, 1) for i in (0, 1)], float)
-        corners = volume.index_to_world(lower + unit * (upper - lower))
+        corners = volume.index_to_world(volume.render_box_corners)
         centre = corners.mean(axis=0)
         radius = float(np.max(np.linalg.norm(corners - centre, axis=1)))
         return np.asarray(centre), radius

@@ -51,16 +51,6 @@ _MODES = ("composite", "mip", "minip", "average", "isosurface")
 _SLACK = 1e-6  # voxels: samples this close outside the box still count (as in the core)
 
 
-def _volume_box(shape: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
-    """Lowest and highest index ``(i, j, k)`` of the rendered box of an array ``(nz, ny, nx)``.
-
-    The box between voxel centres, ``[0, n - 1]``; an axis of one voxel would have no
-    thickness, so there it is ``[-0.5, 0.5]``.
-    """
-    n = np.array([shape[2], shape[1], shape[0]], dtype=np.float64)
-    return np.where(n > 1, 0.0, -0.5), np.where(n > 1, n - 1.0, 0.5)
-
-
 def _trilinear(field: np.ndarray, idx: np.ndarray) -> np.ndarray:
     """Sample ``field`` (nz, ny, nx[, c]) at index positions ``idx`` (n, 3) = (i, j, k)."""
     shape = field.shape[:3]
@@ -226,10 +216,9 @@ def _march(
     eye_to_index = np.linalg.inv(view.index_to_eye)
     eye_to_world = volume.affine @ eye_to_index
     n_rays = origins.shape[0]
-    lower, upper = _volume_box(values.shape)
+    lower, upper = volume.render_box
     # Every sample lies within the box: the eye distance range of its corners.
-    corners = np.array([[i, j, k] for k in (0, 1) for j in (0, 1) for i in (0, 1)], float)
-    corners = lower + corners * (upper - lower)
+    corners = volume.render_box_corners
     corners_eye = corners @ view.index_to_eye[:3, :3].T + view.index_to_eye[:3, 3]
     reach = float(np.max(np.linalg.norm(corners_eye, axis=1)))
     m_first = (

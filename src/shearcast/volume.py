@@ -231,6 +231,24 @@ class Volume:
         return self.index_to_world(idx)
 
     @property
+    def render_box(self) -> tuple[np.ndarray, np.ndarray]:
+        """Lowest and highest voxel index ``(i, j, k)`` of the box the renderers draw.
+
+        The box between voxel centres, ``[0, n - 1]`` per axis; an axis of one voxel would
+        have no thickness, so there it is a slab ``[-0.5, 0.5]`` one voxel thick
+        (``docs/architecture.md``, "Volume box").
+        """
+        n = np.array(self.shape[::-1], dtype=np.float64)  # (nx, ny, nz): axes i, j, k
+        return np.where(n > 1, 0.0, -0.5), np.where(n > 1, n - 1.0, 0.5)
+
+    @property
+    def render_box_corners(self) -> np.ndarray:
+        """The 8 corners ``(8, 3)`` of :attr:`render_box` in voxel index ``(i, j, k)``."""
+        lower, upper = self.render_box
+        unit = np.array([[i, j, k] for k in (0, 1) for j in (0, 1) for i in (0, 1)], float)
+        return np.asarray(lower + unit * (upper - lower))
+
+    @property
     def center(self) -> np.ndarray:
         """LPS position of the volume's centre (mean of the corners)."""
         return np.asarray(self.corners.mean(axis=0))
