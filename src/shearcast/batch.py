@@ -452,6 +452,13 @@ def _terminate(executor: cf.ProcessPoolExecutor) -> None:
     for process in processes:
         with contextlib.suppress(Exception):
             process.join(5)
+    # The executor's manager thread now sees its workers gone and closes its wake-up pipe.
+    # Wait for it: otherwise the interpreter's exit hook (concurrent.futures' _python_exit)
+    # can write to that pipe while the thread closes it and print an OSError traceback.
+    manager = getattr(executor, "_executor_manager_thread", None)
+    if manager is not None:
+        with contextlib.suppress(Exception):
+            manager.join(10)
 
 
 def _run_pool(tasks: Sequence[SeriesTask], workers: int) -> Iterator[SeriesResult]:
