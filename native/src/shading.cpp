@@ -1,6 +1,10 @@
 // SPDX-License-Identifier: BSD-3-Clause
 #include "shearcast/shading.hpp"
 
+#include <algorithm>
+#include <cmath>
+#include <string>
+
 #include "shearcast/error.hpp"
 
 namespace shearcast {
@@ -37,6 +41,16 @@ ShadingSetup::ShadingSetup(const Lighting& lighting)
         l[c] = static_cast<float>(ln[c]);
         h[c] = static_cast<float>(hv[c]);
     }
+    // The specular table: ks * x^p at n + 1 points (all zero when ks = 0).
+    const int n = std::max(kSpecularEntries,
+                           static_cast<int>(std::min(65536.0f, std::ceil(16.0f * shininess))));
+    specular.resize(static_cast<std::size_t>(n) + 1);
+    for (int e = 0; e <= n; ++e) {
+        const double x = static_cast<double>(e) / n;
+        specular[static_cast<std::size_t>(e)] =
+            ks > 0.0f ? static_cast<float>(ks * std::pow(x, static_cast<double>(shininess))) : 0.0f;
+    }
+    specular_scale = static_cast<float>(n);
 }
 
 }  // namespace shearcast

@@ -9,9 +9,15 @@
 // Where the gradient vanishes (homogeneous material) n is undefined; such samples get
 // ka + kd (lit as if facing the light) and no specular, so uniform interiors are not black.
 // With shading disabled, c = rgb.
+//
+// The specular term comes from a per-frame table of ks * x^p over x = |n.h| in [0, 1]
+// (kSpecularEntries + 1 samples, linear interpolation) instead of a pow per sample: the
+// interpolation error is at most ks * p (p - 1) / (8 N^2) (p >= 1), below 1e-4 for p = 20.
 #pragma once
 
+#include <algorithm>
 #include <cmath>
+#include <vector>
 
 #include "shearcast/math.hpp"
 
@@ -30,15 +36,28 @@ struct Lighting {
     void validate() const;
 };
 
-// Per-frame precomputation: unit light and half vectors as floats.
+// Per-frame precomputation: unit light and half vectors as floats, the specular table.
 struct ShadingSetup {
+    // Table intervals over |n.h| in [0, 1] for shininess up to 64; more (p * 16) beyond.
+    static constexpr int kSpecularEntries = 1024;
+
     bool enabled = true;
     float ka = 0.2f, kd = 0.7f, ks = 0.3f, shininess = 20.0f;
     float l[3] = {0.0f, 0.0f, -1.0f};
     float h[3] = {0.0f, 0.0f, -1.0f};
+    std::vector<float> specular;  // ks * (e / n)^p, e = 0..n, n = specular.size() - 1
+    float specular_scale = 0.0f;  // n as a float
 
     explicit ShadingSetup(const Lighting& lighting);
-    ShadingSetup() = default;
+    ShadingSetup() : ShadingSetup(Lighting{}) {}
+
+    // ks * x^p for x = |n.h| in [0, 1] (rounding just above 1 is clamped), by table.
+    inline float specular_of(float x) const {
+        const float s = std::min(x, 1.0f) * specular_scale;
+        const int e = std::min(static_cast<int>(s), static_cast<int>(specular.size()) - 2);
+        const float t = s - static_cast<float>(e);
+        return specular[e] + t * (specular[e + 1] - specular[e]);
+    }
 
     // Shade colour `rgb` at a sample with (unnormalised) gradient g; writes out[3].
     inline void shade(const float g[3], const float rgb[3], float out[3]) const {
@@ -55,7 +74,7 @@ struct ShadingSetup {
             const float ndotl = std::fabs((g[0] * l[0] + g[1] * l[1] + g[2] * l[2]) * inv);
             const float ndoth = std::fabs((g[0] * h[0] + g[1] * h[1] + g[2] * h[2]) * inv);
             diffuse = kd * ndotl;
-            spec = ks > 0.0f ? ks * std::pow(ndoth, shininess) : 0.0f;
+            spec = specular_of(ndoth);
         }
         const float k = ka + diffuse;
         out[0] = rgb[0] * k + spec;
