@@ -24,8 +24,10 @@ constexpr float kSkipMargin = 1e-3f;
 // sample lying exactly on a face of the volume is never lost to rounding; the sampler clamps.
 constexpr double kLatticeSlack = 1e-6;
 // Prefetch the cell this many samples ahead: marching is bound by memory latency (a frame's
-// samples touch fresh cache lines), and the positions of the next samples are known.
-constexpr float kPrefetch = 2.0f;
+// samples touch fresh cache lines), and the positions of the next samples are known. The
+// march keeps the cells in between, so this is also how far ahead cells are computed.
+constexpr int kPrefetch = 2;
+static_assert(kPrefetch == 2, "march() keeps exactly the two cells before the prefetched one");
 
 // A trilinear interpolation cell: the index of its lowest corner and the fractions.
 struct Cell {
@@ -387,18 +389,22 @@ void march(const Frame& f, const Ray& r, float out[4]) {
                 continue;
             }
         }
+        // The cells of samples m and m + 1 are known from the prefetches; each step computes
+        // only the cell two samples ahead (the same float positions: m + 2 is exact in float).
+        auto cell_at = [&](int s) {
+            const float ps = static_cast<float>(s);
+            return f.sampler.cell(r.o[0] + ps * r.d[0], r.o[1] + ps * r.d[1], r.o[2] + ps * r.d[2]);
+        };
+        Cell now = cell_at(m), next = cell_at(m + 1);
         for (; m < end; ++m) {
-            const float pm = static_cast<float>(m);
-            const Cell cell =
-                f.sampler.cell(r.o[0] + pm * r.d[0], r.o[1] + pm * r.d[1], r.o[2] + pm * r.d[2]);
-            const float pn = pm + kPrefetch;
-            f.sampler.prefetch(
-                f.sampler.cell(r.o[0] + pn * r.d[0], r.o[1] + pn * r.d[1], r.o[2] + pn * r.d[2]),
-                f.gradients);
-            if (state.add(f, r, cell, f.sampler.value(cell), m)) {
+            const Cell ahead = cell_at(m + kPrefetch);
+            f.sampler.prefetch(ahead, f.gradients);
+            if (state.add(f, r, now, f.sampler.value(now), m)) {
                 state.finish(f, r, out);
                 return;
             }
+            now = next;
+            next = ahead;
         }
     }
     state.finish(f, r, out);
