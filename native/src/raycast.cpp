@@ -25,9 +25,10 @@ constexpr float kSkipMargin = 1e-3f;
 constexpr double kLatticeSlack = 1e-6;
 // Prefetch the cell this many samples ahead: marching is bound by memory latency (a frame's
 // samples touch fresh cache lines), and the positions of the next samples are known. The
-// march keeps the cells in between, so this is also how far ahead cells are computed.
-constexpr int kPrefetch = 2;
-static_assert(kPrefetch == 2, "march() keeps exactly the two cells before the prefetched one");
+// march keeps the cells in between in a ring, so each cell is computed once; a run that
+// follows a skip requests its first kPrefetch cells at once, so their misses overlap.
+constexpr int kPrefetch = 8;
+static_assert((kPrefetch & (kPrefetch - 1)) == 0, "march() keeps the cells in a power-of-two ring");
 
 // A trilinear interpolation cell: the index of its lowest corner and the fractions.
 struct Cell {
@@ -374,6 +375,15 @@ struct IsoRay {
 // share a min-max block when skipping; skip whole runs the mode says cannot matter.
 template <typename State, bool Skip>
 void march(const Frame& f, const Ray& r, float out[4]) {
+    auto cell_at = [&](int s) {
+        const float ps = static_cast<float>(s);
+        return f.sampler.cell(r.o[0] + ps * r.d[0], r.o[1] + ps * r.d[1], r.o[2] + ps * r.d[2]);
+    };
+    // The cells of the samples [m, ready), already prefetched; kept across runs that follow
+    // each other, dropped by a skip that jumps past them.
+    constexpr int kMask = kPrefetch - 1;
+    Cell ring[kPrefetch];
+    int ready = 0;
     State state;
     int m = 0;
     while (m < r.n) {
@@ -389,22 +399,21 @@ void march(const Frame& f, const Ray& r, float out[4]) {
                 continue;
             }
         }
-        // The cells of samples m and m + 1 are known from the prefetches; each step computes
-        // only the cell two samples ahead (the same float positions: m + 2 is exact in float).
-        auto cell_at = [&](int s) {
-            const float ps = static_cast<float>(s);
-            return f.sampler.cell(r.o[0] + ps * r.d[0], r.o[1] + ps * r.d[1], r.o[2] + ps * r.d[2]);
-        };
-        Cell now = cell_at(m), next = cell_at(m + 1);
-        for (; m < end; ++m) {
-            const Cell ahead = cell_at(m + kPrefetch);
-            f.sampler.prefetch(ahead, f.gradients);
-            if (state.add(f, r, now, f.sampler.value(now), m)) {
+        // Request the cells of the next kPrefetch samples at once (their misses overlap).
+        ready = std::max(ready, m);
+        for (; ready < m + kPrefetch; ++ready) {
+            ring[ready & kMask] = cell_at(ready);
+            f.sampler.prefetch(ring[ready & kMask], f.gradients);
+        }
+        for (; m < end; ++m, ++ready) {
+            // Sample m; its slot takes the cell kPrefetch samples ahead, prefetched now.
+            const Cell cell = ring[m & kMask];
+            ring[m & kMask] = cell_at(ready);
+            f.sampler.prefetch(ring[m & kMask], f.gradients);
+            if (state.add(f, r, cell, f.sampler.value(cell), m)) {
                 state.finish(f, r, out);
                 return;
             }
-            now = next;
-            next = ahead;
         }
     }
     state.finish(f, r, out);

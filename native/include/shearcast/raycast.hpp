@@ -57,7 +57,7 @@
 // Threads. The image is cut into kTile x kTile tiles handed out by parallel_for; each pixel
 // depends only on its own ray, so images are bit-identical for any thread count. Nothing is
 // allocated per ray or per sample. Marching is bound by memory latency (pixels are often
-// more than a voxel apart, so each sample touches fresh cache lines): the cell two samples
+// more than a voxel apart, so each sample touches fresh cache lines): the cell eight samples
 // ahead is prefetched.
 #pragma once
 
