@@ -144,8 +144,9 @@ def timed_ms(fn: Callable[[], Any]) -> tuple[float, Any]:
 def print_table(headers: Sequence[str], rows: Sequence[Sequence[Any]]) -> None:
     """Print a Markdown table (pasteable into ``docs/benchmarks.md`` as is)."""
     cells = [[_cell(v) for v in row] for row in rows]
-    widths = [max(len(h), *(len(r[i]) for r in cells)) if cells else len(h)
-              for i, h in enumerate(headers)]
+    widths = [
+        max(len(h), *(len(r[i]) for r in cells)) if cells else len(h) for i, h in enumerate(headers)
+    ]
     print("| " + " | ".join(h.ljust(w) for h, w in zip(headers, widths, strict=False)) + " |")
     print("|" + "|".join("-" * (w + 2) for w in widths) + "|")
     for r in cells:
@@ -256,16 +257,14 @@ def magnified_crop(image: np.ndarray, fraction: float, factor: int) -> np.ndarra
     h, w = image.shape[:2]
     ch, cw = int(h * fraction), int(w * fraction)
     y0, x0 = (h - ch) // 2, (w - cw) // 2
-    crop = image[y0:y0 + ch, x0:x0 + cw]
+    crop = image[y0 : y0 + ch, x0 : x0 + cw]
     return np.repeat(np.repeat(crop, factor, axis=0), factor, axis=1)
 
 
 # -- views --------------------------------------------------------------------------------
 
 
-def camera_vectors(
-    azimuth: float, elevation: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def camera_vectors(azimuth: float, elevation: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(towards the camera, view up, image right) in LPS for shearcast's camera convention.
 
     Azimuth 0, elevation 0 looks from anterior to posterior (+y) with superior up and the
@@ -350,8 +349,10 @@ def sample_ct() -> tuple[np.ndarray, tuple[float, float, float]]:
     dz = float(np.median(np.diff(pos)))
     dy, dx = (float(v) for v in slices[0].PixelSpacing)
     arr = np.stack(
-        [d.pixel_array.astype(np.float32) * float(d.RescaleSlope) + float(d.RescaleIntercept)
-         for d in slices]
+        [
+            d.pixel_array.astype(np.float32) * float(d.RescaleSlope) + float(d.RescaleIntercept)
+            for d in slices
+        ]
     )
     return np.rint(arr).astype(np.int16), (dz, dy, dx)
 
@@ -410,8 +411,13 @@ def shearcast_api() -> Any:
     from shearcast.render import Renderer
     from shearcast.transfer import TransferFunction
 
-    return types.SimpleNamespace(Renderer=Renderer, TransferFunction=TransferFunction,
-                                 Camera=Camera, Lighting=Lighting, Volume=shearcast.Volume)
+    return types.SimpleNamespace(
+        Renderer=Renderer,
+        TransferFunction=TransferFunction,
+        Camera=Camera,
+        Lighting=Lighting,
+        Volume=shearcast.Volume,
+    )
 
 
 def shearcast_status(algorithm: str = "ray-cast") -> str | None:

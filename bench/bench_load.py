@@ -215,8 +215,10 @@ def main(argv: list[str] | None = None) -> int:
         t0 = time.perf_counter()
         make_series(folder, n_slices)
         source = SOURCE.relative_to(HERE.parent)
-        print(f"series: {n_slices} slices of 512x512 int16 made from {source} in "
-              f"{time.perf_counter() - t0:.1f} s ({folder}); threads: {os.cpu_count()}")
+        print(
+            f"series: {n_slices} slices of 512x512 int16 made from {source} in "
+            f"{time.perf_counter() - t0:.1f} s ({folder}); threads: {os.cpu_count()}"
+        )
         import warnings
 
         warnings.simplefilter("ignore")  # SimpleITK's series reader is not what is tested here

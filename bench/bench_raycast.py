@@ -45,10 +45,22 @@ import _common as common
 
 #: The transfer function of this bench: faint soft tissue and opaque-ish bone (HU), the same
 #: points for both renderers. Opacity per reference length (one smallest-spacing voxel).
-OPACITY = [(-1024.0, 0.0), (-100.0, 0.0), (40.0, 0.02), (150.0, 0.02), (300.0, 0.25),
-           (700.0, 0.8), (3071.0, 0.8)]
-COLOR = [(-1024.0, (0.0, 0.0, 0.0)), (-100.0, (0.75, 0.45, 0.35)), (150.0, (0.9, 0.65, 0.5)),
-         (300.0, (1.0, 0.9, 0.8)), (3071.0, (1.0, 1.0, 1.0))]
+OPACITY = [
+    (-1024.0, 0.0),
+    (-100.0, 0.0),
+    (40.0, 0.02),
+    (150.0, 0.02),
+    (300.0, 0.25),
+    (700.0, 0.8),
+    (3071.0, 0.8),
+]
+COLOR = [
+    (-1024.0, (0.0, 0.0, 0.0)),
+    (-100.0, (0.75, 0.45, 0.35)),
+    (150.0, (0.9, 0.65, 0.5)),
+    (300.0, (1.0, 0.9, 0.8)),
+    (3071.0, (1.0, 1.0, 1.0)),
+]
 #: Phong coefficients, for both.
 AMBIENT, DIFFUSE, SPECULAR, SHININESS = 0.2, 0.7, 0.3, 20.0
 #: Sample distance in reference lengths (the smallest spacing).
@@ -76,7 +88,8 @@ class VtkRayCast:
         image.SetSpacing(spacing[2], spacing[1], spacing[0])
         image.SetOrigin(0.0, 0.0, 0.0)
         self._scalars = numpy_support.numpy_to_vtk(
-            np.ascontiguousarray(array).ravel(), deep=True, array_type=vtk.VTK_SHORT)
+            np.ascontiguousarray(array).ravel(), deep=True, array_type=vtk.VTK_SHORT
+        )
         image.GetPointData().SetScalars(self._scalars)
         self.image = image
         self.reference = float(min(spacing))
@@ -170,16 +183,19 @@ class ShearcastRayCast:
         vol = shearcast.Volume.from_array(array, spacing=spacing)
         tf = shearcast.TransferFunction(opacity=OPACITY, color=COLOR)
         ms, self.renderer = common.timed_ms(
-            lambda: shearcast.Renderer(vol, tf, algorithm="ray-cast"))
+            lambda: shearcast.Renderer(vol, tf, algorithm="ray-cast")
+        )
         self.construct_ms = ms
         self.lighting = shearcast.Lighting(
-            ambient=AMBIENT, diffuse=DIFFUSE, specular=SPECULAR, shininess=SHININESS)
+            ambient=AMBIENT, diffuse=DIFFUSE, specular=SPECULAR, shininess=SHININESS
+        )
         self.last: np.ndarray | None = None
 
     def render(self, azimuth: float, elevation: float, size: int) -> None:
         cam = self.sc.Camera(azimuth=azimuth, elevation=elevation)
         self.last = self.renderer.render(
-            cam, size=(size, size), lighting=self.lighting, step=STEP, threads=None)
+            cam, size=(size, size), lighting=self.lighting, step=STEP, threads=None
+        )
 
     def snapshot(self) -> np.ndarray:
         assert self.last is not None
@@ -190,28 +206,33 @@ class ShearcastRayCast:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = common.bench_parser(__doc__, quick_help="6 views instead of 36",
-                                 image="docs/images/bench_raycast_vs_vtk.png")
+    parser = common.bench_parser(
+        __doc__, quick_help="6 views instead of 36", image="docs/images/bench_raycast_vs_vtk.png"
+    )
     args = parser.parse_args(argv)
 
     os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
     try:
         import vtk
     except ImportError as exc:
-        print(f"SKIP: vtk is not importable ({exc}); install the PyPI 'vtk' wheel "
-              "(it is in .venv-dev) to run this bench")
+        print(
+            f"SKIP: vtk is not importable ({exc}); install the PyPI 'vtk' wheel "
+            "(it is in .venv-dev) to run this bench"
+        )
         return 0
     skip_ours = common.shearcast_status()
 
     info = common.machine()
     common.print_machine(info)
     azimuths = common.QUICK_AZIMUTHS if args.quick else common.FULL_AZIMUTHS
-    print(f"views: {len(azimuths)} azimuths {azimuths[0]:.0f}..{azimuths[-1]:.0f} at elevation "
-          f"{ELEVATION:.0f}, parallel, zoom 1; step {STEP} reference length; shading "
-          f"ka={AMBIENT} kd={DIFFUSE} ks={SPECULAR} n={SHININESS}; "
-          f"VTK {vtk.vtkVersion.GetVTKVersion()} "
-          f"({vtk.vtkFixedPointVolumeRayCastMapper().GetNumberOfThreads()} threads), "
-          f"shearcast threads=None ({info['nproc']})")
+    print(
+        f"views: {len(azimuths)} azimuths {azimuths[0]:.0f}..{azimuths[-1]:.0f} at elevation "
+        f"{ELEVATION:.0f}, parallel, zoom 1; step {STEP} reference length; shading "
+        f"ka={AMBIENT} kd={DIFFUSE} ks={SPECULAR} n={SHININESS}; "
+        f"VTK {vtk.vtkVersion.GetVTKVersion()} "
+        f"({vtk.vtkFixedPointVolumeRayCastMapper().GetNumberOfThreads()} threads), "
+        f"shearcast threads=None ({info['nproc']})"
+    )
     if skip_ours:
         print(f"NOTE: {skip_ours}; measuring VTK alone")
 
@@ -233,7 +254,8 @@ def main(argv: list[str] | None = None) -> int:
         our_first = float("nan")
         if ours is not None:
             our_first, _ = common.timed_ms(
-                lambda o=ours: o.render(azimuths[0], ELEVATION, sizes[0]))
+                lambda o=ours: o.render(azimuths[0], ELEVATION, sizes[0])
+            )
             our_first += ours.construct_ms
         first_rows.append([name, f"{sizes[0]}^2", our_first, vtk_setup + vtk_first])
         for size in sizes:
@@ -241,20 +263,38 @@ def main(argv: list[str] | None = None) -> int:
             vtk_r.mapper_ms = []
             # VTK is timed by wall clock around Render(); the mapper's own time is kept aside.
             frames: dict[str, common.Frame] = {
-                "vtk": lambda i, v=vtk_r: v.sweep_frame(azimuths[i], ELEVATION)}
+                "vtk": lambda i, v=vtk_r: v.sweep_frame(azimuths[i], ELEVATION)
+            }
             if ours is not None:
                 frames["shearcast"] = lambda i, o=ours, s=size: o.render(azimuths[i], ELEVATION, s)
             res = common.interleaved_sweep(frames, len(azimuths), warmup=1)
             vtk_cast = common.Samples(vtk_r.mapper_ms[1:])  # drop the warm-up frame
             sc = res.get("shearcast", common.Samples())
-            row = [name, f"{size}^2", sc.median, sc.min, res["vtk"].median, vtk_cast.median,
-                   res["vtk"].median / sc.median if sc.ms else float("nan"),
-                   vtk_cast.median / sc.median if sc.ms else float("nan")]
+            row = [
+                name,
+                f"{size}^2",
+                sc.median,
+                sc.min,
+                res["vtk"].median,
+                vtk_cast.median,
+                res["vtk"].median / sc.median if sc.ms else float("nan"),
+                vtk_cast.median / sc.median if sc.ms else float("nan"),
+            ]
             rows.append(row)
-            results.append({"volume": name, "size": size, "shearcast": sc, "vtk_render": res["vtk"],
-                            "vtk_mapper": vtk_cast})
-            print(f"  {name} -> {size}^2: shearcast {sc.median:.1f} ms, VTK Render() "
-                  f"{res['vtk'].median:.1f} ms (mapper {vtk_cast.median:.1f} ms)", flush=True)
+            results.append(
+                {
+                    "volume": name,
+                    "size": size,
+                    "shearcast": sc,
+                    "vtk_render": res["vtk"],
+                    "vtk_mapper": vtk_cast,
+                }
+            )
+            print(
+                f"  {name} -> {size}^2: shearcast {sc.median:.1f} ms, VTK Render() "
+                f"{res['vtk'].median:.1f} ms (mapper {vtk_cast.median:.1f} ms)",
+                flush=True,
+            )
             if name == volumes[-1][0] and size == SHOWN_SIZE:
                 vtk_r.render(SHOWN_AZIMUTH, ELEVATION)
                 shown["vtk"] = vtk_r.snapshot()
@@ -265,29 +305,53 @@ def main(argv: list[str] | None = None) -> int:
     print()
     print("Ray casting, median over the sweep (ms/frame); ratio = VTK / shearcast")
     common.print_table(
-        ["volume", "image", "shearcast median", "shearcast min", "VTK Render() median",
-         "VTK mapper median", "ratio (Render)", "ratio (mapper)"], rows)
+        [
+            "volume",
+            "image",
+            "shearcast median",
+            "shearcast min",
+            "VTK Render() median",
+            "VTK mapper median",
+            "ratio (Render)",
+            "ratio (mapper)",
+        ],
+        rows,
+    )
     print()
-    print("First frame (ms, wall: renderer construction + the first render, which does the "
-          "view-independent work)")
+    print(
+        "First frame (ms, wall: renderer construction + the first render, which does the "
+        "view-independent work)"
+    )
     common.print_table(["volume", "image", "shearcast", "VTK"], first_rows)
     if "shearcast" in shown:
         p = common.psnr(shown["shearcast"], shown["vtk"])
-        print(f"\nPSNR shearcast vs VTK, {volumes[-1][0]}, azimuth {SHOWN_AZIMUTH:.0f}, "
-              f"{SHOWN_SIZE}^2: {p:.1f} dB (two different renderers: a measure of likeness)")
+        print(
+            f"\nPSNR shearcast vs VTK, {volumes[-1][0]}, azimuth {SHOWN_AZIMUTH:.0f}, "
+            f"{SHOWN_SIZE}^2: {p:.1f} dB (two different renderers: a measure of likeness)"
+        )
         if not args.no_image:
             sc_img, vtk_img = shown["shearcast"], shown["vtk"]
             common.save_grid(
-                [[(sc_img, f"shearcast ray-cast ({p:.1f} dB PSNR vs VTK)"),
-                  (vtk_img, "VTK FixedPointVolumeRayCastMapper")],
-                 [(common.magnified_crop(sc_img, 0.5, 2), "shearcast, centre x2"),
-                  (common.magnified_crop(vtk_img, 0.5, 2), "VTK, centre x2")]],
-                common.IMAGES / "bench_raycast_vs_vtk.png")
+                [
+                    [
+                        (sc_img, f"shearcast ray-cast ({p:.1f} dB PSNR vs VTK)"),
+                        (vtk_img, "VTK FixedPointVolumeRayCastMapper"),
+                    ],
+                    [
+                        (common.magnified_crop(sc_img, 0.5, 2), "shearcast, centre x2"),
+                        (common.magnified_crop(vtk_img, 0.5, 2), "VTK, centre x2"),
+                    ],
+                ],
+                common.IMAGES / "bench_raycast_vs_vtk.png",
+            )
         worst = min(r[7] for r in rows)
-        print(f"target shearcast >= 3x faster than VTK's mapper: worst ratio {worst:.2f}x -> "
-              f"{'met' if worst >= 3 else 'NOT met'}")
-    common.write_json(args.json, {"machine": info, "results": results,
-                                  "first_frame_ms": first_rows})
+        print(
+            f"target shearcast >= 3x faster than VTK's mapper: worst ratio {worst:.2f}x -> "
+            f"{'met' if worst >= 3 else 'NOT met'}"
+        )
+    common.write_json(
+        args.json, {"machine": info, "results": results, "first_frame_ms": first_rows}
+    )
     return 0
 
 

@@ -79,14 +79,20 @@ def volpack_unavailable() -> str | None:
     if not Path("/usr/include/volpack.h").exists():
         if hasattr(os, "geteuid") and os.geteuid() == 0 and shutil.which("apt-get"):
             print("libvolpack1-dev is missing: apt-get install -y libvolpack1-dev", flush=True)
-            r = subprocess.run(["apt-get", "install", "-y", "libvolpack1-dev"],
-                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+            r = subprocess.run(
+                ["apt-get", "install", "-y", "libvolpack1-dev"],
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.PIPE,
+                text=True,
+            )
             if r.returncode != 0:
                 return f"apt-get install libvolpack1-dev failed: {r.stderr.strip()[-300:]}"
         else:
-            return ("libvolpack1-dev is not installed (/usr/include/volpack.h is missing) and "
-                    "this is not root, so it cannot be installed here: "
-                    "sudo apt-get install libvolpack1-dev")
+            return (
+                "libvolpack1-dev is not installed (/usr/include/volpack.h is missing) and "
+                "this is not root, so it cannot be installed here: "
+                "sudo apt-get install libvolpack1-dev"
+            )
     if shutil.which("cc") is None:
         return "no C compiler ('cc') to build bench/volpack_harness.c"
     return None
@@ -97,13 +103,17 @@ class VolPack:
 
     def __init__(self, workdir: Path) -> None:
         exe = workdir / "volpack_harness"
-        r = subprocess.run(["cc", "-O2", "-o", str(exe), str(HARNESS), "-lvolpack", "-lm"],
-                           capture_output=True, text=True)
+        r = subprocess.run(
+            ["cc", "-O2", "-o", str(exe), str(HARNESS), "-lvolpack", "-lm"],
+            capture_output=True,
+            text=True,
+        )
         if r.returncode != 0:
             raise RuntimeError(f"cannot build the VolPack harness:\n{r.stderr}")
         self.workdir = workdir
-        self.proc = subprocess.Popen([str(exe)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                     text=True, bufsize=1)
+        self.proc = subprocess.Popen(
+            [str(exe)], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1
+        )
         self.size = 0
 
     def cmd(self, line: str) -> dict[str, float]:
@@ -195,9 +205,11 @@ class Shearcast:
         vol = self.sc.Volume.from_array(array, spacing=(1.0, 1.0, 1.0))
         self.tf = self.sc.TransferFunction(
             opacity=[(float(x), float(y)) for x, y in ramp],
-            color=[(0.0, (1.0, 1.0, 1.0)), (255.0, (1.0, 1.0, 1.0))])
+            color=[(0.0, (1.0, 1.0, 1.0)), (255.0, (1.0, 1.0, 1.0))],
+        )
         self.lighting = self.sc.Lighting(
-            ambient=AMBIENT, diffuse=DIFFUSE, specular=SPECULAR, shininess=SHININESS)
+            ambient=AMBIENT, diffuse=DIFFUSE, specular=SPECULAR, shininess=SHININESS
+        )
         self.renderers: dict[str, Any] = {}
         prepared = None
         for alg in algorithms:
@@ -212,9 +224,16 @@ class Shearcast:
     def render(self, alg: str, azimuth: float, size: int) -> np.ndarray:
         cam = self.sc.Camera(azimuth=azimuth, elevation=ELEVATION)
         kw: dict[str, Any] = {"step": 1.0} if alg == "ray-cast" else {}
-        return np.asarray(self.renderers[alg].render(
-            cam, size=(size, size), lighting=self.lighting, max_ray_opacity=MAX_RAY_OPACITY,
-            threads=None, **kw))
+        return np.asarray(
+            self.renderers[alg].render(
+                cam,
+                size=(size, size),
+                lighting=self.lighting,
+                max_ray_opacity=MAX_RAY_OPACITY,
+                threads=None,
+                **kw,
+            )
+        )
 
     def sweep_frame(self, alg: str, i: int, azimuth: float, size: int) -> None:
         """Render view ``i`` of a sweep, keeping the image for the PSNR."""
@@ -224,7 +243,8 @@ class Shearcast:
         """A new transfer function on the same renderers (re-classifies only, as VolPack)."""
         self.tf = self.sc.TransferFunction(
             opacity=[(float(x), float(y)) for x, y in ramp],
-            color=[(0.0, (1.0, 1.0, 1.0)), (255.0, (1.0, 1.0, 1.0))])
+            color=[(0.0, (1.0, 1.0, 1.0)), (255.0, (1.0, 1.0, 1.0))],
+        )
         for r in self.renderers.values():
             r.transfer_function = self.tf
 
@@ -243,16 +263,23 @@ class Shearcast:
         """
         r = self.renderers[alg]
         for az, el in ((0.0, 0.0), (90.0, 0.0), (0.0, 90.0)):
-            r.render(self.sc.Camera(azimuth=az, elevation=el), size=(8, 8),
-                     lighting=self.lighting, max_ray_opacity=MAX_RAY_OPACITY)
+            r.render(
+                self.sc.Camera(azimuth=az, elevation=el),
+                size=(8, 8),
+                lighting=self.lighting,
+                max_ray_opacity=MAX_RAY_OPACITY,
+            )
         t = r.last_timing
         backend = r.backend
         classify = float(t.classify_ms)
         if not hasattr(backend, "last_preprocess_ms"):  # lazy encodings not in last_timing
             classify += float(getattr(backend, "preprocessing_ms", 0.0))
         enc = getattr(backend, "encoding_bytes", None)
-        return float(t.preprocess_ms - t.classify_ms), classify, (
-            int(sum(enc)) if enc is not None else None)
+        return (
+            float(t.preprocess_ms - t.classify_ms),
+            classify,
+            (int(sum(enc)) if enc is not None else None),
+        )
 
 
 def side_by_side_row(
@@ -264,9 +291,12 @@ def side_by_side_row(
         return [(vimg, f"VolPack, {vname}, {size}^2")]
     img = gray(ours.render("shear-warp", azimuth, size))
     p = common.psnr(img, vimg)
-    return [(img, f"shear-warp {vname}, {size}^2"), (vimg, f"VolPack ({p:.1f} dB vs ours)"),
-            (common.magnified_crop(img, 0.5, 2), "shear-warp, centre x2"),
-            (common.magnified_crop(vimg, 0.5, 2), "VolPack, centre x2")]
+    return [
+        (img, f"shear-warp {vname}, {size}^2"),
+        (vimg, f"VolPack ({p:.1f} dB vs ours)"),
+        (common.magnified_crop(img, 0.5, 2), "shear-warp, centre x2"),
+        (common.magnified_crop(vimg, 0.5, 2), "VolPack, centre x2"),
+    ]
 
 
 def gray(image: np.ndarray) -> np.ndarray:
@@ -278,10 +308,14 @@ def gray(image: np.ndarray) -> np.ndarray:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = common.bench_parser(__doc__, quick_help="6 views instead of 36, the opaque ramp only",
-                                 image="docs/images/bench_shearwarp_vs_volpack.png")
-    parser.add_argument("--shapes", default=None,
-                        help="volume sizes to run, e.g. 128,256 (default 128,256,512)")
+    parser = common.bench_parser(
+        __doc__,
+        quick_help="6 views instead of 36, the opaque ramp only",
+        image="docs/images/bench_shearwarp_vs_volpack.png",
+    )
+    parser.add_argument(
+        "--shapes", default=None, help="volume sizes to run, e.g. 128,256 (default 128,256,512)"
+    )
     args = parser.parse_args(argv)
 
     reason = volpack_unavailable()
@@ -302,10 +336,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.shapes:
         keep = {int(s) for s in args.shapes.split(",")}
         shapes = [s for s in SHAPES if s[2] in keep]
-    print(f"views: {len(azimuths)} azimuths {azimuths[0]:.0f}..{azimuths[-1]:.0f} at elevation "
-          f"{ELEVATION:.0f}, parallel, zoom 1; shading ka={AMBIENT} kd={DIFFUSE} ks={SPECULAR} "
-          f"n={SHININESS}, headlight; max ray opacity {MAX_RAY_OPACITY}; VolPack 1 thread, "
-          f"shearcast threads=None ({info['nproc']})")
+    print(
+        f"views: {len(azimuths)} azimuths {azimuths[0]:.0f}..{azimuths[-1]:.0f} at elevation "
+        f"{ELEVATION:.0f}, parallel, zoom 1; shading ka={AMBIENT} kd={DIFFUSE} ks={SPECULAR} "
+        f"n={SHININESS}, headlight; max ray opacity {MAX_RAY_OPACITY}; VolPack 1 thread, "
+        f"shearcast threads=None ({info['nproc']})"
+    )
     missing = [a for a in ("shear-warp", "ray-cast") if a not in algorithms]
     for a in missing:
         print(f"NOTE: {common.shearcast_status(a)}; not measured")
@@ -327,26 +363,32 @@ def main(argv: list[str] | None = None) -> int:
                     cls = vp.classify(ramp)
                     if ours is not None and ramp_name != ramps[0]:
                         ours.set_ramp(ramp)
-                    pre = ({alg: ours.preprocess(alg) for alg in algorithms}
-                           if ours is not None else {})
+                    pre = (
+                        {alg: ours.preprocess(alg) for alg in algorithms}
+                        if ours is not None
+                        else {}
+                    )
                     for size in SIZES:
                         vp.set_size(size)
                         if ours is not None:
                             for alg in algorithms:
                                 ours.images[alg] = [np.empty(0)] * len(azimuths)
                         frames: dict[str, common.Frame] = {
-                            "volpack": lambda i: vp.render(azimuths[i], ELEVATION)}
+                            "volpack": lambda i: vp.render(azimuths[i], ELEVATION)
+                        }
                         for alg in algorithms:
                             frames[alg] = lambda i, a=alg, o=ours, s=size: o.sweep_frame(
-                                a, i, azimuths[i], s)
+                                a, i, azimuths[i], s
+                            )
                         res = common.interleaved_sweep(frames, len(azimuths), warmup=1)
                         v = res["volpack"]
                         sw = res.get("shear-warp", common.Samples())
                         s1 = res.get(SUPERSAMPLED, common.Samples())
                         rc = res.get("ray-cast", common.Samples())
                         if ours is not None and sw.ms and rc.ms:
-                            pairs = zip(ours.images["shear-warp"], ours.images["ray-cast"],
-                                        strict=True)
+                            pairs = zip(
+                                ours.images["shear-warp"], ours.images["ray-cast"], strict=True
+                            )
                             ps = [common.psnr(gray(a), gray(b)) for a, b in pairs]
                             p_med, p_min = float(np.median(ps)), float(np.min(ps))
                         else:
@@ -354,65 +396,141 @@ def main(argv: list[str] | None = None) -> int:
                         ratio = sw.median / v.median if sw.ms else float("nan")
                         rc_sw = rc.median / sw.median if sw.ms and rc.ms else float("nan")
                         s1_ratio = s1.median / v.median if s1.ms else float("nan")
-                        speed_rows.append([ramp_name, vname, f"{size}^2", v.median, v.min,
-                                           sw.median, sw.min, ratio, s1.median, s1_ratio,
-                                           rc.median, rc_sw, p_med, p_min])
-                        results.append({"ramp": ramp_name, "volume": vname, "size": size,
-                                        "volpack": v, "shear_warp": sw,
-                                        "shear_warp_supersampled": s1, "ray_cast": rc,
-                                        "psnr_sw_rc_median": p_med, "psnr_sw_rc_min": p_min})
-                        print(f"  {ramp_name} {vname} -> {size}^2: VolPack {v.median:.2f} ms, "
-                              f"shear-warp {sw.median:.2f} ms, ray-cast {rc.median:.2f} ms",
-                              flush=True)
+                        speed_rows.append(
+                            [
+                                ramp_name,
+                                vname,
+                                f"{size}^2",
+                                v.median,
+                                v.min,
+                                sw.median,
+                                sw.min,
+                                ratio,
+                                s1.median,
+                                s1_ratio,
+                                rc.median,
+                                rc_sw,
+                                p_med,
+                                p_min,
+                            ]
+                        )
+                        results.append(
+                            {
+                                "ramp": ramp_name,
+                                "volume": vname,
+                                "size": size,
+                                "volpack": v,
+                                "shear_warp": sw,
+                                "shear_warp_supersampled": s1,
+                                "ray_cast": rc,
+                                "psnr_sw_rc_median": p_med,
+                                "psnr_sw_rc_min": p_min,
+                            }
+                        )
+                        print(
+                            f"  {ramp_name} {vname} -> {size}^2: VolPack {v.median:.2f} ms, "
+                            f"shear-warp {sw.median:.2f} ms, ray-cast {rc.median:.2f} ms",
+                            flush=True,
+                        )
                         for az, sshape, ssize in SHOWN:
                             if ramp_name == "opaque" and sshape == shape and ssize == size:
                                 shown.append(side_by_side_row(ours, vp, az, vname, size))
                     vp_cls = cls["classify_ms"]
                     sw_grad, sw_cls, sw_enc = pre.get("shear-warp", (float("nan"),) * 2 + (None,))
-                    sw_mem = (ours.renderers["shear-warp"].memory_bytes
-                              if ours is not None and "shear-warp" in algorithms else None)
-                    prep_rows.append([ramp_name, vname, normals_ms, vp_cls, sw_grad, sw_cls,
-                                      (sw_grad + sw_cls) / (normals_ms + vp_cls), sw_cls / vp_cls,
-                                      common.fmt_mb(cls["bytes"]), common.fmt_mb(sw_enc),
-                                      common.fmt_mb(sw_mem)])
-                    results.append({"ramp": ramp_name, "volume": vname,
-                                    "volpack_normals_ms": normals_ms,
-                                    "volpack_classify_ms": cls["classify_ms"],
-                                    "volpack_encoding_bytes": cls["bytes"],
-                                    "shearcast_preprocess_ms": pre,
-                                    "shearcast_encoding_bytes": sw_enc,
-                                    "shearcast_memory_bytes": sw_mem})
+                    sw_mem = (
+                        ours.renderers["shear-warp"].memory_bytes
+                        if ours is not None and "shear-warp" in algorithms
+                        else None
+                    )
+                    prep_rows.append(
+                        [
+                            ramp_name,
+                            vname,
+                            normals_ms,
+                            vp_cls,
+                            sw_grad,
+                            sw_cls,
+                            (sw_grad + sw_cls) / (normals_ms + vp_cls),
+                            sw_cls / vp_cls,
+                            common.fmt_mb(cls["bytes"]),
+                            common.fmt_mb(sw_enc),
+                            common.fmt_mb(sw_mem),
+                        ]
+                    )
+                    results.append(
+                        {
+                            "ramp": ramp_name,
+                            "volume": vname,
+                            "volpack_normals_ms": normals_ms,
+                            "volpack_classify_ms": cls["classify_ms"],
+                            "volpack_encoding_bytes": cls["bytes"],
+                            "shearcast_preprocess_ms": pre,
+                            "shearcast_encoding_bytes": sw_enc,
+                            "shearcast_memory_bytes": sw_mem,
+                        }
+                    )
         finally:
             vp.close()
 
     print()
-    print("Frame time, ms/frame over the sweep (ratio = shear-warp / VolPack, target <= 0.5; "
-          "shear-warp at its default, one intermediate pixel per voxel as VolPack, and S=auto, "
-          "the intermediate image supersampled to the output resolution); ray-cast on the "
-          "same views (rc/sw = ray-cast / shear-warp time); PSNR = shear-warp vs ray-cast (dB, "
-          "median and worst view)")
+    print(
+        "Frame time, ms/frame over the sweep (ratio = shear-warp / VolPack, target <= 0.5; "
+        "shear-warp at its default, one intermediate pixel per voxel as VolPack, and S=auto, "
+        "the intermediate image supersampled to the output resolution); ray-cast on the "
+        "same views (rc/sw = ray-cast / shear-warp time); PSNR = shear-warp vs ray-cast (dB, "
+        "median and worst view)"
+    )
     common.print_table(
-        ["ramp", "volume", "image", "VolPack median", "VolPack min", "shear-warp median",
-         "shear-warp min", "ratio", "S=auto median", "S=auto ratio", "ray-cast median", "rc/sw",
-         "PSNR median", "PSNR worst"],
-        speed_rows)
+        [
+            "ramp",
+            "volume",
+            "image",
+            "VolPack median",
+            "VolPack min",
+            "shear-warp median",
+            "shear-warp min",
+            "ratio",
+            "S=auto median",
+            "S=auto ratio",
+            "ray-cast median",
+            "rc/sw",
+            "PSNR median",
+            "PSNR worst",
+        ],
+        speed_rows,
+    )
     print()
-    print("Preprocessing (ms; ratios = shearcast / VolPack, target <= 0.5): normals / gradients "
-          "once per volume, then classification + encoding of all three axes per ramp (the "
-          "second ramp is a transfer-function change on the same renderer); encoding memory")
+    print(
+        "Preprocessing (ms; ratios = shearcast / VolPack, target <= 0.5): normals / gradients "
+        "once per volume, then classification + encoding of all three axes per ramp (the "
+        "second ramp is a transfer-function change on the same renderer); encoding memory"
+    )
     common.print_table(
-        ["ramp", "volume", "VolPack normals", "VolPack classify", "shearcast gradients",
-         "shearcast classify", "ratio total", "ratio classify", "VolPack encodings",
-         "shearcast encodings", "shearcast renderer"], prep_rows)
+        [
+            "ramp",
+            "volume",
+            "VolPack normals",
+            "VolPack classify",
+            "shearcast gradients",
+            "shearcast classify",
+            "ratio total",
+            "ratio classify",
+            "VolPack encodings",
+            "shearcast encodings",
+            "shearcast renderer",
+        ],
+        prep_rows,
+    )
     if speed_rows and "shear-warp" in algorithms:
         worst = max(r[7] for r in speed_rows)
         worst_pre = max(max(r[6], r[7]) for r in prep_rows)
-        print(f"targets: frame ratio worst {worst:.2f} ({'met' if worst <= 0.5 else 'NOT met'}), "
-              f"preprocessing ratio worst {worst_pre:.2f} "
-              f"({'met' if worst_pre <= 0.5 else 'NOT met'})")
+        print(
+            f"targets: frame ratio worst {worst:.2f} ({'met' if worst <= 0.5 else 'NOT met'}), "
+            f"preprocessing ratio worst {worst_pre:.2f} "
+            f"({'met' if worst_pre <= 0.5 else 'NOT met'})"
+        )
     if shown and not args.no_image:
-        common.save_grid(shown,
-                                 common.IMAGES / "bench_shearwarp_vs_volpack.png")
+        common.save_grid(shown, common.IMAGES / "bench_shearwarp_vs_volpack.png")
     common.write_json(args.json, {"machine": info, "results": results})
     return 0
 

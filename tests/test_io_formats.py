@@ -122,7 +122,6 @@ def test_sitk_garbage_and_truncated_files(tmp_path: Path) -> None:
         formats.read_sitk_image(garbage)
 
 
-
 @pytest.mark.parametrize("suffix", [".nii", ".nii.gz", ".mha", ".nrrd"])
 def test_sitk_truncated_files_raise(tmp_path: Path, suffix: str) -> None:
     # ITK silently zero-fills a truncated NIfTI; the reader must not.

@@ -155,7 +155,8 @@ def test_dcm2niix_nifti_matches_reference_geometry(
     grid = Volume.from_array(
         np.zeros((len(positions), ref["rows"], ref["columns"]), np.int16),
         spacing=(positions[1] - positions[0], row_mm, col_mm),
-        origin=ref["first_ipp_sorted_along_normal"], direction=direction,
+        origin=ref["first_ipp_sorted_along_normal"],
+        direction=direction,
     )
     intercept = int(ref["rescale_intercept_values"][0])
     stored = _reindex_onto(dcm2niix_ct, grid).astype(np.int64) - intercept

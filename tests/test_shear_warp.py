@@ -213,8 +213,10 @@ def _slab_alpha(
         d = np.broadcast_to(eye_to_index[:, 2], o.shape)
     else:
         o = np.broadcast_to(eye_to_index[:, 3], (h, w, 4))
-        dv = np.stack([px + 0.5 - w / 2, py + 0.5 - h / 2, np.full_like(px, view.focal),
-                       np.zeros_like(px)], -1)
+        dv = np.stack(
+            [px + 0.5 - w / 2, py + 0.5 - h / 2, np.full_like(px, view.focal), np.zeros_like(px)],
+            -1,
+        )
         d = dv @ eye_to_index.T
     o, d = o[..., :3], d[..., :3]
     t0 = (lo[2] - o[..., 2]) / d[..., 2]
@@ -263,9 +265,11 @@ def test_perspective_opacity_correction_per_ray(n: int, fov: float, elevation: f
         opts = {"step": 0.05} if algorithm == "ray-cast" else {}
         img = r.render_float(cam, size=size, shading=False, max_ray_opacity=1.0, **opts)
         err = np.abs(img[..., 3] - expected)[mask]
-        print(f"\n{algorithm} n={n} fov {fov} elevation {elevation}: max |alpha - analytic| "
-              f"{err.max():.4f} over {mask.sum()} pixels (alpha {expected[mask].min():.3f}.."
-              f"{expected[mask].max():.3f})")
+        print(
+            f"\n{algorithm} n={n} fov {fov} elevation {elevation}: max |alpha - analytic| "
+            f"{err.max():.4f} over {mask.sum()} pixels (alpha {expected[mask].min():.3f}.."
+            f"{expected[mask].max():.3f})"
+        )
         assert err.max() < 4e-3
 
 
@@ -384,7 +388,8 @@ def test_lazy_encodings_count_as_preprocessing(phantom: Volume) -> None:
     second = r.last_timing
     assert second is not None and second.classify_ms > first.classify_ms
     assert second.preprocess_ms - first.preprocess_ms == pytest.approx(
-        second.classify_ms - first.classify_ms)
+        second.classify_ms - first.classify_ms
+    )
     r.render(Camera(azimuth=90), size=(32, 32))
     third = r.last_timing
     assert third is not None and third.preprocess_ms == second.preprocess_ms
@@ -543,8 +548,10 @@ def test_post_thread_determinism(phantom: Volume, mode: str, projection: str) ->
     # Switching back to pre-classification renders what a fresh pre renderer renders.
     sw.backend.classification = "pre"  # type: ignore[attr-defined]
     fresh = Renderer(phantom, TF, algorithm="shear-warp")
-    assert np.array_equal(sw.render_float(cam, size=(64, 48), mode=mode),
-                          fresh.render_float(cam, size=(64, 48), mode=mode))
+    assert np.array_equal(
+        sw.render_float(cam, size=(64, 48), mode=mode),
+        fresh.render_float(cam, size=(64, 48), mode=mode),
+    )
 
 
 def test_classification_option_errors(phantom: Volume) -> None:

@@ -55,7 +55,6 @@ MODES = ("composite", "mip", "minip", "average", "isosurface")
 MIN_STEP, MAX_STEP = 0.01, 100.0
 
 
-
 def _native_scalars(a: np.ndarray) -> np.ndarray:
     """``a`` as :func:`shearcast._native.quantize` takes it: C-contiguous, native byte order,
     float16 widened to float32. Every conversion is exact (float32 holds every float16), and
@@ -687,7 +686,9 @@ class Renderer:
             compose_ms = (time.perf_counter() - t1) * 1e3 if compose_result else 0.0
             self.last_timing = RenderTiming(
                 algorithm=self._algorithm,
-                preprocess_ms=self._prepared.prepare_ms + slot.build_ms + slot.classify_ms
+                preprocess_ms=self._prepared.prepare_ms
+                + slot.build_ms
+                + slot.classify_ms
                 + slot.lazy_ms,
                 classify_ms=slot.classify_ms + slot.lazy_ms,
                 frame_ms=frame_ms,

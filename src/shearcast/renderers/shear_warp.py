@@ -121,8 +121,10 @@ class ShearWarpBackend:
         if value == "auto":
             self._native.slice_samples = 0
             return
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not (
-            1 <= int(value) <= 4
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, (int, np.integer))
+            or not (1 <= int(value) <= 4)
         ):
             raise ParameterError(f"slice_samples must be one of 1, 2, 3, 4, 'auto'; got {value!r}")
         self._native.slice_samples = int(value)
