@@ -673,7 +673,10 @@ def scan_files(
     records: list[FrameRecord] = []
     seen: set[str] = set()
     pending = list(dict.fromkeys(files))
-    workers = max(1, min(threads or (os.cpu_count() or 1), 8))
+    # Header parsing is pure Python and holds the GIL: on local storage one thread is fastest
+    # (100 CT headers: 0.14 s with one thread, 0.21 s with two on 2 cores). More threads only
+    # help where each read waits on slow storage (a network share): pass threads= for that.
+    workers = max(1, min(threads or 1, 8))
     with ThreadPoolExecutor(max_workers=workers) as pool:
         while pending:
             batch = [f for f in dict.fromkeys(pending) if os.path.realpath(f) not in seen]

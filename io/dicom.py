@@ -603,7 +603,8 @@ def scan(
     recursive : bool, optional
         Search sub-folders of a folder.
     threads : int, optional
-        Worker threads for the header scan (default: CPU count, at most 8).
+        Worker threads for the header scan (default 1, at most 8): the parsing holds the
+        GIL, so more threads only help on slow (network) storage.
 
     Returns
     -------
@@ -1303,7 +1304,7 @@ def load_dicom(
     DicomSeriesError, SeriesNotFoundError, FormatError, MemoryBudgetError, ParameterError
     """
     correct, n_threads = check_load_options(resample, memory_budget, threads)
-    result = scan(path_or_files, threads=n_threads)
+    result = scan(path_or_files)  # one header thread: see scan_files
     info = select_series(result, series)
     return _load_series(
         info, correct=correct, memory_budget=memory_budget, threads=n_threads, source=result.source

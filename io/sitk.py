@@ -86,7 +86,7 @@ def load_dicom_sitk(
         :func:`shearcast.io.dicom.load_dicom`).
     """
     _, n_threads = check_load_options(resample, memory_budget, threads)
-    result = scan(path_or_files, threads=n_threads)
+    result = scan(path_or_files)  # one header thread: see _dicom_scan.scan_files
     info = select_series(result, series)
     _require_one_rescale_per_file(info, result)
     plan = plan_pixels(info.records)
