@@ -5,6 +5,7 @@
 #include "shearcast/parallel.hpp"
 
 #include <atomic>
+#include <chrono>
 #include <cstdio>
 #include <stdexcept>
 #include <thread>
@@ -81,6 +82,10 @@ void test_exceptions_reach_the_caller() {
             parallel_for(10000, threads, [&](long item, int) {
                 ran.fetch_add(1);
                 if (item == 77) throw std::runtime_error("item 77");
+                // Items take a little time, so the other workers cannot finish all 10000
+                // while the exception unwinds (slow under ASan): the check below is about
+                // the hand-out stopping, not about a race.
+                std::this_thread::sleep_for(std::chrono::microseconds(20));
             });
         } catch (const std::runtime_error& e) {
             caught = std::string(e.what()) == "item 77";
