@@ -21,17 +21,16 @@ True
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import os
 import re
 from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
-from shearcast._atomic import write_text_atomic
+from shearcast._jsondoc import JsonDocument
 from shearcast._validate import finite
 from shearcast.camera import Camera, validate_size
 from shearcast.errors import ParameterError, SeriesNotFoundError
@@ -146,7 +145,7 @@ def _default_cameras() -> Mapping[str, Camera]:
 
 
 @dataclasses.dataclass(frozen=True)
-class Recipe:
+class Recipe(JsonDocument):
     """A reproducible set of renderings (see ``docs/recipes.md`` for the JSON form).
 
     Parameters
@@ -171,6 +170,8 @@ class Recipe:
     name : str
         Free text, kept in the JSON.
     """
+
+    DOCUMENT: ClassVar[str] = "recipe"
 
     series: str = "largest"
     transfer_function: str | TransferFunction = "auto"
@@ -391,36 +392,6 @@ class Recipe:
             return cls(**kwargs)
         except TypeError as exc:  # e.g. a wrongly typed field the dataclass cannot take
             raise ParameterError(f"invalid recipe: {exc}") from None
-
-    def to_json(self, *, indent: int | None = 2) -> str:
-        """The JSON document as text."""
-        return json.dumps(self.to_dict(), indent=indent)
-
-    @classmethod
-    def from_json(cls, text: str) -> Recipe:
-        """Parse a JSON document (text; see :meth:`load` for a file)."""
-        try:
-            doc = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise ParameterError(f"recipe JSON is invalid: {exc}") from None
-        return cls.from_dict(doc)
-
-    def save(self, path: str | os.PathLike[str]) -> Path:
-        """Write the JSON document to ``path`` (atomically)."""
-        return write_text_atomic(path, self.to_json() + "\n")
-
-    @classmethod
-    def load(cls, path: str | os.PathLike[str]) -> Recipe:
-        """Read a recipe JSON file."""
-        p = Path(path)
-        try:
-            text = p.read_text(encoding="utf-8")
-        except FileNotFoundError:
-            raise ParameterError(f"recipe file {os.fspath(path)!r} does not exist") from None
-        try:
-            return cls.from_json(text)
-        except ParameterError as exc:
-            raise ParameterError(f"{os.fspath(path)}: {exc}") from None
 
 
 # -- series selection and running --------------------------------------------------------

@@ -22,16 +22,13 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-import json
-import os
 from collections.abc import Mapping, Sequence
-from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 import numpy.typing as npt
 
-from shearcast._atomic import write_text_atomic
+from shearcast._jsondoc import JsonDocument
 from shearcast._validate import finite as _finite
 from shearcast._validate import unit as _unit
 from shearcast.errors import ParameterError
@@ -123,7 +120,7 @@ class TransferTables:
 
 
 @dataclasses.dataclass(frozen=True)
-class TransferFunction:
+class TransferFunction(JsonDocument):
     """A piecewise-linear transfer function in the volume's value units.
 
     Parameters
@@ -152,6 +149,8 @@ class TransferFunction:
     >>> tf.evaluate([100, 400, 1000])[:, 3].round(2).tolist()
     [0.0, 0.4, 0.8]
     """
+
+    DOCUMENT: ClassVar[str] = "transfer function"
 
     opacity: tuple[tuple[float, float], ...]
     color: tuple[tuple[float, Color], ...] = ((0.0, (1.0, 1.0, 1.0)),)
@@ -421,35 +420,6 @@ class TransferFunction:
             kwargs["color"] = doc["color"]
         kwargs["gradient_opacity"] = doc.get("gradient_opacity")
         return cls(**kwargs)
-
-    def to_json(self, *, indent: int | None = 2) -> str:
-        """The JSON document as text."""
-        return json.dumps(self.to_dict(), indent=indent)
-
-    @classmethod
-    def from_json(cls, text: str) -> TransferFunction:
-        """Parse a JSON document (text, not a path; see :meth:`load`)."""
-        try:
-            doc = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise ParameterError(f"transfer function JSON is invalid: {exc}") from None
-        return cls.from_dict(doc)
-
-    def save(self, path: str | os.PathLike[str]) -> None:
-        """Write the JSON document to ``path`` (atomically: never a half-written file)."""
-        write_text_atomic(path, self.to_json() + "\n")
-
-    @classmethod
-    def load(cls, path: str | os.PathLike[str]) -> TransferFunction:
-        """Read a JSON document from ``path``."""
-        p = Path(path)
-        try:
-            text = p.read_text(encoding="utf-8")
-        except OSError as exc:
-            raise ParameterError(
-                f"cannot read transfer function file {str(p)!r}: {exc.strerror or exc}"
-            ) from None
-        return cls.from_json(text)
 
 
 # The bundled presets. CT values are Hounsfield units; alpha is per reference length (the
