@@ -616,19 +616,7 @@ class Renderer:
         that later frames never modify (the view, validated options and native parameter
         objects of repeated frames are reused; the pixels are not).
         """
-        options = {
-            "mode": mode,
-            "lighting": lighting,
-            "shading": shading,
-            "step": step,
-            "max_ray_opacity": max_ray_opacity,
-            "threads": threads,
-            "background": background,
-            "iso_value": iso_value,
-            "crop": crop,
-            "clip_plane": clip_plane,
-            "empty_space_skipping": empty_space_skipping,
-        }
+        options = _frame_options(locals())
         return self._render(camera, size, options, compose_result=True)
 
     def _render(
@@ -767,6 +755,11 @@ _FRAME_KEYWORDS = frozenset(
 )
 
 
+def _frame_options(scope: dict[str, Any]) -> dict[str, Any]:
+    """The per-frame keywords among a signature's ``locals()`` (one list: _FRAME_KEYWORDS)."""
+    return {name: scope[name] for name in sorted(_FRAME_KEYWORDS)}
+
+
 def _check_tf(tf: Any) -> TransferFunction:
     if not isinstance(tf, TransferFunction):
         raise ParameterError(
@@ -849,21 +842,7 @@ def render(
         For a volume with NaN or infinite values.
     """
     renderer = Renderer(volume, transfer_function, algorithm=algorithm)
-    return renderer.render(
-        camera,
-        size=size,
-        mode=mode,
-        lighting=lighting,
-        shading=shading,
-        step=step,
-        max_ray_opacity=max_ray_opacity,
-        threads=threads,
-        background=background,
-        iso_value=iso_value,
-        crop=crop,
-        clip_plane=clip_plane,
-        empty_space_skipping=empty_space_skipping,
-    )
+    return renderer.render(camera, size=size, **_frame_options(locals()))
 
 
 def default_threads() -> int:
