@@ -160,15 +160,15 @@ def test_warnings_are_one_line_without_source(
 ) -> None:
     import warnings
 
-    import shearcast.cli.render as render_cli
+    import shearcast.cli._options as options
 
-    real = render_cli.load_volume
+    real = options.load_volume
 
     def load_with_warning(args: object) -> Volume:
         warnings.warn("slice 3 is broken and was skipped", UserWarning, stacklevel=1)
         return real(args)  # type: ignore[arg-type]
 
-    monkeypatch.setattr(render_cli, "load_volume", load_with_warning)
+    monkeypatch.setattr(options, "load_volume", load_with_warning)
     with warnings.catch_warnings():
         warnings.simplefilter("default")
         code = main(["render", str(npy), "--spacing", "1,1,1", "-o", str(tmp_path / "w.png")])

@@ -12,7 +12,7 @@ import argparse
 import math
 import sys
 import time
-from typing import Any, TextIO
+from typing import Any, NamedTuple, TextIO
 
 from shearcast.camera import Camera
 from shearcast.errors import ParameterError
@@ -24,7 +24,9 @@ from shearcast.volume import Volume
 
 __all__ = [
     "Progress",
+    "Scene",
     "add_render_options",
+    "add_scene_options",
     "add_transfer_options",
     "add_view_options",
     "add_volume_options",
@@ -34,6 +36,7 @@ __all__ = [
     "parse_size",
     "parse_triple",
     "render_kwargs",
+    "scene_from_args",
     "transfer_function_from_args",
 ]
 
@@ -296,6 +299,44 @@ def render_kwargs(args: argparse.Namespace) -> dict[str, Any]:
         "background": args.background,
         "threads": args.threads,
     }
+
+
+# -- everything a rendering command needs ------------------------------------------------------
+
+
+def add_scene_options(
+    parser: argparse.ArgumentParser,
+    *,
+    default_size: str = "512x512",
+    algorithm: bool = True,
+    azimuth: bool = True,
+) -> None:
+    """The transfer-function, view and rendering options of ``render``-like commands."""
+    add_transfer_options(parser)
+    add_view_options(parser, azimuth=azimuth)
+    add_render_options(parser, default_size=default_size, algorithm=algorithm)
+
+
+class Scene(NamedTuple):
+    """What :func:`scene_from_args` built: the loaded volume and how to render it."""
+
+    volume: Volume
+    transfer_function: TransferFunction
+    transfer_label: str
+    camera: Camera
+    render_kwargs: dict[str, Any]
+    load_ms: float
+
+
+def scene_from_args(args: argparse.Namespace) -> Scene:
+    """Check the view options (before loading, so bad ones fail fast), load the volume and
+    build its transfer function and render keywords."""
+    camera = camera_from_args(args)
+    t0 = time.perf_counter()
+    volume = load_volume(args)
+    load_ms = (time.perf_counter() - t0) * 1e3
+    tf, label = transfer_function_from_args(args, volume)
+    return Scene(volume, tf, label, camera, render_kwargs(args), load_ms)
 
 
 class Progress:

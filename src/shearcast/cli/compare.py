@@ -8,15 +8,10 @@ import json
 import math
 
 from shearcast.cli._options import (
-    add_render_options,
-    add_transfer_options,
-    add_view_options,
+    add_scene_options,
     add_volume_options,
-    camera_from_args,
     check_image_output,
-    load_volume,
-    render_kwargs,
-    transfer_function_from_args,
+    scene_from_args,
 )
 
 __all__ = ["register", "run"]
@@ -48,9 +43,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     parser.add_argument(
         "-o", "--output", required=True, metavar="FILE", help="figure (.png, .jpg, .tif)"
     )
-    add_transfer_options(parser)
-    add_view_options(parser)
-    add_render_options(parser, default_size="256x256", algorithm=False)
+    add_scene_options(parser, default_size="256x256", algorithm=False)
     group = parser.add_argument_group("comparison")
     group.add_argument(
         "--algorithms",
@@ -87,10 +80,7 @@ def run(args: argparse.Namespace) -> int:
     check_image_output(args.output)
     if not (math.isfinite(args.diff_gain) and args.diff_gain > 0):
         raise ParameterError(f"--diff-gain must be finite and positive, got {args.diff_gain!r}")
-    camera = camera_from_args(args)
-    volume = load_volume(args)
-    tf, tf_label = transfer_function_from_args(args, volume)
-    kwargs = render_kwargs(args)
+    volume, tf, tf_label, camera, kwargs, _ = scene_from_args(args)
     size = kwargs.pop("size")
     result = compare(
         volume,

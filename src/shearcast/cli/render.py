@@ -7,15 +7,10 @@ import argparse
 import time
 
 from shearcast.cli._options import (
-    add_render_options,
-    add_transfer_options,
-    add_view_options,
+    add_scene_options,
     add_volume_options,
-    camera_from_args,
     check_image_output,
-    load_volume,
-    render_kwargs,
-    transfer_function_from_args,
+    scene_from_args,
 )
 from shearcast.cli._recipe import add_recipe_option, run_recipe_command
 
@@ -45,9 +40,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     parser.add_argument(
         "-o", "--output", required=True, metavar="FILE", help="image file (.png, .jpg, .tif)"
     )
-    add_transfer_options(parser)
-    add_view_options(parser)
-    add_render_options(parser)
+    add_scene_options(parser)
     add_recipe_option(parser)
     parser.set_defaults(func=run)
 
@@ -61,11 +54,7 @@ def run(args: argparse.Namespace) -> int:
 
     t0 = time.perf_counter()
     check_image_output(args.output)
-    camera = camera_from_args(args)
-    volume = load_volume(args)
-    load_ms = (time.perf_counter() - t0) * 1e3
-    tf, tf_label = transfer_function_from_args(args, volume)
-    kwargs = render_kwargs(args)
+    volume, tf, tf_label, camera, kwargs, load_ms = scene_from_args(args)
     renderer = Renderer(volume, tf, algorithm=args.algorithm)
     image = renderer.render(camera, **kwargs)
     bg = kwargs["background"]

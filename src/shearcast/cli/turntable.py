@@ -8,14 +8,9 @@ import time
 
 from shearcast.cli._options import (
     Progress,
-    add_render_options,
-    add_transfer_options,
-    add_view_options,
+    add_scene_options,
     add_volume_options,
-    camera_from_args,
-    load_volume,
-    render_kwargs,
-    transfer_function_from_args,
+    scene_from_args,
 )
 
 __all__ = ["register", "run"]
@@ -53,9 +48,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "--start", type=float, default=0.0, metavar="DEG", help="azimuth of the first frame"
     )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
-    add_transfer_options(parser)
-    add_view_options(parser, azimuth=False)
-    add_render_options(parser, default_size="384x384")
+    add_scene_options(parser, default_size="384x384", azimuth=False)
     parser.set_defaults(func=run)
 
 
@@ -70,10 +63,7 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     writer = AnimationWriter(args.output, fps=args.fps, background=args.background[:3])
     args.azimuth = args.start
-    camera = camera_from_args(args)
-    volume = load_volume(args)
-    tf, tf_label = transfer_function_from_args(args, volume)
-    kwargs = render_kwargs(args)
+    volume, tf, tf_label, camera, kwargs, _ = scene_from_args(args)
     renderer = Renderer(volume, tf, algorithm=args.algorithm)
     frame_ms: list[float] = []
     progress = None if args.quiet else Progress(args.frames, "turntable")
