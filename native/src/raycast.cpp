@@ -16,7 +16,6 @@ namespace shearcast {
 
 namespace {
 
-constexpr float kInvBlock = 1.0f / RayCaster::kBlock;
 // Skipped samples stay this far (voxels) inside a block's safe region, which absorbs the
 // rounding of float sample positions (~1e-4 voxels for volumes of a few thousand voxels).
 constexpr float kSkipMargin = 1e-3f;
@@ -156,8 +155,11 @@ struct RayCaster::Frame {
     float max_ray_opacity = 0.95f;
     float iso = 0.0f;
 
-    // Min-max blocks.
+    // Min-max blocks: the grid, and the edge of a block per axis (voxels, a power of two, so
+    // that p * inv_block is exact and block_of never disagrees with block_run's bounds).
     int bx = 0, by = 0, bz = 0;
+    int block[3] = {RayCaster::kBlock, RayCaster::kBlock, RayCaster::kBlock};
+    float inv_block[3] = {1.0f, 1.0f, 1.0f};
     // Chessboard distance (in blocks, capped at 255) to the nearest visible block; 0: visible.
     const std::uint8_t* distance = nullptr;
     const std::uint16_t* block_min = nullptr;
@@ -226,25 +228,26 @@ bool setup_ray(const Frame& f, int px, int py, Ray& ray) {
 }
 
 // The block holding sample position p and how many samples from p on (at least 1) stay in
-// the safe region of the cube of blocks within `radius` of it: [(b - radius) * kBlock - 1,
-// (b + radius + 1) * kBlock) per axis (see raycast.hpp).
+// the safe region of the cube of blocks within `radius` of it: [(b - radius) * K - 1,
+// (b + radius + 1) * K) per axis, K the block edge along that axis (see raycast.hpp).
 SHEARCAST_HOT int block_of(const Frame& f, const float p[3], int b[3]) {
-    b[0] = std::min(static_cast<int>(std::max(p[0], 0.0f) * kInvBlock), f.bx - 1);
-    b[1] = std::min(static_cast<int>(std::max(p[1], 0.0f) * kInvBlock), f.by - 1);
-    b[2] = std::min(static_cast<int>(std::max(p[2], 0.0f) * kInvBlock), f.bz - 1);
+    b[0] = std::min(static_cast<int>(std::max(p[0], 0.0f) * f.inv_block[0]), f.bx - 1);
+    b[1] = std::min(static_cast<int>(std::max(p[1], 0.0f) * f.inv_block[1]), f.by - 1);
+    b[2] = std::min(static_cast<int>(std::max(p[2], 0.0f) * f.inv_block[2]), f.bz - 1);
     return (b[2] * f.by + b[1]) * f.bx + b[0];
 }
 
-SHEARCAST_HOT int block_run(const Ray& r, const float p[3], const int b[3], int radius, int limit) {
+SHEARCAST_HOT int block_run(const Frame& f, const Ray& r, const float p[3], const int b[3],
+                            int radius, int limit) {
     float s = static_cast<float>(limit);
     for (int a = 0; a < 3; ++a) {
         if (r.d[a] > 0.0f) {
             const float bound =
-                static_cast<float>((b[a] + radius + 1) * RayCaster::kBlock) - kSkipMargin;
+                static_cast<float>((b[a] + radius + 1) * f.block[a]) - kSkipMargin;
             s = std::min(s, (bound - p[a]) * r.inv_d[a]);
         } else if (r.d[a] < 0.0f) {
             const float bound =
-                static_cast<float>((b[a] - radius) * RayCaster::kBlock - 1) + kSkipMargin;
+                static_cast<float>((b[a] - radius) * f.block[a] - 1) + kSkipMargin;
             s = std::min(s, (bound - p[a]) * r.inv_d[a]);
         }
     }
@@ -375,9 +378,14 @@ struct IsoRay {
 // share a min-max block when skipping; skip whole runs the mode says cannot matter.
 template <typename State, bool Skip>
 void march(const Frame& f, const Ray& r, float out[4]) {
-    auto cell_at = [&](int s) {
+    auto position = [&](int s, float p[3]) {
         const float ps = static_cast<float>(s);
-        return f.sampler.cell(r.o[0] + ps * r.d[0], r.o[1] + ps * r.d[1], r.o[2] + ps * r.d[2]);
+        p[0] = r.o[0] + ps * r.d[0], p[1] = r.o[1] + ps * r.d[1], p[2] = r.o[2] + ps * r.d[2];
+    };
+    auto cell_at = [&](int s) {
+        float p[3];
+        position(s, p);
+        return f.sampler.cell(p[0], p[1], p[2]);
     };
     // The cells of the samples [m, ready), already prefetched; kept across runs that follow
     // each other, dropped by a skip that jumps past them.
@@ -389,11 +397,11 @@ void march(const Frame& f, const Ray& r, float out[4]) {
     while (m < r.n) {
         int end = r.n;
         if constexpr (Skip) {
-            const float pm = static_cast<float>(m);
-            const float p[3] = {r.o[0] + pm * r.d[0], r.o[1] + pm * r.d[1], r.o[2] + pm * r.d[2]};
+            float p[3];
+            position(m, p);
             int b[3];
             const int radius = state.skip(f, block_of(f, p, b));
-            end = std::min(r.n, m + block_run(r, p, b, std::max(radius, 0), r.n - m));
+            end = std::min(r.n, m + block_run(f, r, p, b, std::max(radius, 0), r.n - m));
             if (radius >= 0) {
                 m = end;
                 continue;
@@ -543,16 +551,29 @@ RayCaster::RayCaster(VolumeGrid grid, Affine3 index_to_world, double value_scale
         throw ParameterError("value_scale must be finite and positive, got " +
                              std::to_string(value_scale));
     }
-    // Min-max blocks, dilated by one voxel, for empty-space skipping.
-    bx_ = (grid_.nx + kBlock - 1) / kBlock;
-    by_ = (grid_.ny + kBlock - 1) / kBlock;
-    bz_ = (grid_.nz + kBlock - 1) / kBlock;
+    // Min-max blocks, dilated by one voxel, for empty-space skipping: about kBlock voxels of
+    // the smallest spacing along every axis (raycast.hpp).
+    double spacing[3], smallest = 0.0;
+    for (int a = 0; a < 3; ++a) {
+        spacing[a] = length(Vec3{l.m[0][a], l.m[1][a], l.m[2][a]});
+        smallest = a == 0 ? spacing[a] : std::min(smallest, spacing[a]);
+    }
+    for (int a = 0; a < 3; ++a) {
+        int edge = 1;
+        while (edge < kBlock && 2.0 * edge * spacing[a] <= kBlock * smallest * (1.0 + 1e-9)) {
+            edge *= 2;
+        }
+        block_[a] = edge;
+    }
+    bx_ = (grid_.nx + block_[0] - 1) / block_[0];
+    by_ = (grid_.ny + block_[1] - 1) / block_[1];
+    bz_ = (grid_.nz + block_[2] - 1) / block_[2];
     const std::size_t blocks = static_cast<std::size_t>(bx_) * by_ * bz_;
     block_min_.resize(blocks);
     block_max_.resize(blocks);
     block_distance_.resize(blocks);
-    minmax_blocks(grid_.data, grid_.nz, grid_.ny, grid_.nx, kBlock, block_min_.data(),
-                  block_max_.data(), threads);
+    minmax_blocks(grid_.data, grid_.nz, grid_.ny, grid_.nx, block_[2], block_[1], block_[0],
+                  block_min_.data(), block_max_.data(), threads);
 }
 
 RayCaster::~RayCaster() = default;
@@ -640,6 +661,10 @@ void RayCaster::setup_frame(const ViewSpec& view, const RenderParams& params, Fr
     f.bx = bx_;
     f.by = by_;
     f.bz = bz_;
+    for (int a = 0; a < 3; ++a) {
+        f.block[a] = block_[a];
+        f.inv_block[a] = 1.0f / static_cast<float>(block_[a]);
+    }
     f.block_min = block_min_.data();
     f.block_max = block_max_.data();
     f.distance = block_distance_.data();

@@ -102,30 +102,50 @@ std::vector<std::uint64_t> histogram(const T* data, std::size_t count, double lo
 template <typename T>
 void minmax_blocks(const T* data, int nz, int ny, int nx, int block, T* out_min, T* out_max,
                    int threads) {
+    minmax_blocks(data, nz, ny, nx, block, block, block, out_min, out_max, threads);
+}
+
+template <typename T>
+void minmax_blocks(const T* data, int nz, int ny, int nx, int block_z, int block_y, int block_x,
+                   T* out_min, T* out_max, int threads) {
     if (nz <= 0 || ny <= 0 || nx <= 0) throw VolumeError("minmax_blocks: empty volume");
-    if (block <= 0 || block > 4096) {
-        throw ParameterError("minmax_blocks: block must be in 1..4096, got " + std::to_string(block));
+    for (const int block : {block_z, block_y, block_x}) {
+        if (block <= 0 || block > 4096) {
+            throw ParameterError("minmax_blocks: block must be in 1..4096, got " +
+                                 std::to_string(block));
+        }
     }
-    const int bz = (nz + block - 1) / block, by = (ny + block - 1) / block,
-              bx = (nx + block - 1) / block;
+    const int bz = (nz + block_z - 1) / block_z, by = (ny + block_y - 1) / block_y,
+              bx = (nx + block_x - 1) / block_x;
     const std::size_t sy = static_cast<std::size_t>(nx), sz = sy * static_cast<std::size_t>(ny);
-    // One item per (block z, block y) row of blocks.
+    // One item per (block z, block y) row of blocks: the min and max of each x column over
+    // the row's dilated (z, y) range first (whole rows, contiguous), then per block over its
+    // dilated range of columns.
     parallel_for(static_cast<long>(bz) * by, threads, [&](long item, int) {
         const int kb = static_cast<int>(item / by), jb = static_cast<int>(item % by);
-        const int k0 = std::max(0, kb * block - 1), k1 = std::min(nz, (kb + 1) * block + 1);
-        const int j0 = std::max(0, jb * block - 1), j1 = std::min(ny, (jb + 1) * block + 1);
+        const int k0 = std::max(0, kb * block_z - 1), k1 = std::min(nz, (kb + 1) * block_z + 1);
+        const int j0 = std::max(0, jb * block_y - 1), j1 = std::min(ny, (jb + 1) * block_y + 1);
+        std::vector<T> col_min(static_cast<std::size_t>(nx), std::numeric_limits<T>::max());
+        std::vector<T> col_max(static_cast<std::size_t>(nx), std::numeric_limits<T>::lowest());
+        T* cmn = col_min.data();
+        T* cmx = col_max.data();
+        for (int k = k0; k < k1; ++k) {
+            for (int j = j0; j < j1; ++j) {
+                const T* row = data + static_cast<std::size_t>(k) * sz + j * sy;
+                for (int i = 0; i < nx; ++i) {
+                    cmn[i] = std::min(cmn[i], row[i]);
+                    cmx[i] = std::max(cmx[i], row[i]);
+                }
+            }
+        }
         for (int ib = 0; ib < bx; ++ib) {
-            const int i0 = std::max(0, ib * block - 1), i1 = std::min(nx, (ib + 1) * block + 1);
+            const int i0 = std::max(0, ib * block_x - 1);
+            const int i1 = std::min(nx, (ib + 1) * block_x + 1);
             T mn = std::numeric_limits<T>::max();
             T mx = std::numeric_limits<T>::lowest();
-            for (int k = k0; k < k1; ++k) {
-                for (int j = j0; j < j1; ++j) {
-                    const T* row = data + static_cast<std::size_t>(k) * sz + j * sy;
-                    for (int i = i0; i < i1; ++i) {
-                        mn = std::min(mn, row[i]);
-                        mx = std::max(mx, row[i]);
-                    }
-                }
+            for (int i = i0; i < i1; ++i) {
+                mn = std::min(mn, cmn[i]);
+                mx = std::max(mx, cmx[i]);
             }
             const std::size_t o = (static_cast<std::size_t>(kb) * by + jb) * bx + ib;
             out_min[o] = mn;
@@ -138,7 +158,8 @@ void minmax_blocks(const T* data, int nz, int ny, int nx, int block, T* out_min,
     template ValueRange value_range<T>(const T*, std::size_t, int);                          \
     template std::vector<std::uint64_t> histogram<T>(const T*, std::size_t, double, double, \
                                                      int, int);                              \
-    template void minmax_blocks<T>(const T*, int, int, int, int, T*, T*, int);
+    template void minmax_blocks<T>(const T*, int, int, int, int, T*, T*, int);            \
+    template void minmax_blocks<T>(const T*, int, int, int, int, int, int, T*, T*, int);
 
 SHEARCAST_INSTANTIATE_STATS(std::uint8_t)
 SHEARCAST_INSTANTIATE_STATS(std::int8_t)

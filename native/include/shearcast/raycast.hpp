@@ -42,10 +42,12 @@
 //               first sample is already >= iso_value hits at its entry (a cut face).
 //
 // Empty-space skipping (Levoy 1990 §3, with a flat grid of min-max blocks instead of an
-// octree). Blocks of kBlock^3 voxels carry the min and max of q over the block dilated by one
-// voxel (stats.hpp), so any trilinear sample at a position x with
-// block * kBlock - 1 <= x < (block + 1) * kBlock per axis only interpolates values in
-// [min, max]. Each block is marked visible when the table can give that range a non-zero
+// octree). Blocks of K_x x K_y x K_z voxels carry the min and max of q over the block dilated
+// by one voxel (stats.hpp), so any trilinear sample at a position x with
+// block * K - 1 <= x < (block + 1) * K per axis only interpolates values in [min, max]. K is
+// about kBlock voxels of the smallest spacing along every axis, a power of two (so the block
+// of a position is an exact product): 4 x 4 x 1 on a 0.45 x 0.45 x 5 mm CT, where cubes of 8
+// voxels were 40 mm deep and a ray near the skull sampled most of them in vain. Each block is marked visible when the table can give that range a non-zero
 // alpha (composite; alpha' = 0 exactly when alpha = 0, so the uncorrected table decides and
 // the step does not matter) or when max >= iso_value (isosurface), and the chessboard
 // distance to the nearest visible block is computed; both are kept across frames until the
@@ -78,7 +80,10 @@ namespace shearcast {
 
 class RayCaster {
   public:
-    static constexpr int kBlock = 8;  // min-max block edge, voxels
+    // Min-max block edge (voxels) along the axes of the smallest spacing; along an axis of
+    // spacing s the edge is the largest power of two <= kBlock * smallest / s (at least 1),
+    // so blocks are about as long in millimetres along every axis.
+    static constexpr int kBlock = 4;
     static constexpr int kTile = 16;  // image tile edge, pixels
 
     // `grid` is not copied: its data must outlive the caster. Builds the min-max blocks
@@ -125,6 +130,7 @@ class RayCaster {
     TransferTable table_;
     bool has_table_ = false;
     int bx_ = 0, by_ = 0, bz_ = 0;               // block grid
+    int block_[3] = {kBlock, kBlock, kBlock};    // block edge per axis (x, y, z), voxels
     std::vector<std::uint16_t> block_min_, block_max_;
     std::vector<std::uint8_t> block_distance_;   // distance to a visible block, see below
     // What block_distance_ was computed for: it is kept across frames until the table, the

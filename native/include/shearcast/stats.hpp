@@ -34,4 +34,11 @@ template <typename T>
 void minmax_blocks(const T* data, int nz, int ny, int nx, int block, T* out_min, T* out_max,
                    int threads);
 
+// The same with a block edge per axis: blocks of block_x x block_y x block_z voxels (each
+// edge in 1..4096), outputs of shape (ceil(nz / block_z), ceil(ny / block_y),
+// ceil(nx / block_x)).
+template <typename T>
+void minmax_blocks(const T* data, int nz, int ny, int nx, int block_z, int block_y, int block_x,
+                   T* out_min, T* out_max, int threads);
+
 }  // namespace shearcast
