@@ -565,6 +565,61 @@ SMALL = Volume.from_array(np.zeros((4, 4, 4), np.int16))
 TF = TransferFunction(opacity=[(0.0, 0.5)])
 
 
+# -- ray-caster antialiasing ------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("mode", ["composite", "mip"])
+def test_antialias_averages_rays_on_a_subpixel_grid(mode: str) -> None:
+    # Independent of the implementation: 2 x 2 rays per pixel are the four renders with the
+    # picture moved by a quarter pixel each way (Camera.pan, a fraction of the image side).
+    vol = _smooth_phantom()
+    tf = TransferFunction(opacity=[(100.0, 0.0), (900.0, 0.6)])
+    r = Renderer(vol, tf, algorithm="ray-cast")
+    size = 20
+    cam = Camera(azimuth=30.0, elevation=20.0)
+    point = r.render_float(cam, size=(size, size), mode=mode)
+    quarter = 0.25 / size
+    shifted = [
+        r.render_float(cam.panned(dx, dy), size=(size, size), mode=mode)
+        for dx in (-quarter, quarter)
+        for dy in (-quarter, quarter)
+    ]
+    r.backend.antialias = 2  # type: ignore[attr-defined]
+    aa = r.render_float(cam, size=(size, size), mode=mode)
+    assert aa.shape == (size, size, 4) and aa.dtype == np.float32
+    np.testing.assert_allclose(aa, np.mean(shifted, axis=0), atol=2e-4)
+    assert np.abs(aa - point).max() > 1e-3  # it is not the point-sampled image
+
+
+def test_antialias_gives_an_edge_its_coverage() -> None:
+    # A uniform slab seen head-on whose side edge crosses pixels: 4 x 4 rays per pixel give
+    # each edge pixel the fraction of it the slab covers (a multiple of 1/4 along x here).
+    a = np.zeros((4, 9, 8), dtype=np.int16)
+    a[:, :, :5] = 1000
+    vol = Volume.from_array(a, spacing=(1.0, 1.0, 1.0))
+    tf = TransferFunction(opacity=[(0.0, 0.0), (1.0, 1.0), (1000.0, 1.0)])
+    r = Renderer(vol, tf, algorithm="ray-cast")
+    cam = Camera(elevation=89.999)  # looking down the z axis
+    one = r.render_float(cam, size=(24, 24), shading=False, max_ray_opacity=1.0)[..., 3]
+    r.backend.antialias = 4  # type: ignore[attr-defined]
+    aa = r.render_float(cam, size=(24, 24), shading=False, max_ray_opacity=1.0)[..., 3]
+    assert set(np.unique(np.round(one, 3))) <= {0.0, 1.0}
+    fractional = aa[(aa > 0.01) & (aa < 0.99)]
+    assert fractional.size > 0
+    assert np.isclose(aa.sum(), one.sum(), rtol=0.15)  # the same area, spread over the edge
+
+
+def test_antialias_bad_values_and_size_limit() -> None:
+    r = Renderer(_smooth_phantom(), TransferFunction.preset("mip"), algorithm="ray-cast")
+    for bad in (0, 9, 1.5, True, "2"):
+        with pytest.raises(ParameterError, match="antialias"):
+            r.backend.antialias = bad  # type: ignore[attr-defined]
+    r.backend.antialias = 8  # type: ignore[attr-defined]
+    with pytest.raises(ParameterError, match="16384"):
+        r.render(size=(4096, 8), mode="mip")
+
+
+
 @pytest.mark.parametrize(
     "kwargs",
     [

@@ -416,12 +416,19 @@ def _sample(name: str, factor: int) -> Volume:
 
 
 def _sample_worst(
-    vol: Volume, preset: str, mode: str, projection: str, *, supersample: float = 1.0
+    vol: Volume,
+    preset: str,
+    mode: str,
+    projection: str,
+    *,
+    supersample: float = 1.0,
+    antialias: int = 1,
 ) -> tuple[float, tuple]:
     tf = TransferFunction.preset(preset if mode == "composite" else "mip", volume=vol)
     sw = Renderer(vol, tf, algorithm="shear-warp")
     sw.backend.supersample = supersample  # type: ignore[attr-defined]
     rc = Renderer(sw.prepared, tf, algorithm="ray-cast")
+    rc.backend.antialias = antialias  # type: ignore[attr-defined]
     worst: tuple[float, tuple] = (99.0, ())
     for az in range(0, 360, 45):
         for el in (-60.0, 0.0, 30.0, 89.0):
@@ -443,29 +450,18 @@ def test_sample_mr_agrees_with_ray_caster(mode: str, projection: str) -> None:
     assert _sample_worst(vol, "mr-default", mode, projection)[0] >= 30.0
 
 
-_CT_XFAIL = pytest.mark.xfail(
-    strict=True,
-    reason="sample CT (5 mm slices, bone preset) at 96^2: post-classification (auto) reaches "
-    "26.4 / 29.6 dB composite (parallel / perspective), 28.8 dB mip parallel (35.1 with "
-    "prefilter=False): the warp's area prefilter against the ray caster's point sampling; "
-    "see docs/shear_warp.md",
-)
-
-
-@pytest.mark.parametrize(
-    ("mode", "projection"),
-    [
-        pytest.param("composite", "parallel", marks=_CT_XFAIL),
-        pytest.param("composite", "perspective", marks=_CT_XFAIL),
-        pytest.param("mip", "parallel", marks=_CT_XFAIL),
-        ("mip", "perspective"),
-    ],
-)
+@pytest.mark.parametrize("projection", ["parallel", "perspective"])
+@pytest.mark.parametrize("mode", ["composite", "mip"])
 def test_sample_ct_agrees_with_ray_caster(mode: str, projection: str) -> None:
-    # At the quality setting (automatic supersampling); the default supersample=1 trades
-    # agreement on thick-slice data for speed (docs/shear_warp.md, "Defaults").
+    # The 5 mm CT at 96^2: an output pixel covers about 2 voxels of the 1.8 mm grid, and the
+    # bone edges are sharp, so the comparison needs both renderers at a comparable sample
+    # density over each pixel: the shear-warp's warp area-samples each pixel's footprint
+    # (here over an intermediate image of 2 x 2 pixels per voxel, supersample=2), and the ray
+    # caster takes 4 x 4 rays per pixel (antialias=4). A point-sampled ray caster differs
+    # from its own antialiased image by 27-32 dB on these views (docs/shear_warp.md).
     vol = _sample("ct_head_phantom_philips", 4)
-    assert _sample_worst(vol, "ct-bone", mode, projection, supersample=0.0)[0] >= 30.0
+    worst = _sample_worst(vol, "ct-bone", mode, projection, supersample=2.0, antialias=4)
+    assert worst[0] >= 30.0
 
 
 def test_sample_ct_front_view_has_no_edge_band() -> None:

@@ -5,15 +5,22 @@ Trilinear sampling with post-classification, parallel and perspective projection
 mode, early ray termination and empty-space skipping over min-max blocks. The native object
 computes the gradients at construction and classifies the min-max blocks in
 ``set_transfer``; ``render`` releases the GIL.
+
+``antialias = n`` (``renderer.backend.antialias``, default 1) casts ``n x n`` rays per pixel
+on a regular grid inside it and averages them (a box filter over the pixel, in premultiplied
+colour): the ray caster's counterpart of the shear-warp's area-sampling warp, for stills of
+fine detail at a small size, at ``n^2`` times the cost of a frame.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
 from shearcast import _native
+from shearcast.errors import ParameterError
 
 if TYPE_CHECKING:
     from shearcast.camera import ViewSpec
@@ -29,17 +36,55 @@ class RayCastBackend:
     modes: ClassVar[tuple[str, ...]] = ("composite", "mip", "minip", "average", "isosurface")
     projections: ClassVar[tuple[str, ...]] = ("parallel", "perspective")
 
+    #: Largest ``antialias``: 64 rays per pixel.
+    max_antialias: ClassVar[int] = 8
+
     def __init__(self, prepared: PreparedVolume) -> None:
         self._native: Any = _native.RayCaster(
             prepared.q, np.ascontiguousarray(prepared.index_to_world), float(prepared.value_scale)
         )
+        self._antialias = 1
+
+    @property
+    def antialias(self) -> int:
+        """Rays per pixel along each image axis (``n x n`` per pixel, box-filtered); 1 = one
+        ray through each pixel centre."""
+        return self._antialias
+
+    @antialias.setter
+    def antialias(self, value: int) -> None:
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, (int, np.integer))
+            or not 1 <= int(value) <= self.max_antialias
+        ):
+            raise ParameterError(
+                f"antialias must be an integer in 1..{self.max_antialias}; got {value!r}"
+            )
+        self._antialias = int(value)
 
     def set_transfer_function(self, classification: Classification) -> None:
         self._native.set_transfer(classification.native_table())
 
     def render(self, view: ViewSpec, params: FrameParams) -> np.ndarray:
-        image: np.ndarray = self._native.render(view.to_native(), params.to_native())
-        return image
+        n = self._antialias
+        if n == 1:
+            image: np.ndarray = self._native.render(view.to_native(), params.to_native())
+            return image
+        # The same view at n times the resolution: its pixel centres are the n x n grid
+        # (k + 0.5) / n inside each pixel, for parallel (pixel size / n) and perspective
+        # (focal length in pixels x n) projection alike.
+        w, h = view.width * n, view.height * n
+        if max(w, h) > 16384:
+            raise ParameterError(
+                f"antialias {n} at {view.width}x{view.height} needs {w}x{h} rays, more than "
+                "16384 per side"
+            )
+        fine = dataclasses.replace(
+            view, width=w, height=h, pixel_size=view.pixel_size / n, focal=view.focal * n
+        )
+        samples: np.ndarray = self._native.render(fine.to_native(), params.to_native())
+        return samples.reshape(view.height, n, view.width, n, 4).mean(axis=(1, 3), dtype=np.float32)
 
     @property
     def memory_bytes(self) -> int:
