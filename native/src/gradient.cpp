@@ -46,7 +46,7 @@ GradientSetup gradient_setup(const VolumeGrid& grid, const Mat3& index_to_world,
 }
 
 GradientField compute_gradients(const VolumeGrid& grid, const Mat3& index_to_world,
-                                double value_scale, int threads) {
+                                double value_scale, int threads, bool with_values) {
     const GradientSetup setup = gradient_setup(grid, index_to_world, value_scale, threads);
     const double bound = setup.bound;
     const std::size_t count = grid.voxel_count();
@@ -55,19 +55,22 @@ GradientField compute_gradients(const VolumeGrid& grid, const Mat3& index_to_wor
     field.nx = grid.nx;
     field.ny = grid.ny;
     field.nz = grid.nz;
+    field.components = with_values ? 4 : 3;
+    const int stride = field.components, first_gradient = stride - 3;
     field.scale = static_cast<float>(bound / 32767.0);
     // Ask for transparent huge pages before the zero fill touches the pages: renderers read
     // this field at random, and 4 KiB pages make most of those reads TLB misses.
-    field.g.reserve(3 * count);
+    const std::size_t size = static_cast<std::size_t>(stride) * count;
+    field.g.reserve(size);
 #if defined(__linux__) && defined(MADV_HUGEPAGE)
     {
         const std::uintptr_t huge = std::uintptr_t{1} << 21;
         const auto begin = (reinterpret_cast<std::uintptr_t>(field.g.data()) + huge - 1) & ~(huge - 1);
-        const auto end = reinterpret_cast<std::uintptr_t>(field.g.data() + 3 * count) & ~(huge - 1);
+        const auto end = reinterpret_cast<std::uintptr_t>(field.g.data() + size) & ~(huge - 1);
         if (end > begin) madvise(reinterpret_cast<void*>(begin), end - begin, MADV_HUGEPAGE);
     }
 #endif
-    field.g.resize(3 * count);
+    field.g.resize(size);
 
     const float inv_scale = 1.0f / field.scale;
     std::int16_t* out = field.g.data();
@@ -76,15 +79,18 @@ GradientField compute_gradients(const VolumeGrid& grid, const Mat3& index_to_wor
     std::vector<float> slice_max(static_cast<std::size_t>(grid.nz), 0.0f);
     const int nx = grid.nx;
     for_each_gradient(grid, setup.m, threads, [&](int k, std::size_t first, const float* g) {
-        std::int16_t* o = out + 3 * first;
+        std::int16_t* o = out + stride * first;
+        const std::uint16_t* q = grid.data + first;
         float mx = slice_max[static_cast<std::size_t>(k)];
-        for (int c = 0; c < 3 * nx; c += 3) {
+        for (int i = 0; i < nx; ++i, o += stride) {
+            const float* gi = g + 3 * i;
+            if (with_values) o[0] = static_cast<std::int16_t>(q[i]);  // the uint16 bits
             // Round half away from zero, as lround, without the libm call per component.
             for (int r = 0; r < 3; ++r) {
-                const float s = g[c + r] * inv_scale;
-                o[c + r] = static_cast<std::int16_t>(s + (s >= 0.0f ? 0.5f : -0.5f));
+                const float s = gi[r] * inv_scale;
+                o[first_gradient + r] = static_cast<std::int16_t>(s + (s >= 0.0f ? 0.5f : -0.5f));
             }
-            mx = std::max(mx, g[c] * g[c] + g[c + 1] * g[c + 1] + g[c + 2] * g[c + 2]);
+            mx = std::max(mx, gi[0] * gi[0] + gi[1] * gi[1] + gi[2] * gi[2]);
         }
         slice_max[static_cast<std::size_t>(k)] = mx;
     });

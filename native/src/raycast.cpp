@@ -12,6 +12,10 @@
 #include "shearcast/shading.hpp"
 #include "shearcast/stats.hpp"
 
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
+
 namespace shearcast {
 
 namespace {
@@ -49,7 +53,8 @@ SHEARCAST_HOT float lerp(float a, float b, float t) { return a + t * (b - a); }
 constexpr double volume_box_lo(int n) { return n > 1 ? 0.0 : -0.5; }
 constexpr double volume_box_hi(int n) { return n > 1 ? n - 1.0 : 0.5; }
 
-// Trilinear sampling of the uint16 volume and of the int16 x 3 gradient field. Base indices
+// Trilinear sampling of the uint16 volume, and of the (q, gx, gy, gz) records of the
+// gradient field with values (gradient.hpp) where a sample needs both. Base indices
 // are clamped to [0, n - 2] so a position rounded just past the last voxel centre stays in
 // bounds; along a one-voxel axis the neighbour offset is 0, so the fraction (in [-0.5, 0.5]
 // there) weighs a voxel against itself and the slab is uniform through its thickness.
@@ -79,24 +84,26 @@ struct Sampler {
                 z - static_cast<float>(k)};
     }
 
-    // Prefetch the cache lines a cell reads (the volume's, and the gradients' when g is set).
-    SHEARCAST_HOT void prefetch(const Cell& c, const std::int16_t* g) const {
-        const std::uint16_t* p = q + c.base;
+    // Prefetch the cache lines a cell reads: the (value, gradient) records of vg when Records,
+    // else the volume's.
+    template <bool Records>
+    SHEARCAST_HOT void prefetch(const Cell& c, const std::int16_t* vg) const {
 #if defined(__GNUC__)
-        __builtin_prefetch(p);
-        __builtin_prefetch(p + oy);
-        __builtin_prefetch(p + oz);
-        __builtin_prefetch(p + oz + oy);
-        if (g) {
-            const std::int16_t* h = g + 3 * c.base;
+        if constexpr (Records) {
+            const std::int16_t* h = vg + 4 * c.base;
             __builtin_prefetch(h);
-            __builtin_prefetch(h + 3 * oy);
-            __builtin_prefetch(h + 3 * oz);
-            __builtin_prefetch(h + 3 * (oz + oy));
+            __builtin_prefetch(h + 4 * oy);
+            __builtin_prefetch(h + 4 * oz);
+            __builtin_prefetch(h + 4 * (oz + oy));
+        } else {
+            const std::uint16_t* p = q + c.base;
+            __builtin_prefetch(p);
+            __builtin_prefetch(p + oy);
+            __builtin_prefetch(p + oz);
+            __builtin_prefetch(p + oz + oy);
         }
-#else
-        (void)c, (void)g;
 #endif
+        (void)c, (void)vg;
     }
 
     SHEARCAST_HOT float value(const Cell& c) const {
@@ -108,16 +115,48 @@ struct Sampler {
         return lerp(lerp(c00, c10, c.fy), lerp(c01, c11, c.fy), c.fz);
     }
 
-    // Interpolated gradient (value units per mm) from the field g with scale `scale`.
-    SHEARCAST_HOT void gradient(const Cell& c, const std::int16_t* g, float scale, float out[3]) const {
-        const std::int16_t* p = g + 3 * c.base;
-        const std::ptrdiff_t x = 3 * ox, y = 3 * oy, z = 3 * oz;
-        for (int r = 0; r < 3; ++r) {
-            const float c00 = lerp(p[r], p[x + r], c.fx);
-            const float c10 = lerp(p[y + r], p[y + x + r], c.fx);
-            const float c01 = lerp(p[z + r], p[z + x + r], c.fx);
-            const float c11 = lerp(p[z + y + r], p[z + y + x + r], c.fx);
-            out[r] = scale * lerp(lerp(c00, c10, c.fy), lerp(c01, c11, c.fy), c.fz);
+    // The interpolated value and gradient at once from the (q, gx, gy, gz) records vg:
+    // out = (value, gradient in value units per mm with the field's `scale`). The same
+    // arithmetic, lane by lane, as value() and a scalar gradient: the four components of a
+    // corner pair along x are one 16-byte load, interpolated as one 4-wide vector.
+    SHEARCAST_HOT void value_gradient(const Cell& c, const std::int16_t* vg, float scale,
+                                      float out[4]) const {
+        const std::int16_t* p = vg + 4 * c.base;
+        const std::ptrdiff_t y = 4 * oy, z = 4 * oz;
+#if defined(__SSE2__)
+        if (ox != 0) {
+            // Lane 0 holds the value's uint16 bits: zero-extended; lanes 1-3 sign-extended.
+            const __m128i low16 = _mm_setr_epi32(0xFFFF, -1, -1, -1);
+            const __m128 fx = _mm_set1_ps(c.fx);
+            auto lerp4 = [](__m128 a, __m128 b, __m128 t) {
+                return _mm_add_ps(a, _mm_mul_ps(t, _mm_sub_ps(b, a)));
+            };
+            auto pair = [&](const std::int16_t* at) {
+                const __m128i v = _mm_loadu_si128(reinterpret_cast<const __m128i*>(at));
+                const __m128i a = _mm_and_si128(_mm_srai_epi32(_mm_unpacklo_epi16(v, v), 16), low16);
+                const __m128i b = _mm_and_si128(_mm_srai_epi32(_mm_unpackhi_epi16(v, v), 16), low16);
+                return lerp4(_mm_cvtepi32_ps(a), _mm_cvtepi32_ps(b), fx);
+            };
+            const __m128 fy = _mm_set1_ps(c.fy);
+            const __m128 lo = lerp4(pair(p), pair(p + y), fy);
+            const __m128 hi = lerp4(pair(p + z), pair(p + z + y), fy);
+            const __m128 r = lerp4(lo, hi, _mm_set1_ps(c.fz));
+            _mm_storeu_ps(out, _mm_mul_ps(r, _mm_setr_ps(1.0f, scale, scale, scale)));
+            return;
+        }
+#endif
+        const std::ptrdiff_t x = 4 * ox;
+        for (int r = 0; r < 4; ++r) {
+            auto at = [&](std::ptrdiff_t o) {
+                return r == 0 ? static_cast<float>(static_cast<std::uint16_t>(p[o]))
+                              : static_cast<float>(p[o + r]);
+            };
+            const float c00 = lerp(at(0), at(x), c.fx);
+            const float c10 = lerp(at(y), at(y + x), c.fx);
+            const float c01 = lerp(at(z), at(z + x), c.fx);
+            const float c11 = lerp(at(z + y), at(z + y + x), c.fx);
+            const float v = lerp(lerp(c00, c10, c.fy), lerp(c01, c11, c.fy), c.fz);
+            out[r] = r == 0 ? v : v * scale;
         }
     }
 };
@@ -147,7 +186,7 @@ struct RayCaster::Frame {
 
     // Sampling and classification.
     Sampler sampler;
-    const std::int16_t* gradients = nullptr;
+    const std::int16_t* vg = nullptr;  // (q, gx, gy, gz) per voxel, when gradients are needed
     float gradient_scale = 0.0f;
     TransferTable corrected;           // alpha per sample (composite)
     const TransferTable* raw = nullptr;  // alpha per reference length (mip, minip, average)
@@ -254,24 +293,28 @@ SHEARCAST_HOT int block_run(const Frame& f, const Ray& r, const float p[3], cons
     return std::max(1, static_cast<int>(std::ceil(s)));
 }
 
-// Per-mode ray state. Each provides: skip(f, block) (-1 when the block must be sampled, else
-// the radius r >= 0 of an all-skippable cube of blocks around it),
-// add(f, cell, value, m) (take one sample; returns true to stop the ray) and finish(out).
+// Per-mode ray state. Each provides: kRecords (whether a sample is read from the value and
+// gradient records, s = (value, gradient), or from the volume, s = (value)),
+// skip(f, block) (-1 when the block must be sampled, else the radius r >= 0 of an
+// all-skippable cube of blocks around it), add(f, ray, cell, s, m) (take sample m; returns
+// true to stop the ray) and finish(out).
 template <bool Shade, bool GradOpacity>
 struct CompositeRay {
+    // Shaded samples read value and gradient together (one 4-wide interpolation costs less
+    // than the scalar value alone, so transparent samples do not read the volume first).
+    static constexpr bool kRecords = Shade || GradOpacity;
     float c[3] = {0.0f, 0.0f, 0.0f};
     float a = 0.0f;
 
     int skip(const Frame& f, int block) const { return static_cast<int>(f.distance[block]) - 1; }
 
-    bool add(const Frame& f, const Ray&, const Cell& cell, float v, int) {
+    bool add(const Frame& f, const Ray&, const Cell&, const float* s, int) {
         // Classify the interpolated value (alpha first: most samples are transparent).
+        const float v = s[0];
         float alpha = f.corrected.alpha(v);
         if (alpha <= 0.0f) return false;
         float g[3];
-        if constexpr (Shade || GradOpacity) {
-            f.sampler.gradient(cell, f.gradients, f.gradient_scale, g);
-        }
+        if constexpr (kRecords) g[0] = s[1], g[1] = s[2], g[2] = s[3];
         if constexpr (GradOpacity) {
             alpha *= f.corrected.gradient_factor(std::sqrt(g[0] * g[0] + g[1] * g[1] + g[2] * g[2]));
             if (alpha <= 0.0f) return false;
@@ -307,6 +350,7 @@ inline void classify_projection(const Frame& f, float v, float out[4]) {
 
 template <bool Max>
 struct ExtremumRay {
+    static constexpr bool kRecords = false;
     float best = Max ? -std::numeric_limits<float>::infinity()
                      : std::numeric_limits<float>::infinity();
 
@@ -317,7 +361,8 @@ struct ExtremumRay {
                    ? 0
                    : -1;
     }
-    bool add(const Frame&, const Ray&, const Cell&, float v, int) {
+    bool add(const Frame&, const Ray&, const Cell&, const float* s, int) {
+        const float v = s[0];
         best = Max ? std::max(best, v) : std::min(best, v);
         return false;
     }
@@ -325,10 +370,11 @@ struct ExtremumRay {
 };
 
 struct AverageRay {
+    static constexpr bool kRecords = false;
     float sum = 0.0f;
     int skip(const Frame&, int) const { return -1; }
-    bool add(const Frame&, const Ray&, const Cell&, float v, int) {
-        sum += v;
+    bool add(const Frame&, const Ray&, const Cell&, const float* s, int) {
+        sum += s[0];
         return false;
     }
     void finish(const Frame& f, const Ray& r, float out[4]) const {
@@ -338,11 +384,13 @@ struct AverageRay {
 
 template <bool Shade>
 struct IsoRay {
+    static constexpr bool kRecords = false;  // the gradient is read at the refined hit only
     float out_rgba[4] = {0.0f, 0.0f, 0.0f, 0.0f};
 
     int skip(const Frame& f, int block) const { return static_cast<int>(f.distance[block]) - 1; }
 
-    bool add(const Frame& f, const Ray& r, const Cell& cell, float v, int m) {
+    bool add(const Frame& f, const Ray& r, const Cell& cell, const float* s, int m) {
+        const float v = s[0];
         if (v < f.iso) return false;
         // First sample at or above the threshold: refine the crossing between the previous
         // sample (recomputed, so skipping cannot change it) and this one.
@@ -359,9 +407,9 @@ struct IsoRay {
         float rgba[4];
         f.raw->lookup(f.iso, rgba);
         if constexpr (Shade) {
-            float g[3];
-            f.sampler.gradient(hit, f.gradients, f.gradient_scale, g);
-            f.shading.shade(g, rgba, out_rgba);
+            float vg[4];
+            f.sampler.value_gradient(hit, f.vg, f.gradient_scale, vg);
+            f.shading.shade(vg + 1, rgba, out_rgba);
         } else {
             (void)hit;
             out_rgba[0] = rgba[0], out_rgba[1] = rgba[1], out_rgba[2] = rgba[2];
@@ -411,14 +459,20 @@ void march(const Frame& f, const Ray& r, float out[4]) {
         ready = std::max(ready, m);
         for (; ready < m + kPrefetch; ++ready) {
             ring[ready & kMask] = cell_at(ready);
-            f.sampler.prefetch(ring[ready & kMask], f.gradients);
+            f.sampler.prefetch<State::kRecords>(ring[ready & kMask], f.vg);
         }
         for (; m < end; ++m, ++ready) {
             // Sample m; its slot takes the cell kPrefetch samples ahead, prefetched now.
             const Cell cell = ring[m & kMask];
             ring[m & kMask] = cell_at(ready);
-            f.sampler.prefetch(ring[m & kMask], f.gradients);
-            if (state.add(f, r, cell, f.sampler.value(cell), m)) {
+            f.sampler.prefetch<State::kRecords>(ring[m & kMask], f.vg);
+            float s[4];
+            if constexpr (State::kRecords) {
+                f.sampler.value_gradient(cell, f.vg, f.gradient_scale, s);
+            } else {
+                s[0] = f.sampler.value(cell);
+            }
+            if (state.add(f, r, cell, s, m)) {
                 state.finish(f, r, out);
                 return;
             }
@@ -589,7 +643,8 @@ void RayCaster::set_transfer(const TransferTable& table) {
 void RayCaster::ensure_gradients(int threads) {
     if (!gradients_) {
         gradients_ = std::make_unique<GradientField>(
-            compute_gradients(grid_, index_to_world_.linear, value_scale_, threads));
+            compute_gradients(grid_, index_to_world_.linear, value_scale_, threads,
+                              /*with_values=*/true));
     }
 }
 
@@ -652,7 +707,7 @@ void RayCaster::setup_frame(const ViewSpec& view, const RenderParams& params, Fr
     f.iso = params.iso_value;
     if (needs_gradients(params, table_)) {
         ensure_gradients(params.threads);
-        f.gradients = gradients_->g.data();
+        f.vg = gradients_->g.data();
         f.gradient_scale = gradients_->scale;
     }
 

@@ -380,7 +380,7 @@ void test_determinism_and_skipping() {
             CHECK(std::memcmp(px, &ref[4 * (23 * 45 + 20)], sizeof px) == 0);
         }
     }
-    CHECK(rc.gradient_bytes() == 6 * v.q.size());
+    CHECK(rc.gradient_bytes() == 8 * v.q.size());  // (q, gx, gy, gz) records
     CHECK(rc.memory_bytes() > rc.gradient_bytes());
 }
 

@@ -6,7 +6,9 @@
 // affine's linear part L (world = L * index + o):  grad_world = value_scale * L^-T d.
 // This honours anisotropic spacing, the direction cosines and the shear of an uncorrected
 // gantry tilt. Stored as int16 x 3 per voxel with one scale factor (an analytic bound, so
-// one pass suffices): gradient = scale * stored.
+// one pass suffices): gradient = scale * stored. With `with_values` each voxel's record is
+// (q, gx, gy, gz), q the quantized value's uint16 bits, so a renderer that needs both at a
+// sample reads one 8-byte record per corner (the ray caster's shaded march).
 #pragma once
 
 #include <cstdint>
@@ -20,17 +22,18 @@ namespace shearcast {
 
 struct GradientField {
     int nx = 0, ny = 0, nz = 0;
-    std::vector<std::int16_t> g;  // 3 per voxel, (gx, gy, gz) in LPS, voxel order as the volume
+    int components = 3;           // 3: (gx, gy, gz); 4: (q bits, gx, gy, gz)
+    std::vector<std::int16_t> g;  // per voxel, gradient in LPS, voxel order as the volume
     float scale = 0.0f;           // value units per mm per stored count
     float max_magnitude = 0.0f;   // largest |gradient| that occurs, value units per mm
 
     std::size_t bytes() const { return g.size() * sizeof(std::int16_t); }
-    const std::int16_t* at(std::size_t voxel) const { return g.data() + 3 * voxel; }
+    const std::int16_t* at(std::size_t voxel) const { return g.data() + components * voxel; }
 };
 
 // `index_to_world` is the affine's linear part (columns: the i, j, k step vectors in mm).
 GradientField compute_gradients(const VolumeGrid& grid, const Mat3& index_to_world,
-                                double value_scale, int threads);
+                                double value_scale, int threads, bool with_values = false);
 
 // What every gradient pass needs: m = value_scale * index_to_world^-T (float) and the bound
 // on any component of a gradient (value_scale * max q * the largest row sum of |L^-T|).

@@ -24,7 +24,10 @@
 // classified (post-classification, Engel et al. 2001) with a transfer table whose opacity is
 // corrected once per frame for the sample distance: alpha' = 1 - (1 - alpha)^(step / ref)
 // (classify.hpp). Gradients (gradient.hpp, patient space) are interpolated trilinearly from
-// the per-voxel field, computed lazily the first time a frame needs them.
+// the per-voxel field, computed lazily the first time a frame needs them. That field keeps
+// each voxel's value beside its gradient, (q, gx, gy, gz) in 8 bytes, so a shaded sample
+// reads one 16-byte corner pair per (y, z) corner and interpolates value and gradient as one
+// 4-wide vector (SSE2, the x86-64 baseline; a scalar loop elsewhere, the same arithmetic).
 //
 // Modes (one ray-march skeleton, templated on the mode; dispatched once per frame):
 //   composite   front-to-back "over" in premultiplied colour (Levoy 1988 §4; Porter & Duff
@@ -111,7 +114,8 @@ class RayCaster {
     // Compute the gradient field now (otherwise done by the first frame that needs it).
     void prepare_gradients(int threads = 0);
 
-    // Bytes of acceleration structures: min-max blocks, their visibility and the gradients.
+    // Bytes of acceleration structures: min-max blocks, their visibility and the gradient
+    // field (8 bytes per voxel: the value and the gradient).
     std::size_t memory_bytes() const;
     std::size_t gradient_bytes() const;
 
