@@ -4,6 +4,8 @@
 // throw typed errors.
 #include "shearcast/raycast.hpp"
 
+#include <algorithm>
+
 #include <cmath>
 #include <cstdint>
 #include <cstring>
@@ -481,6 +483,55 @@ void test_bad_parameters() {
 
 }  // namespace
 
+void test_gradient_records() {
+    // The ray caster's (q, gx, gy, gz) records hold the volume's value bits and exactly the
+    // gradient field's components (the vectorized and scalar paths agree), and both match
+    // central differences (one-sided at the borders) mapped by L^-T, to within a count.
+    const int sizes[][3] = {{1, 1, 1}, {2, 3, 1}, {3, 1, 4}, {5, 4, 3}, {17, 6, 5}};
+    Affine3 a = scaling(0.7, 1.1, 2.5);
+    a.linear.m[0][2] = 0.4;  // an uncorrected tilt's shear
+    std::uint32_t seed = 12345;
+    for (const auto& n : sizes) {
+        Volume v(n[0], n[1], n[2]);
+        for (auto& x : v.q) {
+            seed = seed * 1664525u + 1013904223u;
+            x = static_cast<std::uint16_t>(seed >> 16);  // the full uint16 range
+        }
+        const GradientField g3 = compute_gradients(v.grid(), a.linear, 1.0, 2);
+        const GradientField g4 = compute_gradients(v.grid(), a.linear, 1.0, 2, true);
+        CHECK(g3.components == 3 && g4.components == 4);
+        CHECK(g3.scale == g4.scale && g3.max_magnitude == g4.max_magnitude);
+        const Mat3 m = a.linear.inverse().transposed();
+        float largest = 0.0f;
+        for (int k = 0; k < v.nz; ++k)
+            for (int j = 0; j < v.ny; ++j)
+                for (int i = 0; i < v.nx; ++i) {
+                    const std::size_t idx = (static_cast<std::size_t>(k) * v.ny + j) * v.nx + i;
+                    CHECK(static_cast<std::uint16_t>(g4.at(idx)[0]) == v.q[idx]);
+                    auto diff = [&](int axis) {
+                        int lo[3] = {i, j, k}, hi[3] = {i, j, k};
+                        const int len = axis == 0 ? v.nx : (axis == 1 ? v.ny : v.nz);
+                        lo[axis] = std::max(lo[axis] - 1, 0);
+                        hi[axis] = std::min(hi[axis] + 1, len - 1);
+                        const double span = hi[axis] - lo[axis];
+                        if (span == 0) return 0.0;
+                        return (double(v.at(hi[0], hi[1], hi[2])) - v.at(lo[0], lo[1], lo[2])) / span;
+                    };
+                    const double d[3] = {diff(0), diff(1), diff(2)};
+                    for (int r = 0; r < 3; ++r) {
+                        CHECK(g4.at(idx)[1 + r] == g3.at(idx)[r]);
+                        const double ref = m.m[r][0] * d[0] + m.m[r][1] * d[1] + m.m[r][2] * d[2];
+                        CHECK(std::fabs(g3.at(idx)[r] * g3.scale - ref) <= 1.01 * g3.scale);
+                    }
+                    const double len2 = std::pow(g3.at(idx)[0] * g3.scale, 2) +
+                                        std::pow(g3.at(idx)[1] * g3.scale, 2) +
+                                        std::pow(g3.at(idx)[2] * g3.scale, 2);
+                    largest = std::max(largest, static_cast<float>(std::sqrt(len2)));
+                }
+        CHECK(std::fabs(g3.max_magnitude - largest) <= 2.0f * g3.scale + 1e-3f * largest);
+    }
+}
+
 int main() {
     test_slab_transmittance();
     test_one_voxel_slab();
@@ -490,5 +541,6 @@ int main() {
     test_determinism_and_skipping();
     test_visibility_cache_follows_the_table_mode_and_threshold();
     test_bad_parameters();
+    test_gradient_records();
     return TEST_MAIN_RESULT();
 }

@@ -69,7 +69,8 @@ void for_each_gradient(const VolumeGrid& grid, const float m[3][3], int threads,
             const std::uint16_t* row_j1 = grid.data + k * sz + j1 * sy;
             const std::uint16_t* row_k0 = grid.data + k0 * sz + j * sy;
             const std::uint16_t* row_k1 = grid.data + k1 * sz + j * sy;
-            for (int i = 0; i < nx; ++i) {
+            // One voxel with the border rule (one-sided differences at the ends of an axis).
+            auto at = [&](int i) {
                 const int i0 = i > 0 ? i - 1 : i, i1 = i < nx - 1 ? i + 1 : i;
                 const float fi = (i1 - i0) == 2 ? 0.5f : 1.0f;
                 const float d0 = fi * (static_cast<float>(row[i1]) - static_cast<float>(row[i0]));
@@ -78,6 +79,22 @@ void for_each_gradient(const VolumeGrid& grid, const float m[3][3], int threads,
                 g[3 * i] = m[0][0] * d0 + m[0][1] * d1 + m[0][2] * d2;
                 g[3 * i + 1] = m[1][0] * d0 + m[1][1] * d1 + m[1][2] * d2;
                 g[3 * i + 2] = m[2][0] * d0 + m[2][1] * d1 + m[2][2] * d2;
+            };
+            at(0);
+            if (nx > 1) at(nx - 1);
+            // The interior, where the rule is a central difference (fi = 0.5): the same
+            // arithmetic without the per-voxel border tests, so the compiler vectorizes it.
+            const float m00 = m[0][0], m01 = m[0][1], m02 = m[0][2];
+            const float m10 = m[1][0], m11 = m[1][1], m12 = m[1][2];
+            const float m20 = m[2][0], m21 = m[2][1], m22 = m[2][2];
+            float* out = g.data();
+            for (int i = 1; i < nx - 1; ++i) {
+                const float d0 = 0.5f * (static_cast<float>(row[i + 1]) - static_cast<float>(row[i - 1]));
+                const float d1 = fj * (static_cast<float>(row_j1[i]) - static_cast<float>(row_j0[i]));
+                const float d2 = fk * (static_cast<float>(row_k1[i]) - static_cast<float>(row_k0[i]));
+                out[3 * i] = m00 * d0 + m01 * d1 + m02 * d2;
+                out[3 * i + 1] = m10 * d0 + m11 * d1 + m12 * d2;
+                out[3 * i + 2] = m20 * d0 + m21 * d1 + m22 * d2;
             }
             fn(k, base, static_cast<const float*>(g.data()));
         }
