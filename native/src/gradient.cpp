@@ -61,10 +61,11 @@ GradientField compute_gradients(const VolumeGrid& grid, const Mat3& index_to_wor
     field.components = with_values ? 4 : 3;
     const int stride = field.components, first_gradient = stride - 3;
     field.scale = static_cast<float>(bound / 32767.0);
-    // Ask for transparent huge pages before the zero fill touches the pages: renderers read
+    // Ask for transparent huge pages before the gradient pass first touches the pages (in
+    // parallel: the buffer is not zero-filled first): renderers read
     // this field at random, and 4 KiB pages make most of those reads TLB misses.
     const std::size_t size = static_cast<std::size_t>(stride) * count;
-    field.g.reserve(size);
+    field.g.allocate(size);
 #if defined(__linux__) && defined(MADV_HUGEPAGE)
     {
         const std::uintptr_t huge = std::uintptr_t{1} << 21;
@@ -73,7 +74,6 @@ GradientField compute_gradients(const VolumeGrid& grid, const Mat3& index_to_wor
         if (end > begin) madvise(reinterpret_cast<void*>(begin), end - begin, MADV_HUGEPAGE);
     }
 #endif
-    field.g.resize(size);
 
     const float inv_scale = 1.0f / field.scale;
     std::int16_t* out = field.g.data();
