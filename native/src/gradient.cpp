@@ -8,9 +8,6 @@
 #include "shearcast/error.hpp"
 #include "shearcast/parallel.hpp"
 
-#if defined(__linux__)
-#include <sys/mman.h>
-#endif
 #if defined(__SSE2__)
 #include <emmintrin.h>
 #endif
@@ -61,19 +58,8 @@ GradientField compute_gradients(const VolumeGrid& grid, const Mat3& index_to_wor
     field.components = with_values ? 4 : 3;
     const int stride = field.components, first_gradient = stride - 3;
     field.scale = static_cast<float>(bound / 32767.0);
-    // Ask for transparent huge pages before the gradient pass first touches the pages (in
-    // parallel: the buffer is not zero-filled first): renderers read
-    // this field at random, and 4 KiB pages make most of those reads TLB misses.
-    const std::size_t size = static_cast<std::size_t>(stride) * count;
-    field.g.allocate(size);
-#if defined(__linux__) && defined(MADV_HUGEPAGE)
-    {
-        const std::uintptr_t huge = std::uintptr_t{1} << 21;
-        const auto begin = (reinterpret_cast<std::uintptr_t>(field.g.data()) + huge - 1) & ~(huge - 1);
-        const auto end = reinterpret_cast<std::uintptr_t>(field.g.data() + size) & ~(huge - 1);
-        if (end > begin) madvise(reinterpret_cast<void*>(begin), end - begin, MADV_HUGEPAGE);
-    }
-#endif
+    // Not zero-filled: the parallel gradient pass below is the first touch (buffer.hpp).
+    field.g.allocate(static_cast<std::size_t>(stride) * count);
 
     const float inv_scale = 1.0f / field.scale;
     std::int16_t* out = field.g.data();

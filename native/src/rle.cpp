@@ -9,23 +9,6 @@
 
 namespace shearcast {
 
-int encode_normal(float gx, float gy, float gz) {
-    const float l1 = std::fabs(gx) + std::fabs(gy) + std::fabs(gz);
-    if (l1 == 0.0f) return kZeroNormal;
-    float px = gx / l1, py = gy / l1;
-    // Fold the lower hemisphere over the diagonals of the octahedron.
-    if (gz < 0.0f) {
-        const float ox = (1.0f - std::fabs(py)) * (px >= 0.0f ? 1.0f : -1.0f);
-        const float oy = (1.0f - std::fabs(px)) * (py >= 0.0f ? 1.0f : -1.0f);
-        px = ox;
-        py = oy;
-    }
-    constexpr float half = kNormalSide / 2;
-    const int ix = std::min(kNormalSide - 1, std::max(0, static_cast<int>((px + 1.0f) * half)));
-    const int iy = std::min(kNormalSide - 1, std::max(0, static_cast<int>((py + 1.0f) * half)));
-    return iy * kNormalSide + ix;
-}
-
 void decode_normal(int index, float out[3]) {
     constexpr float half = kNormalSide / 2;
     float px = (static_cast<float>(index % kNormalSide) + 0.5f) / half - 1.0f;
@@ -70,8 +53,9 @@ NormalField compute_normals(const VolumeGrid& grid, const Mat3& index_to_world, 
     NormalField field;
     field.magnitude_scale = static_cast<float>(bound / 65535.0);
     const float inv_scale = 1.0f / field.magnitude_scale;
-    field.normal = std::vector<std::uint16_t>(count);
-    field.magnitude = std::vector<std::uint16_t>(count);
+    // Not zero-filled: the parallel pass below writes every voxel first (buffer.hpp).
+    field.normal.allocate(count);
+    field.magnitude.allocate(count);
     std::vector<float> slice_max(static_cast<std::size_t>(grid.nz), 0.0f);
     const int nx = grid.nx;
     for_each_gradient(grid, setup.m, threads, [&](int k, std::size_t first, const float* g) {

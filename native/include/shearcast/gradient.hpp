@@ -13,37 +13,19 @@
 
 #include <cstddef>
 #include <cstdint>
-#include <memory>
 #include <vector>
 
+#include "shearcast/buffer.hpp"
 #include "shearcast/math.hpp"
 #include "shearcast/parallel.hpp"
 #include "shearcast/volume.hpp"
 
 namespace shearcast {
 
-// Storage that is not value-initialized: the first write to a page is the gradient pass's,
-// in parallel, instead of a serial zero fill before it (fresh pages cost the most on first
-// touch, in a virtual machine most of all).
-class GradientBuffer {
-  public:
-    void allocate(std::size_t n) {
-        data_.reset(new std::int16_t[n]);
-        size_ = n;
-    }
-    std::int16_t* data() { return data_.get(); }
-    const std::int16_t* data() const { return data_.get(); }
-    std::size_t size() const { return size_; }
-
-  private:
-    std::unique_ptr<std::int16_t[]> data_;
-    std::size_t size_ = 0;
-};
-
 struct GradientField {
     int nx = 0, ny = 0, nz = 0;
     int components = 3;           // 3: (gx, gy, gz); 4: (q bits, gx, gy, gz)
-    GradientBuffer g;             // per voxel, gradient in LPS, voxel order as the volume
+    VoxelBuffer<std::int16_t> g;  // per voxel, gradient in LPS, voxel order as the volume
     float scale = 0.0f;           // value units per mm per stored count
     float max_magnitude = 0.0f;   // largest |gradient| that occurs, value units per mm
 

@@ -23,11 +23,13 @@
 //     corners stored, so skipping the rest is exact (see docs/shear_warp.md).
 #pragma once
 
+#include <algorithm>
 #include <cmath>
 #include <cstddef>
 #include <cstdint>
 #include <vector>
 
+#include "shearcast/buffer.hpp"
 #include "shearcast/classify.hpp"
 #include "shearcast/gradient.hpp"
 #include "shearcast/volume.hpp"
@@ -53,8 +55,24 @@ constexpr int kNormalSide = 128;
 constexpr int kZeroNormal = kNormalSide * kNormalSide;  // the gradient vanishes
 constexpr int kNormalCount = kZeroNormal + 1;
 
-// Index of the cell holding direction g (any length; g = 0 gives kZeroNormal).
-int encode_normal(float gx, float gy, float gz);
+// Index of the cell holding direction g (any length; g = 0 gives kZeroNormal). Inline: it
+// runs once per voxel when the normals are built and per sample under post-classification.
+inline int encode_normal(float gx, float gy, float gz) {
+    const float l1 = std::fabs(gx) + std::fabs(gy) + std::fabs(gz);
+    if (l1 == 0.0f) return kZeroNormal;
+    float px = gx / l1, py = gy / l1;
+    // Fold the lower hemisphere over the diagonals of the octahedron.
+    if (gz < 0.0f) {
+        const float ox = (1.0f - std::fabs(py)) * (px >= 0.0f ? 1.0f : -1.0f);
+        const float oy = (1.0f - std::fabs(px)) * (py >= 0.0f ? 1.0f : -1.0f);
+        px = ox;
+        py = oy;
+    }
+    constexpr float half = kNormalSide / 2;
+    const int ix = std::min(kNormalSide - 1, std::max(0, static_cast<int>((px + 1.0f) * half)));
+    const int iy = std::min(kNormalSide - 1, std::max(0, static_cast<int>((py + 1.0f) * half)));
+    return iy * kNormalSide + ix;
+}
 // Unit direction at the centre of cell `index` (< kZeroNormal).
 void decode_normal(int index, float out[3]);
 
@@ -101,8 +119,8 @@ using ValueRle = RleVolume<std::uint16_t>;
 // differences) and the gradient magnitude (16 bits over the analytic bound of
 // compute_gradients). 4 bytes per voxel, so the three encodings never redo the normals.
 struct NormalField {
-    std::vector<std::uint16_t> normal;     // octahedral index, kZeroNormal for no gradient
-    std::vector<std::uint16_t> magnitude;  // |gradient| / magnitude_scale, rounded
+    VoxelBuffer<std::uint16_t> normal;     // octahedral index, kZeroNormal for no gradient
+    VoxelBuffer<std::uint16_t> magnitude;  // |gradient| / magnitude_scale, rounded
     float magnitude_scale = 0.0f;          // value units per mm per count
     float max_magnitude = 0.0f;            // largest |gradient| that occurs
 
