@@ -84,7 +84,8 @@ class RayCastBackend:
             view, width=w, height=h, pixel_size=view.pixel_size / n, focal=view.focal * n
         )
         samples: np.ndarray = self._native.render(fine.to_native(), params.to_native())
-        return samples.reshape(view.height, n, view.width, n, 4).mean(axis=(1, 3), dtype=np.float32)
+        blocks = samples.reshape(view.height, n, view.width, n, 4)
+        return np.asarray(blocks.mean(axis=(1, 3), dtype=np.float32), dtype=np.float32)
 
     @property
     def memory_bytes(self) -> int:
