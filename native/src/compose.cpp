@@ -7,6 +7,10 @@
 
 #include "shearcast/error.hpp"
 
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
+
 namespace shearcast {
 
 namespace {
@@ -17,11 +21,17 @@ typedef int Int4 __attribute__((vector_size(16)));
 
 inline Float4 splat(float v) { return Float4{v, v, v, v}; }
 
-// Clamp to [0, 1], NaN to 0 (both comparisons are false for NaN).
+// Clamp to [0, 1], NaN to 0. SSE: maxps returns its second operand when either is NaN, so
+// max(v, 0) maps NaN to 0; two instructions instead of a compare-and-blend per bound.
+// Elsewhere: both comparisons are false for NaN.
 inline Float4 clamp01(Float4 v) {
     const Float4 zero = splat(0.0f), one = splat(1.0f);
+#if defined(__SSE2__)
+    return _mm_min_ps(_mm_max_ps(v, zero), one);  // __m128 is the same vector type
+#else
     v = v > zero ? v : zero;
     return v < one ? v : one;
+#endif
 }
 
 // The nearest of 256 levels, floor(255 v + 0.5) of the clamped value: a truncation, the
@@ -44,21 +54,12 @@ void compose_rgba8(const float* premultiplied, int width, int height,
     const std::size_t n = static_cast<std::size_t>(width) * static_cast<std::size_t>(height);
     // One pass over groups of four pixels, transposed to one vector per channel so every
     // step is a 4-wide vector operation: the clamps and the choice of reciprocal are lane
-    // masks, not branches (GCC/Clang vector extensions; SSE2 at the baseline ISA, no
-    // intrinsics). A scalar loop would not vectorise: its NaN-aware selects stay branches.
+    // masks, not branches (GCC/Clang vector extensions; SSE2 at the baseline ISA, whose
+    // minps/maxps do the clamps). A scalar loop would not vectorise: its NaN-aware selects stay branches.
     const Float4 bg_r = splat(bg[0]), bg_g = splat(bg[1]), bg_b = splat(bg[2]);
     const Float4 b_a = splat(ba);
-    for (std::size_t p = 0; p < n; p += 4) {
-        // The last group is padded with transparent pixels and written only as far as n
-        // (constant-size copies elsewhere, so they compile to plain vector loads and stores).
-        const bool full = n - p >= 4;
-        const std::size_t m = full ? 4 : n - p;
-        Float4 px[4] = {};
-        if (full) {
-            std::memcpy(px, premultiplied + 4 * p, sizeof px);
-        } else {
-            std::memcpy(px, premultiplied + 4 * p, m * sizeof px[0]);
-        }
+    // Four pixels to four RGBA words.
+    auto group = [&](const Float4* px) {
         // Transpose pixels (rows) to channels.
         const Float4 lo01 = __builtin_shufflevector(px[0], px[1], 0, 4, 1, 5);  // r0 r1 g0 g1
         const Float4 hi01 = __builtin_shufflevector(px[0], px[1], 2, 6, 3, 7);  // b0 b1 a0 a1
@@ -77,8 +78,32 @@ void compose_rgba8(const float* premultiplied, int width, int height,
         const Float4 recip = one / (alpha > zero ? alpha : one);
         const Float4 inv = alpha >= one ? one : (alpha > zero ? recip : zero);
         // Bytes, packed back to RGBA order in one 32-bit word per pixel (little endian).
-        const Int4 word = to_levels((r + t * bg_r) * inv) | to_levels((g + t * bg_g) * inv) << 8 |
-                          to_levels((b + t * bg_b) * inv) << 16 | to_levels(alpha) << 24;
+        return to_levels((r + t * bg_r) * inv) | to_levels((g + t * bg_g) * inv) << 8 |
+               to_levels((b + t * bg_b) * inv) << 16 | to_levels(alpha) << 24;
+    };
+    // Pixels the rays never reached (all four floats zero, bit for bit) are the background
+    // alone: the word of four such pixels, computed once by the same code.
+    const Float4 blank_px[4] = {};
+    const Int4 blank = group(blank_px);
+    for (std::size_t p = 0; p < n; p += 4) {
+        // The last group is padded with transparent pixels and written only as far as n
+        // (constant-size copies elsewhere, so they compile to plain vector loads and stores).
+        const bool full = n - p >= 4;
+        const std::size_t m = full ? 4 : n - p;
+        Float4 px[4] = {};
+        if (full) {
+            std::memcpy(px, premultiplied + 4 * p, sizeof px);
+            Int4 bits[4];
+            std::memcpy(bits, px, sizeof bits);
+            const Int4 any = bits[0] | bits[1] | bits[2] | bits[3];
+            if ((any[0] | any[1] | any[2] | any[3]) == 0) {
+                std::memcpy(out + 4 * p, &blank, sizeof blank);
+                continue;
+            }
+        } else {
+            std::memcpy(px, premultiplied + 4 * p, m * sizeof px[0]);
+        }
+        const Int4 word = group(px);
         if (full) {
             std::memcpy(out + 4 * p, &word, sizeof word);
         } else {

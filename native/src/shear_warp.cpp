@@ -300,7 +300,15 @@ ShearWarpFactorization factor_view(const VolumeGrid& grid, const ViewSpec& view,
         m.m[1][2] += hy;
     }
     if (!(std::fabs(m.determinant()) > 0.0)) throw ParameterError("the view collapses the volume");
-    const Mat3 g = m.inverse();
+    Mat3 g = m.inverse();
+    if (view.projection == Projection::parallel) {
+        // The inverse of an affine map is affine: its last row is exactly (0, 0, 1), which
+        // the cofactor inverse only gets to within rounding (s * det != 1). The warp tests
+        // for it exactly to take its affine paths (no per-pixel division, the pyramid).
+        g.m[2][0] = 0.0;
+        g.m[2][1] = 0.0;
+        g.m[2][2] = 1.0;
+    }
     for (int r = 0; r < 3; ++r)
         for (int c = 0; c < 3; ++c) f.out_to_intermediate.m[r][c] = g.m[r][c];
     return f;

@@ -131,11 +131,98 @@ Pyramid& thread_pyramid() {
     return p;
 }
 
+// The bilinear tap of bilinear() at a point whose four neighbours all exist (interior()),
+// with no bounds checks: the same arithmetic, so the same floats.
+inline bool interior(int w, int h, float x, float y) {
+    if (!(x >= 0.0f && y >= 0.0f)) return false;
+    const int x0 = static_cast<int>(x + 1.0f) - 1, y0 = static_cast<int>(y + 1.0f) - 1;
+    return x0 >= 0 && y0 >= 0 && x0 + 1 < w && y0 + 1 < h;
+}
+inline Rgba bilinear_interior(const float* src, int w, float x, float y) {
+    const int x0 = static_cast<int>(x + 1.0f) - 1, y0 = static_cast<int>(y + 1.0f) - 1;
+    const float fx = x - static_cast<float>(x0), fy = y - static_cast<float>(y0);
+    const float* p = src + 4 * (static_cast<std::size_t>(y0) * w + x0);
+    const float* q = p + 4 * static_cast<std::size_t>(w);
+    return ((1 - fx) * (1 - fy)) * load(p) + (fx * (1 - fy)) * load(p + 4) +
+           ((1 - fx) * fy) * load(q) + (fx * fy) * load(q + 4);
+}
+
+// One tap per pixel of an affine map (the magnifying warp, and VolPack's): pixels whose tap
+// has all four neighbours take bilinear_interior() with no checks and no clearing; the few
+// at the volume's outline go through bilinear(), the rest are zero.
+void warp_row_affine1(const float* src, int src_w, int src_h, const Homography& g, int py,
+                      Rgba* out, int dst_w) {
+    const double gx = g.m[0][0], gy = g.m[1][0];
+    // The tap of warp_row for tx = ty = 1: ox = 0, oy = py.
+    const double x0 = g.m[0][0] * 0.0 + g.m[0][1] * py + g.m[0][2];
+    const double y0 = g.m[1][0] * 0.0 + g.m[1][1] * py + g.m[1][2];
+    auto tap_x = [&](int px) { return static_cast<float>(x0 + px * gx); };
+    auto tap_y = [&](int px) { return static_cast<float>(y0 + px * gy); };
+    // The interior is an interval of px (the tap moves monotonically along the row): a
+    // guess from the exact map, shrunk until both ends pass the float test that bilinear()
+    // applies (pixels the guess leaves out still get the checked tap).
+    double lo = 0.0, hi = dst_w;
+    const double bounds[2][3] = {{x0, gx, src_w - 1.0}, {y0, gy, src_h - 1.0}};
+    for (const auto& bd : bounds) {
+        if (bd[1] == 0.0) {
+            if (!(bd[0] >= 0.0 && bd[0] < bd[2])) hi = lo;
+        } else {
+            const double t0 = (0.0 - bd[0]) / bd[1], t1 = (bd[2] - bd[0]) / bd[1];
+            lo = std::max(lo, std::min(t0, t1));
+            hi = std::min(hi, std::max(t0, t1));
+        }
+    }
+    int pa = 0, pb = 0;
+    if (hi > lo) {
+        pa = std::max(0, std::min(dst_w, static_cast<int>(std::ceil(lo))));
+        pb = std::max(pa, std::min(dst_w, static_cast<int>(std::floor(hi)) + 1));
+        while (pa < pb && !interior(src_w, src_h, tap_x(pa), tap_y(pa))) ++pa;
+        while (pb > pa && !interior(src_w, src_h, tap_x(pb - 1), tap_y(pb - 1))) --pb;
+    }
+    // Outside the conservative range of warp_row (taps within (-1, w) x (-1, h)) a pixel is
+    // zero without a test.
+    double clo = 0.0, chi = dst_w;
+    const double outer[2][3] = {{x0, gx, static_cast<double>(src_w)},
+                                {y0, gy, static_cast<double>(src_h)}};
+    for (const auto& bd : outer) {
+        if (bd[1] == 0.0) {
+            if (!(bd[0] > -1.0 && bd[0] < bd[2])) chi = clo;
+        } else {
+            const double t0 = (-1.0 - bd[0]) / bd[1], t1 = (bd[2] - bd[0]) / bd[1];
+            clo = std::max(clo, std::min(t0, t1));
+            chi = std::min(chi, std::max(t0, t1));
+        }
+    }
+    clo = std::min(clo, static_cast<double>(dst_w));
+    chi = std::max(chi, -1.0);
+    int p0 = std::min(pa, std::max(0, static_cast<int>(std::floor(clo))));
+    int p1 = std::max(pb, std::min(dst_w, static_cast<int>(std::ceil(chi)) + 1));
+    if (pa == pb) {  // no interior: the whole conservative range is checked
+        p0 = std::max(0, static_cast<int>(std::floor(clo)));
+        p1 = std::max(p0, std::min(dst_w, static_cast<int>(std::ceil(chi)) + 1));
+        pa = pb = p1;
+    }
+    auto checked = [&](int px) {
+        Rgba v{};
+        bilinear(src, src_w, src_h, tap_x(px), tap_y(px), v);
+        out[px] = v;
+    };
+    for (int px = 0; px < p0; ++px) out[px] = Rgba{};
+    for (int px = p0; px < pa; ++px) checked(px);
+    for (int px = pa; px < pb; ++px) out[px] = bilinear_interior(src, src_w, tap_x(px), tap_y(px));
+    for (int px = pb; px < p1; ++px) checked(px);
+    for (int px = p1; px < dst_w; ++px) out[px] = Rgba{};
+}
+
 // Resample one output row, `ty` tap rows x `tx` taps per pixel, into `out` (zeroed first
 // when several taps are averaged). Affine maps step the source point by a constant per
 // pixel (no division); projective maps step the homogeneous numerators and divide once.
 void warp_row(const float* src, int src_w, int src_h, const Homography& g, bool affine, int py,
               int tx, int ty, Rgba* out, int dst_w) {
+    if (affine && tx == 1 && ty == 1) {
+        warp_row_affine1(src, src_w, src_h, g, py, out, dst_w);
+        return;
+    }
     std::fill(out, out + dst_w, Rgba{});
     const double gx = g.m[0][0], gy = g.m[1][0], gh = g.m[2][0];
     // Taps at the centres of a tx x ty grid over the pixel [px - .5, px + .5]^2.
