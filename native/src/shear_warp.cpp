@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstring>
 #include <limits>
 #include <string>
 #include <type_traits>
@@ -733,6 +734,7 @@ inline void over(const Frame& fr, Shaded* img, int* links, int x, const Shaded& 
 template <bool Perspective>
 struct CompositeMode {
     static constexpr bool kPost = false;
+    static constexpr bool kLinks = true;  // opaque-pixel links (early ray termination)
     using Voxel = ClassifiedVoxel;
     using Row = Shaded;
     using Pixel = Shaded;
@@ -783,6 +785,7 @@ struct CompositeMode {
 template <bool Max>
 struct ExtremumMode {
     static constexpr bool kPost = false;
+    static constexpr bool kLinks = false;
     using Voxel = std::uint16_t;
     using Row = std::uint16_t;
     using Pixel = float;
@@ -848,6 +851,7 @@ void scanline(const Frame& fr, Scratch<typename M::Row>& sc, int w, int y, doubl
         const std::uint16_t* runs = slice.runs.data();
         const Voxel* vox = slice.voxels.data() + slice.row_voxels[static_cast<std::size_t>(v)];
         int u = 0;
+        int cq = -1, cur = -2;  // no link answer yet (see below)
         const std::uint32_t p_end = slice.row_runs[static_cast<std::size_t>(v) + 1];
         for (std::uint32_t p = slice.row_runs[static_cast<std::size_t>(v)]; p < p_end; p += 2) {
             u += runs[p];
@@ -863,7 +867,7 @@ void scanline(const Frame& fr, Scratch<typename M::Row>& sc, int w, int y, doubl
             const int x0 = std::max(x_lo, Unit ? u0 - 1 - ib : ifloor((u0 - 1 - b) * inv_a));
             const int x1 = std::min(x_hi, Unit ? u1 - ib : ifloor((u1 - b) * inv_a) + 1);
             if (x0 >= x1) continue;
-            M::live(links, x0, x1, [&](int xs, int xe) {
+            auto gather = [&](int xs, int xe) {
                 // Voxels read by pixels [xs, xe): floor(u(xs)) .. floor(u(xe - 1)) + 1.
                 const int ua = std::max(u0, Unit ? xs + ib : ifloor(a_u * xs + b));
                 const int ub = std::min(u1, Unit ? xe + ib + 1 : ifloor(a_u * (xe - 1) + b) + 2);
@@ -871,7 +875,34 @@ void scanline(const Frame& fr, Scratch<typename M::Row>& sc, int w, int y, doubl
                 for (int uu = ua; uu < ub; ++uu) row[uu] = M::convert(fr, corr, first[uu], uu);
                 sc.spans[s].push_back({xs, xe, ua, ub});
                 any = true;
-            });
+            };
+            if constexpr (M::kLinks) {
+                // The stretches of live pixels of [x0, x1), as for_live() finds them, but
+                // remembering the last answer: `cur` is the first live pixel at or after
+                // `cq`, so a run whose pixels all lie in [cq, cur) is behind opaque pixels
+                // and costs one comparison instead of a link walk (most runs once the
+                // surface is reached).
+                if (!(x0 >= cq && x0 <= cur)) {
+                    cq = x0;
+                    cur = find_live(links, x0);
+                }
+                if (cur >= x1) continue;
+                int xs = cur;
+                for (;;) {
+                    int xe = xs + 1;
+                    while (xe < x1 && links[xe] == xe) ++xe;
+                    gather(xs, xe);
+                    if (xe >= x1) {
+                        cq = cur = x1 - 1;  // live: the stretch reached it
+                        break;
+                    }
+                    cq = xe;
+                    xs = cur = find_live(links, xe);
+                    if (xs >= x1) break;
+                }
+            } else {
+                M::live(links, x0, x1, gather);
+            }
         }
     }
     if (!any) return;
@@ -1187,6 +1218,24 @@ const std::vector<float>& normal_directions() {
     return units;
 }
 
+// The same unit directions as three arrays (x, y, z), for the shading table's vector loop.
+struct NormalsSoA {
+    std::vector<float> x, y, z;
+};
+const NormalsSoA& normal_directions_soa() {
+    static const NormalsSoA soa = [] {
+        const std::vector<float>& u = normal_directions();
+        NormalsSoA t;
+        for (int n = 0; n < kZeroNormal; ++n) {
+            t.x.push_back(u[3 * static_cast<std::size_t>(n)]);
+            t.y.push_back(u[3 * static_cast<std::size_t>(n) + 1]);
+            t.z.push_back(u[3 * static_cast<std::size_t>(n) + 2]);
+        }
+        return t;
+    }();
+    return soa;
+}
+
 // The same unit directions, 4 floats per normal index and a zero vector for kZeroNormal: the
 // post-classified gather rebuilds gradients as direction * magnitude.
 const std::vector<float>& post_units() {
@@ -1293,13 +1342,18 @@ void ShearWarp::render(const ViewSpec& view, const RenderParams& params,
                 // -expm1(e ln(1 - al)) from a fixed table of logarithms, one exp per entry
                 // instead of a pow (the same float after rounding).
                 const std::vector<double>& log_t = log_transmittance();
+                // The half-weight table follows from the whole one: 1 - (1 - al)^(e/2) =
+                // 1 - sqrt(1 - t) = t / (1 + sqrt(1 - t)) for t = 1 - (1 - al)^e (no
+                // cancellation; a sqrt instead of a second expm1 per entry).
                 alpha_table_.resize(2 * (kAlphaTable + 2));
-                for (int h = 0; h < 2; ++h) {
-                    float* t = alpha_table_.data() + h * (kAlphaTable + 2);
-                    const double e = h ? 0.5 * exponent : exponent;
-                    for (int n = 0; n < kAlphaTable; ++n) {
-                        t[n] = static_cast<float>(-std::expm1(e * log_t[static_cast<std::size_t>(n)]));
-                    }
+                float* whole = alpha_table_.data();
+                float* half = alpha_table_.data() + (kAlphaTable + 2);
+                for (int n = 0; n < kAlphaTable; ++n) {
+                    const double t = -std::expm1(exponent * log_t[static_cast<std::size_t>(n)]);
+                    whole[n] = static_cast<float>(t);
+                    half[n] = static_cast<float>(t / (1.0 + std::sqrt(1.0 - t)));
+                }
+                for (float* t : {whole, half}) {
                     t[kAlphaTable] = 1.0f;
                     t[kAlphaTable + 1] = t[kAlphaTable];
                 }
@@ -1334,9 +1388,39 @@ void ShearWarp::render(const ViewSpec& view, const RenderParams& params,
                 sh.shininess >= 0.0f && sh.shininess <= 256.0f && sh.shininess == std::floor(sh.shininess);
             const int shininess_n = integer_shininess ? static_cast<int>(sh.shininess) : 0;
             shade_table_.resize(2 * static_cast<std::size_t>(kNormalCount));
+            const NormalsSoA& soa = normal_directions_soa();
             parallel_for((kNormalCount + 1023) / 1024, threads, [&](long item, int) {
-                const int n1 = std::min<int>(kNormalCount, static_cast<int>(item + 1) * 1024);
-                for (int n = static_cast<int>(item) * 1024; n < n1; ++n) {
+                const int n0 = static_cast<int>(item) * 1024;
+                const int n1 = std::min<int>(kNormalCount, n0 + 1024);
+                int n = n0;
+                if (sh.enabled && integer_shininess) {
+                    // Four normals at a time (the same float operations as the scalar loop
+                    // below, lane by lane; x^n by squaring with the same steps).
+                    typedef int Int4 __attribute__((vector_size(16)));
+                    const Shaded lx = Shaded{} + sh.l[0], ly = Shaded{} + sh.l[1], lz = Shaded{} + sh.l[2];
+                    const Shaded hx = Shaded{} + sh.h[0], hy = Shaded{} + sh.h[1], hz = Shaded{} + sh.h[2];
+                    const Int4 abs_mask = Int4{} + 0x7fffffff;
+                    for (; n + 4 <= std::min(n1, kZeroNormal); n += 4) {
+                        Shaded x, y, z;
+                        std::memcpy(&x, soa.x.data() + n, sizeof x);
+                        std::memcpy(&y, soa.y.data() + n, sizeof y);
+                        std::memcpy(&z, soa.z.data() + n, sizeof z);
+                        const Shaded ndotl = reinterpret_cast<Shaded>(reinterpret_cast<Int4>(x * lx + y * ly + z * lz) & abs_mask);
+                        const Shaded ndoth = reinterpret_cast<Shaded>(reinterpret_cast<Int4>(x * hx + y * hy + z * hz) & abs_mask);
+                        const Shaded k = sh.ka + sh.kd * ndotl;
+                        Shaded r = Shaded{} + 1.0f, b = ndoth;
+                        for (int e = shininess_n; e > 0; e >>= 1) {
+                            if (e & 1) r *= b;
+                            b *= b;
+                        }
+                        const Shaded spec = sh.ks > 0.0f ? (ndoth >= spec_cut ? sh.ks * r : Shaded{}) : Shaded{};
+                        for (int j = 0; j < 4; ++j) {
+                            shade_table_[2 * static_cast<std::size_t>(n + j)] = k[j];
+                            shade_table_[2 * static_cast<std::size_t>(n + j) + 1] = spec[j];
+                        }
+                    }
+                }
+                for (; n < n1; ++n) {
                     float k = 1.0f, spec = 0.0f;
                     if (sh.enabled) {
                         k = sh.ka + sh.kd;
