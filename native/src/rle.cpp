@@ -215,6 +215,17 @@ RleVolume<Voxel> encode(const VolumeGrid& grid, int axis, int threads, Store&& s
             RleSlice<Voxel>& s = rle.slices[static_cast<std::size_t>(w)];
             s.runs.shrink_to_fit();
             s.voxels.shrink_to_fit();
+            // Per row the first stored voxel and one past the last (0, 0 for none).
+            s.row_hull.assign(2 * static_cast<std::size_t>(nv), 0);
+            for (int v = 0; v < nv; ++v) {
+                const std::uint32_t p0 = s.row_runs[static_cast<std::size_t>(v)];
+                const std::uint32_t p1 = s.row_runs[static_cast<std::size_t>(v) + 1];
+                if (p0 == p1) continue;
+                unsigned end = 0;
+                for (std::uint32_t p = p0; p < p1; p += 2) end += s.runs[p] + s.runs[p + 1u];
+                s.row_hull[2 * static_cast<std::size_t>(v)] = s.runs[p0];
+                s.row_hull[2 * static_cast<std::size_t>(v) + 1] = static_cast<std::uint16_t>(end);
+            }
         }
     });
     for (const auto& s : rle.slices) rle.stored += s.voxels.size();

@@ -850,8 +850,21 @@ void scanline(const Frame& fr, Scratch<typename M::Row>& sc, int w, int y, doubl
         const typename M::Correction corr = M::correction(fr, v, w);
         const std::uint16_t* runs = slice.runs.data();
         const Voxel* vox = slice.voxels.data() + slice.row_voxels[static_cast<std::size_t>(v)];
-        int u = 0;
         int cq = -1, cur = -2;  // no link answer yet (see below)
+        if constexpr (M::kLinks) {
+            // The whole row: when every pixel its stored voxels can reach is opaque, none of
+            // its runs is walked.
+            const int hu0 = std::max<int>(slice.row_hull[2 * static_cast<std::size_t>(v)], ul);
+            const int hu1 = std::min<int>(slice.row_hull[2 * static_cast<std::size_t>(v) + 1], uh + 1);
+            if (hu0 >= hu1) continue;
+            const int hx0 = std::max(x_lo, Unit ? hu0 - 1 - ib : ifloor((hu0 - 1 - b) * inv_a));
+            const int hx1 = std::min(x_hi, Unit ? hu1 - ib : ifloor((hu1 - b) * inv_a) + 1);
+            if (hx0 >= hx1) continue;
+            cq = hx0;
+            cur = find_live(links, hx0);
+            if (cur >= hx1) continue;
+        }
+        int u = 0;
         const std::uint32_t p_end = slice.row_runs[static_cast<std::size_t>(v) + 1];
         for (std::uint32_t p = slice.row_runs[static_cast<std::size_t>(v)]; p < p_end; p += 2) {
             u += runs[p];

@@ -73,10 +73,13 @@ struct RleSlice {
     std::vector<std::uint32_t> row_voxels;  // nv + 1: index of each row's first stored voxel
     std::vector<std::uint16_t> runs;        // (skip, count) pairs
     std::vector<Voxel> voxels;
+    // 2 nv: per row [first stored voxel, one past the last stored voxel), (0, 0) when the
+    // row stores none: the renderer skips a row whose pixels there are all opaque.
+    std::vector<std::uint16_t> row_hull;
 
     std::size_t bytes() const {
         return row_runs.size() * 4 + row_voxels.size() * 4 + runs.size() * 2 +
-               voxels.size() * sizeof(Voxel);
+               voxels.size() * sizeof(Voxel) + row_hull.size() * 2;
     }
 };
 
