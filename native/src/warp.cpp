@@ -147,15 +147,16 @@ inline Rgba bilinear_interior(const float* src, int w, float x, float y) {
            ((1 - fx) * fy) * load(q) + (fx * fy) * load(q + 4);
 }
 
-// One tap per pixel of an affine map (the magnifying warp, and VolPack's): pixels whose tap
-// has all four neighbours take bilinear_interior() with no checks and no clearing; the few
-// at the volume's outline go through bilinear(), the rest are zero.
-void warp_row_affine1(const float* src, int src_w, int src_h, const Homography& g, int py,
-                      Rgba* out, int dst_w) {
+// One tap per pixel of an affine map at offset (ox, oy) from the pixel centres of row py
+// (warp_row's tap positions): pixels whose tap has all four neighbours take
+// bilinear_interior() with no checks; the few at the volume's outline go through bilinear().
+// `first`: the row's first tap, written (zero where it misses) so the row need not be
+// cleared; otherwise added, as bilinear() does.
+void affine_taps(const float* src, int src_w, int src_h, const Homography& g, double ox,
+                 double oy, Rgba* out, int dst_w, bool first) {
     const double gx = g.m[0][0], gy = g.m[1][0];
-    // The tap of warp_row for tx = ty = 1: ox = 0, oy = py.
-    const double x0 = g.m[0][0] * 0.0 + g.m[0][1] * py + g.m[0][2];
-    const double y0 = g.m[1][0] * 0.0 + g.m[1][1] * py + g.m[1][2];
+    const double x0 = g.m[0][0] * ox + g.m[0][1] * oy + g.m[0][2];
+    const double y0 = g.m[1][0] * ox + g.m[1][1] * oy + g.m[1][2];
     auto tap_x = [&](int px) { return static_cast<float>(x0 + px * gx); };
     auto tap_y = [&](int px) { return static_cast<float>(y0 + px * gy); };
     // The interior is an interval of px (the tap moves monotonically along the row): a
@@ -202,16 +203,22 @@ void warp_row_affine1(const float* src, int src_w, int src_h, const Homography& 
         p1 = std::max(p0, std::min(dst_w, static_cast<int>(std::ceil(chi)) + 1));
         pa = pb = p1;
     }
-    auto checked = [&](int px) {
-        Rgba v{};
-        bilinear(src, src_w, src_h, tap_x(px), tap_y(px), v);
-        out[px] = v;
-    };
-    for (int px = 0; px < p0; ++px) out[px] = Rgba{};
-    for (int px = p0; px < pa; ++px) checked(px);
-    for (int px = pa; px < pb; ++px) out[px] = bilinear_interior(src, src_w, tap_x(px), tap_y(px));
-    for (int px = pb; px < p1; ++px) checked(px);
-    for (int px = p1; px < dst_w; ++px) out[px] = Rgba{};
+    if (first) {
+        auto checked = [&](int px) {
+            Rgba v{};
+            bilinear(src, src_w, src_h, tap_x(px), tap_y(px), v);
+            out[px] = v;
+        };
+        for (int px = 0; px < p0; ++px) out[px] = Rgba{};
+        for (int px = p0; px < pa; ++px) checked(px);
+        for (int px = pa; px < pb; ++px) out[px] = bilinear_interior(src, src_w, tap_x(px), tap_y(px));
+        for (int px = pb; px < p1; ++px) checked(px);
+        for (int px = p1; px < dst_w; ++px) out[px] = Rgba{};
+    } else {
+        for (int px = p0; px < pa; ++px) bilinear(src, src_w, src_h, tap_x(px), tap_y(px), out[px]);
+        for (int px = pa; px < pb; ++px) out[px] += bilinear_interior(src, src_w, tap_x(px), tap_y(px));
+        for (int px = pb; px < p1; ++px) bilinear(src, src_w, src_h, tap_x(px), tap_y(px), out[px]);
+    }
 }
 
 // Resample one output row, `ty` tap rows x `tx` taps per pixel, into `out` (zeroed first
@@ -219,8 +226,18 @@ void warp_row_affine1(const float* src, int src_w, int src_h, const Homography& 
 // pixel (no division); projective maps step the homogeneous numerators and divide once.
 void warp_row(const float* src, int src_w, int src_h, const Homography& g, bool affine, int py,
               int tx, int ty, Rgba* out, int dst_w) {
-    if (affine && tx == 1 && ty == 1) {
-        warp_row_affine1(src, src_w, src_h, g, py, out, dst_w);
+    if (affine) {
+        for (int sy = 0; sy < ty; ++sy) {
+            const double oy = py + (sy + 0.5) / ty - 0.5;
+            for (int sx = 0; sx < tx; ++sx) {
+                affine_taps(src, src_w, src_h, g, (sx + 0.5) / tx - 0.5, oy, out, dst_w,
+                            sx == 0 && sy == 0);
+            }
+        }
+        if (tx * ty > 1) {
+            const float norm = 1.0f / static_cast<float>(tx * ty);
+            for (int n = 0; n < dst_w; ++n) out[n] *= norm;
+        }
         return;
     }
     std::fill(out, out + dst_w, Rgba{});
