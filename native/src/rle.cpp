@@ -107,6 +107,16 @@ Classifier::Classifier(const TransferTable& table, const NormalField& normals, s
         v.b = static_cast<std::uint8_t>(rgba[2] * 255.0f + 0.5f);
         alpha_[q] = rgba[3];
     }
+    bool first = true;
+    for (const ClassifiedVoxel& v : by_value_) {
+        if (v.alpha == 0) continue;
+        if (first) {
+            colour_[0] = v.r, colour_[1] = v.g, colour_[2] = v.b;
+            first = false;
+        } else if (v.r != colour_[0] || v.g != colour_[1] || v.b != colour_[2]) {
+            uniform_colour_ = false;
+        }
+    }
     gmag_scale_ = normals.max_magnitude > 0.0f ? 255.0f / normals.max_magnitude : 0.0f;
 }
 

@@ -323,6 +323,9 @@ struct ShearWarp::Frame {
     Mode mode = Mode::composite;
     float max_opacity = 0.95f;
     const float* shade = nullptr;                // kNormalCount x 2
+    // Uniform transfer-function colour: per normal the shaded colour at opacity 1,
+    // (r (k / 255) + spec, g .., b .., 1), so a voxel is alpha' times one load.
+    const void* shade_rgb = nullptr;
     const float* alpha[2] = {nullptr, nullptr};  // parallel: corrected opacity, whole / half slice
     const float* depth = nullptr;                // perspective: optical depth -ln(1 - alpha)
     double reference_length = 1.0;               // mm
@@ -383,6 +386,7 @@ struct ShearWarp::Workspace {
     std::vector<int> links;                         // opaque-pixel links, (width + 1) per scanline
     std::vector<float> values;                      // mip/minip: the extremum per pixel
     std::vector<Scratch<Shaded>> scratch;           // per worker (composite)
+    std::vector<Shaded> shade_rgb;                  // Frame::shade_rgb, kNormalCount entries
     std::vector<Scratch<std::uint16_t>> value_scratch;  // per worker (mip/minip)
     // Post-classification leaves its gathered voxels in `scratch`; pre-classification needs
     // blank rows, so the first pre frame after a post frame refills them.
@@ -731,7 +735,7 @@ inline void over(const Frame& fr, Shaded* img, int* links, int x, const Shaded& 
 // hold, how live pixels are found, how a resampled sample is folded into its pixel.
 // Composite: classified voxels, opacity-corrected and shaded into premultiplied colour as
 // they are gathered, "over", early ray termination through the opaque-pixel links.
-template <bool Perspective>
+template <bool Perspective, bool Uniform>
 struct CompositeMode {
     static constexpr bool kPost = false;
     static constexpr bool kLinks = true;  // opaque-pixel links (early ray termination)
@@ -759,6 +763,7 @@ struct CompositeMode {
     // One classified voxel, opacity-corrected and shaded (premultiplied colour).
     static Row convert(const Frame& fr, const Correction& corr, const Voxel& vx, int u) {
         const float a = corr(vx.alpha, u);
+        if constexpr (Uniform) return a * static_cast<const Shaded*>(fr.shade_rgb)[vx.normal];
         const float* s = fr.shade + 2 * vx.normal;
         const float k = s[0] * a * (1.0f / 255.0f), spec = s[1] * a;
         return Shaded{vx.r * k + spec, vx.g * k + spec, vx.b * k + spec, a};
@@ -1470,12 +1475,31 @@ void ShearWarp::render(const ViewSpec& view, const RenderParams& params,
             } else {
                 composite_bands<PostCompositeMode<false>, false>(fr, ws.scratch, img, Shaded{}, links, threads);
             }
-        } else if (f.projection == Projection::perspective) {
-            composite_bands<CompositeMode<true>, false>(fr, ws.scratch, img, Shaded{}, links, threads);
-        } else if (f.supersample_u == 1.0 && nu > 1) {
-            composite_bands<CompositeMode<false>, true>(fr, ws.scratch, img, Shaded{}, links, threads);
         } else {
-            composite_bands<CompositeMode<false>, false>(fr, ws.scratch, img, Shaded{}, links, threads);
+            // A uniform transfer-function colour folds into the shading table (per normal,
+            // once per frame), so converting a voxel is its opacity times one load.
+            const Classifier& cl = classifier();
+            const bool uniform = cl.uniform_colour();
+            if (uniform) {
+                ws.shade_rgb.resize(kNormalCount);
+                const float cr = cl.colour()[0], cg = cl.colour()[1], cb = cl.colour()[2];
+                const float* sh = shade_table_.data();
+                for (int n = 0; n < kNormalCount; ++n) {
+                    const float k = sh[2 * n] * (1.0f / 255.0f), spec = sh[2 * n + 1];
+                    ws.shade_rgb[static_cast<std::size_t>(n)] = Shaded{cr * k + spec, cg * k + spec, cb * k + spec, 1.0f};
+                }
+                fr.shade_rgb = ws.shade_rgb.data();
+            }
+            if (f.projection == Projection::perspective) {
+                if (uniform) composite_bands<CompositeMode<true, true>, false>(fr, ws.scratch, img, Shaded{}, links, threads);
+                else composite_bands<CompositeMode<true, false>, false>(fr, ws.scratch, img, Shaded{}, links, threads);
+            } else if (f.supersample_u == 1.0 && nu > 1) {
+                if (uniform) composite_bands<CompositeMode<false, true>, true>(fr, ws.scratch, img, Shaded{}, links, threads);
+                else composite_bands<CompositeMode<false, false>, true>(fr, ws.scratch, img, Shaded{}, links, threads);
+            } else {
+                if (uniform) composite_bands<CompositeMode<false, true>, false>(fr, ws.scratch, img, Shaded{}, links, threads);
+                else composite_bands<CompositeMode<false, false>, false>(fr, ws.scratch, img, Shaded{}, links, threads);
+            }
         }
     } else {
         // mip / minip: extremum of the resampled value, classified at the end.

@@ -140,9 +140,16 @@ class Classifier {
         return v;
     }
 
+    // Whether every visible value has the same colour (then a voxel's colour is colour()):
+    // the renderer folds it into its per-frame shading table.
+    bool uniform_colour() const { return uniform_colour_; }
+    const std::uint8_t* colour() const { return colour_; }
+
   private:
     const TransferTable& table_;
     const NormalField& normals_;
+    bool uniform_colour_ = true;
+    std::uint8_t colour_[3] = {0, 0, 0};
     std::vector<ClassifiedVoxel> by_value_;  // q -> alpha, colour (normal unset)
     std::vector<float> alpha_;               // q -> table alpha (for gradient opacity)
     bool gradient_opacity_ = false;
