@@ -569,3 +569,41 @@ def test_classification_option_errors(phantom: Volume) -> None:
         native.slice_samples = 9
     backend.slice_samples = 3  # type: ignore[attr-defined]
     assert backend.slice_samples == 3  # type: ignore[attr-defined]
+
+
+#: TF's opacity with one colour for every value: the renderer folds the colour into its
+#: per-frame shading table (a voxel is then its opacity times one table entry).
+UNIFORM_TF = TransferFunction(
+    opacity=[(150.0, 0.0), (500.0, 0.25), (1400.0, 0.6)],
+    color=[(150.0, (0.8, 0.7, 0.6)), (1400.0, (0.8, 0.7, 0.6))],
+)
+
+
+@pytest.mark.parametrize("projection", ["parallel", "perspective"])
+def test_uniform_colour_agrees_with_general_path(phantom: Volume, projection: str) -> None:
+    # Blue raised by 2/255 around value 1000 makes the colour non-uniform (the general
+    # per-voxel colour path) while red and green stay those of UNIFORM_TF: there the two
+    # paths differ only by float rounding.
+    general = TransferFunction(
+        opacity=[(150.0, 0.0), (500.0, 0.25), (1400.0, 0.6)],
+        color=[
+            (150.0, (0.8, 0.7, 0.6)),
+            (1000.0, (0.8, 0.7, 0.6 + 2 / 255)),
+            (1400.0, (0.8, 0.7, 0.6)),
+        ],
+    )
+    cam = _camera(33.0, 21.0, projection)
+    a = Renderer(phantom, UNIFORM_TF, algorithm="shear-warp").render_float(cam, size=SIZE)
+    b = Renderer(phantom, general, algorithm="shear-warp").render_float(cam, size=SIZE)
+    assert a[..., 3].max() > 0.3
+    np.testing.assert_allclose(a[..., [0, 1, 3]], b[..., [0, 1, 3]], rtol=0, atol=1e-5)
+    assert 0 < np.abs(a[..., 2] - b[..., 2]).max() < 0.01
+    # And against the ray caster over the sweep, as test_agrees_with_ray_caster does.
+    sw = Renderer(phantom, UNIFORM_TF, algorithm="shear-warp")
+    rc = Renderer(phantom, UNIFORM_TF, algorithm="ray-cast")
+    worst = 99.0
+    for az, el in _sweep(phantom)[::3]:
+        cam = _camera(az, el, projection)
+        a = sw.render_float(cam, size=SIZE, step=0.25)
+        worst = min(worst, _psnr(a, rc.render_float(cam, size=SIZE, step=0.25)))
+    assert worst >= 30.0
