@@ -327,6 +327,9 @@ struct ShearWarp::Frame {
     // (r (k / 255) + spec, g .., b .., 1), so a voxel is alpha' times one load.
     const void* shade_rgb = nullptr;
     const float* alpha[2] = {nullptr, nullptr};  // parallel: corrected opacity, whole / half slice
+    // Parallel, no gradient opacity: alpha[h] looked up once per frame at each opacity the
+    // classified voxels can have (65536 entries, only those written), or null.
+    const float* alpha_direct[2] = {nullptr, nullptr};
     const float* depth = nullptr;                // perspective: optical depth -ln(1 - alpha)
     double reference_length = 1.0;               // mm
     const ClassifiedRle* crle = nullptr;
@@ -387,6 +390,7 @@ struct ShearWarp::Workspace {
     std::vector<float> values;                      // mip/minip: the extremum per pixel
     std::vector<Scratch<Shaded>> scratch;           // per worker (composite)
     std::vector<Shaded> shade_rgb;                  // Frame::shade_rgb, kNormalCount entries
+    std::vector<float> alpha_direct;                // Frame::alpha_direct, 2 x 65536
     std::vector<Scratch<std::uint16_t>> value_scratch;  // per worker (mip/minip)
     // Post-classification leaves its gathered voxels in `scratch`; pre-classification needs
     // blank rows, so the first pre frame after a post frame refills them.
@@ -705,9 +709,14 @@ inline float alpha_lookup(const float* table, std::uint16_t alpha) {
 // Opacity correction, parallel projection: every ray has the same slice distance, so the
 // corrected opacity is a per-frame table (one for whole slices, one for the half-weight first
 // and last slice).
+// `direct` (when set): the same lookups done once per frame for the opacities the encoding
+// can hold, indexed by the stored opacity itself.
 struct TableCorrection {
     const float* table;
-    float operator()(std::uint16_t alpha, int) const { return alpha_lookup(table, alpha); }
+    const float* direct;
+    float operator()(std::uint16_t alpha, int) const {
+        return direct ? direct[alpha] : alpha_lookup(table, alpha);
+    }
 };
 
 // Opacity correction, perspective: the slice distance of the ray through voxel u of one voxel
@@ -756,7 +765,8 @@ struct CompositeMode {
                     h / (std::fabs(w - f.eye.z) * fr.reference_length)};
         } else {
             (void)v;
-            return {fr.alpha[fr.half_slice(w) ? 1 : 0]};
+            const int h = fr.half_slice(w) ? 1 : 0;
+            return {fr.alpha[h], fr.alpha_direct[h]};
         }
     }
 
@@ -1379,6 +1389,19 @@ void ShearWarp::render(const ViewSpec& view, const RenderParams& params,
             }
             fr.alpha[0] = alpha_table_.data();
             fr.alpha[1] = alpha_table_.data() + (kAlphaTable + 2);
+            // Without gradient opacity a voxel's opacity is its value's (Classifier), at most
+            // q_top + 1 distinct ones: correct each once here instead of per gathered voxel
+            // (the same lookup, so the same floats).
+            const Classifier& cl = classifier();
+            if (!cl.gradient_opacity() && !post) {
+                Workspace& ws = *workspace_;
+                ws.alpha_direct.resize(2 * 65536);
+                for (int h = 0; h < 2; ++h) {
+                    float* d = ws.alpha_direct.data() + h * 65536;
+                    for (const ClassifiedVoxel& v : cl.by_value()) d[v.alpha] = alpha_lookup(fr.alpha[h], v.alpha);
+                    fr.alpha_direct[h] = d;
+                }
+            }
         } else {
             // Perspective: every ray has its own slice distance; per voxel from optical depths.
             if (depth_table_.empty()) {

@@ -143,6 +143,10 @@ class Classifier {
     // Whether every visible value has the same colour (then a voxel's colour is colour()):
     // the renderer folds it into its per-frame shading table.
     bool uniform_colour() const { return uniform_colour_; }
+    // Without gradient opacity a voxel's record is by_value()[q] plus its normal: its
+    // opacity is one of these.
+    bool gradient_opacity() const { return gradient_opacity_; }
+    const std::vector<ClassifiedVoxel>& by_value() const { return by_value_; }
     const std::uint8_t* colour() const { return colour_; }
 
   private:
