@@ -390,6 +390,7 @@ struct ShearWarp::Workspace {
     std::vector<float> values;                      // mip/minip: the extremum per pixel
     std::vector<Scratch<Shaded>> scratch;           // per worker (composite)
     std::vector<Shaded> shade_rgb;                  // Frame::shade_rgb, kNormalCount entries
+    std::uint32_t shade_rgb_colour = 0;             // the colour it was built for
     std::vector<float> alpha_direct;                // Frame::alpha_direct, 2 x 65536
     std::vector<Scratch<std::uint16_t>> value_scratch;  // per worker (mip/minip)
     // Post-classification leaves its gathered voxels in `scratch`; pre-classification needs
@@ -1416,7 +1417,9 @@ void ShearWarp::render(const ViewSpec& view, const RenderParams& params,
             fr.depth = depth_table_.data();
         }
         // Shading table over the quantized normals (shading.hpp's model, two-sided).
+        bool shade_rebuilt = false;
         if (!shade_valid_ || !same_lighting(shade_lighting_, params.lighting)) {
+            shade_rebuilt = true;
             const ShadingSetup sh(params.lighting);
             // Below this |n.h| the specular term is < 1e-5 (invisible in 8 bits): skip pow().
             const float spec_cut = sh.ks > 0.0f && sh.shininess > 0.0f
@@ -1503,16 +1506,21 @@ void ShearWarp::render(const ViewSpec& view, const RenderParams& params,
             // once per frame), so converting a voxel is its opacity times one load.
             const Classifier& cl = classifier();
             const bool uniform = cl.uniform_colour();
-            if (uniform) {
+            const std::uint32_t colour = cl.colour()[0] | cl.colour()[1] << 8 | cl.colour()[2] << 16;
+            if (uniform && (shade_rebuilt || ws.shade_rgb.empty() || colour != ws.shade_rgb_colour)) {
                 ws.shade_rgb.resize(kNormalCount);
                 const float cr = cl.colour()[0], cg = cl.colour()[1], cb = cl.colour()[2];
                 const float* sh = shade_table_.data();
-                for (int n = 0; n < kNormalCount; ++n) {
-                    const float k = sh[2 * n] * (1.0f / 255.0f), spec = sh[2 * n + 1];
-                    ws.shade_rgb[static_cast<std::size_t>(n)] = Shaded{cr * k + spec, cg * k + spec, cb * k + spec, 1.0f};
-                }
-                fr.shade_rgb = ws.shade_rgb.data();
+                parallel_for((kNormalCount + 2047) / 2048, threads, [&](long item, int) {
+                    const int n1 = std::min<int>(kNormalCount, static_cast<int>(item + 1) * 2048);
+                    for (int n = static_cast<int>(item) * 2048; n < n1; ++n) {
+                        const float k = sh[2 * n] * (1.0f / 255.0f), spec = sh[2 * n + 1];
+                        ws.shade_rgb[static_cast<std::size_t>(n)] = Shaded{cr * k + spec, cg * k + spec, cb * k + spec, 1.0f};
+                    }
+                });
+                ws.shade_rgb_colour = colour;
             }
+            if (uniform) fr.shade_rgb = ws.shade_rgb.data();
             if (f.projection == Projection::perspective) {
                 if (uniform) composite_bands<CompositeMode<true, true>, false>(fr, ws.scratch, img, Shaded{}, links, threads);
                 else composite_bands<CompositeMode<true, false>, false>(fr, ws.scratch, img, Shaded{}, links, threads);
