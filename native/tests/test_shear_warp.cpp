@@ -4,6 +4,7 @@
 // thread-count determinism, the analytic transmittance of axis-aligned and oblique slabs,
 // typed errors for bad parameters.
 #undef NDEBUG
+#include <algorithm>
 #include <cassert>
 #include <cmath>
 #include <cstdio>
@@ -83,6 +84,37 @@ void test_round_trip() {
         assert(decoded.size() == dense.size());
         for (std::size_t n = 0; n < dense.size(); ++n) assert(decoded[n] == dense[n]);
         assert(sw.encoding_bytes(axis) > 0);
+    }
+    // Row hulls: per voxel scanline the first stored voxel and one past the last, from the
+    // dense classification (0, 0 for a row that stores none).
+    {
+        const NormalField normals = compute_normals(g, affine.linear, 1.0, 1);
+        std::uint16_t q_top = 0;
+        for (std::uint16_t v : q) q_top = std::max(q_top, v);
+        const Classifier classifier(t, normals, q_top);
+        for (int axis = 0; axis < 3; ++axis) {
+            const ClassifiedRle rle = encode_classified(g, classifier, axis, 2);
+            const AxisFrame& f = rle.frame;
+            for (int w = 0; w < f.n[2]; ++w) {
+                const auto& slice = rle.slices[static_cast<std::size_t>(w)];
+                assert(slice.row_hull.size() == 2 * static_cast<std::size_t>(f.n[1]));
+                for (int v = 0; v < f.n[1]; ++v) {
+                    int lo = -1, hi = 0;
+                    for (int u = 0; u < f.n[0]; ++u) {
+                        int idx[3];
+                        idx[f.axes[0]] = u, idx[f.axes[1]] = v, idx[f.axes[2]] = w;
+                        const std::size_t n = (static_cast<std::size_t>(idx[2]) * ny + idx[1]) * nx + idx[0];
+                        if (dense[n].alpha != 0) {
+                            if (lo < 0) lo = u;
+                            hi = u + 1;
+                        }
+                    }
+                    if (lo < 0) lo = 0;
+                    assert(slice.row_hull[2 * static_cast<std::size_t>(v)] == lo);
+                    assert(slice.row_hull[2 * static_cast<std::size_t>(v) + 1] == hi);
+                }
+            }
+        }
     }
     // Value encodings hold the true value of every voxel they store, and store every voxel
     // within one voxel (3x3x3) of a hot one.
