@@ -598,6 +598,18 @@ def test_uniform_colour_agrees_with_general_path(phantom: Volume, projection: st
     assert a[..., 3].max() > 0.3
     np.testing.assert_allclose(a[..., [0, 1, 3]], b[..., [0, 1, 3]], rtol=0, atol=1e-5)
     assert 0 < np.abs(a[..., 2] - b[..., 2]).max() < 0.01
+    # Another uniform colour on the same renderer (same lighting, so the shading table is
+    # kept and only the colour table is rebuilt) renders what a fresh renderer renders.
+    green = TransferFunction(
+        opacity=[(150.0, 0.0), (500.0, 0.25), (1400.0, 0.6)],
+        color=[(150.0, (0.2, 0.9, 0.3)), (1400.0, (0.2, 0.9, 0.3))],
+    )
+    r = Renderer(phantom, UNIFORM_TF, algorithm="shear-warp")
+    r.render_float(cam, size=SIZE)
+    r.transfer_function = green
+    again = r.render_float(cam, size=SIZE)
+    fresh = Renderer(phantom, green, algorithm="shear-warp").render_float(cam, size=SIZE)
+    assert np.array_equal(again, fresh)
     # And against the ray caster over the sweep, as test_agrees_with_ray_caster does.
     sw = Renderer(phantom, UNIFORM_TF, algorithm="shear-warp")
     rc = Renderer(phantom, UNIFORM_TF, algorithm="ray-cast")

@@ -391,6 +391,7 @@ struct ShearWarp::Workspace {
     std::vector<Scratch<Shaded>> scratch;           // per worker (composite)
     std::vector<Shaded> shade_rgb;                  // Frame::shade_rgb, kNormalCount entries
     std::uint32_t shade_rgb_colour = 0;             // the colour it was built for
+    bool shade_rgb_valid = false;                   // for the current shading table
     std::vector<float> alpha_direct;                // Frame::alpha_direct, 2 x 65536
     std::vector<Scratch<std::uint16_t>> value_scratch;  // per worker (mip/minip)
     // Post-classification leaves its gathered voxels in `scratch`; pre-classification needs
@@ -1416,10 +1417,28 @@ void ShearWarp::render(const ViewSpec& view, const RenderParams& params,
             }
             fr.depth = depth_table_.data();
         }
+        // Pre-classification with a uniform transfer-function colour: the colour folds into a
+        // per-normal table of shaded colour at opacity 1 (Frame::shade_rgb), filled with the
+        // shading table in the same pass (no extra parallel call), or alone when only the
+        // colour changed.
+        const Classifier* uniform_cl = nullptr;
+        if (!post && classifier().uniform_colour()) uniform_cl = &classifier();
+        float rgb[3] = {0.0f, 0.0f, 0.0f};
+        std::uint32_t colour = 0;
+        if (uniform_cl) {
+            const std::uint8_t* c = uniform_cl->colour();
+            rgb[0] = c[0], rgb[1] = c[1], rgb[2] = c[2];
+            colour = c[0] | c[1] << 8 | c[2] << 16;
+            workspace_->shade_rgb.resize(kNormalCount);
+        }
+        Shaded* shade_rgb = workspace_->shade_rgb.data();
+        auto put_rgb = [&](int n) {
+            const float k = shade_table_[2 * static_cast<std::size_t>(n)] * (1.0f / 255.0f);
+            const float spec = shade_table_[2 * static_cast<std::size_t>(n) + 1];
+            shade_rgb[n] = Shaded{rgb[0] * k + spec, rgb[1] * k + spec, rgb[2] * k + spec, 1.0f};
+        };
         // Shading table over the quantized normals (shading.hpp's model, two-sided).
-        bool shade_rebuilt = false;
         if (!shade_valid_ || !same_lighting(shade_lighting_, params.lighting)) {
-            shade_rebuilt = true;
             const ShadingSetup sh(params.lighting);
             // Below this |n.h| the specular term is < 1e-5 (invisible in 8 bits): skip pow().
             const float spec_cut = sh.ks > 0.0f && sh.shininess > 0.0f
@@ -1461,6 +1480,7 @@ void ShearWarp::render(const ViewSpec& view, const RenderParams& params,
                         for (int j = 0; j < 4; ++j) {
                             shade_table_[2 * static_cast<std::size_t>(n + j)] = k[j];
                             shade_table_[2 * static_cast<std::size_t>(n + j) + 1] = spec[j];
+                            if (uniform_cl) put_rgb(n + j);
                         }
                     }
                 }
@@ -1481,12 +1501,20 @@ void ShearWarp::render(const ViewSpec& view, const RenderParams& params,
                     }
                     shade_table_[2 * n] = k;
                     shade_table_[2 * n + 1] = spec;
+                    if (uniform_cl) put_rgb(n);
                 }
             });
+            workspace_->shade_rgb_valid = uniform_cl != nullptr;
+            workspace_->shade_rgb_colour = colour;
             shade_lighting_ = params.lighting;
             shade_valid_ = true;
         }
         fr.shade = shade_table_.data();
+        if (uniform_cl && !(workspace_->shade_rgb_valid && workspace_->shade_rgb_colour == colour)) {
+            for (int n = 0; n < kNormalCount; ++n) put_rgb(n);  // the colour alone changed
+            workspace_->shade_rgb_valid = true;
+            workspace_->shade_rgb_colour = colour;
+        }
 
         // Composite: bands of intermediate scanlines, all slices front to back per band.
         Workspace& ws = *workspace_;
@@ -1504,23 +1532,8 @@ void ShearWarp::render(const ViewSpec& view, const RenderParams& params,
         } else {
             // A uniform transfer-function colour folds into the shading table (per normal,
             // once per frame), so converting a voxel is its opacity times one load.
-            const Classifier& cl = classifier();
-            const bool uniform = cl.uniform_colour();
-            const std::uint32_t colour = cl.colour()[0] | cl.colour()[1] << 8 | cl.colour()[2] << 16;
-            if (uniform && (shade_rebuilt || ws.shade_rgb.empty() || colour != ws.shade_rgb_colour)) {
-                ws.shade_rgb.resize(kNormalCount);
-                const float cr = cl.colour()[0], cg = cl.colour()[1], cb = cl.colour()[2];
-                const float* sh = shade_table_.data();
-                parallel_for((kNormalCount + 2047) / 2048, threads, [&](long item, int) {
-                    const int n1 = std::min<int>(kNormalCount, static_cast<int>(item + 1) * 2048);
-                    for (int n = static_cast<int>(item) * 2048; n < n1; ++n) {
-                        const float k = sh[2 * n] * (1.0f / 255.0f), spec = sh[2 * n + 1];
-                        ws.shade_rgb[static_cast<std::size_t>(n)] = Shaded{cr * k + spec, cg * k + spec, cb * k + spec, 1.0f};
-                    }
-                });
-                ws.shade_rgb_colour = colour;
-            }
-            if (uniform) fr.shade_rgb = ws.shade_rgb.data();
+            const bool uniform = uniform_cl != nullptr;
+            if (uniform) fr.shade_rgb = shade_rgb;
             if (f.projection == Projection::perspective) {
                 if (uniform) composite_bands<CompositeMode<true, true>, false>(fr, ws.scratch, img, Shaded{}, links, threads);
                 else composite_bands<CompositeMode<true, false>, false>(fr, ws.scratch, img, Shaded{}, links, threads);
