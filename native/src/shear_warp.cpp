@@ -1198,6 +1198,16 @@ void composite_bands(const Frame& fr, std::vector<Scratch<typename M::Row>>& scr
             f.slice_map(M::kPost ? pl.w : static_cast<double>(w), a_u, a_v, b, c);
             int x_lo, x_hi;
             pixel_range(a_u, b, nu, iw, x_lo, x_hi);
+            // Pre-classification: the voxel rows the band's scanlines read (v grows with y)
+            // store nothing in this slice: no scanline call (the row index is a prefix sum).
+            bool no_voxels = false;
+            if constexpr (!M::kPost) {
+                const int nv = f.frame.n[1];
+                const int vlo = std::max(0, ifloor(a_v * y0 + c));
+                const int vhi = std::min(nv - 1, ifloor(a_v * (y1 - 1) + c) + 1);
+                const auto& runs = M::rle(fr).slices[static_cast<std::size_t>(w)].row_runs;
+                no_voxels = vlo > vhi || runs[static_cast<std::size_t>(vlo)] == runs[static_cast<std::size_t>(vhi) + 1];
+            }
             bool any_live = !kLinks;
             for (int y = y0; y < y1; ++y) {
                 int* l = kLinks ? link_base + static_cast<std::size_t>(y) * (iw + 1) : nullptr;
@@ -1210,7 +1220,7 @@ void composite_bands(const Frame& fr, std::vector<Scratch<typename M::Row>>& scr
                     }
                     any_live = true;
                 }
-                if (x_lo >= x_hi) continue;
+                if (x_lo >= x_hi || no_voxels) continue;
                 if constexpr (M::kPost) {
                     post_scanline<M>(fr, sc, pl, y, a_u, a_v, b, c, x_lo, x_hi,
                                      img + static_cast<std::size_t>(y) * iw, l);
