@@ -147,13 +147,41 @@ inline Rgba bilinear_interior(const float* src, int w, float x, float y) {
            ((1 - fx) * fy) * load(q) + (fx * fy) * load(q + 4);
 }
 
+// Per source row pair (y, y + 1): the first and last column holding a non-zero pixel in either
+// row (first > last when both are empty), so a tap whose four neighbours all lie outside is
+// zero without loading them (the intermediate image is mostly empty around the volume).
+struct RowExtents {
+    std::vector<int> first, last;  // src_h entries (the last row pairs with nothing)
+};
+
+void row_extents(const float* src, int w, int h, RowExtents& e) {
+    e.first.resize(static_cast<std::size_t>(h));
+    e.last.resize(static_cast<std::size_t>(h));
+    auto nonzero = [&](int x, int y) {
+        const float* p = src + 4 * (static_cast<std::size_t>(y) * w + x);
+        return p[0] != 0.0f || p[1] != 0.0f || p[2] != 0.0f || p[3] != 0.0f;
+    };
+    for (int y = 0; y < h; ++y) {
+        int lo = 0, hi = w - 1;
+        while (lo < w && !nonzero(lo, y)) ++lo;
+        while (hi > lo && !nonzero(hi, y)) --hi;
+        e.first[static_cast<std::size_t>(y)] = lo;
+        e.last[static_cast<std::size_t>(y)] = lo < w ? hi : -1;
+    }
+    for (int y = 0; y + 1 < h; ++y) {
+        const std::size_t i = static_cast<std::size_t>(y);
+        e.first[i] = std::min(e.first[i], e.first[i + 1]);
+        e.last[i] = std::max(e.last[i], e.last[i + 1]);
+    }
+}
+
 // One tap per pixel of an affine map at offset (ox, oy) from the pixel centres of row py
 // (warp_row's tap positions): pixels whose tap has all four neighbours take
 // bilinear_interior() with no checks; the few at the volume's outline go through bilinear().
 // `first`: the row's first tap, written (zero where it misses) so the row need not be
 // cleared; otherwise added, as bilinear() does.
 void affine_taps(const float* src, int src_w, int src_h, const Homography& g, double ox,
-                 double oy, Rgba* out, int dst_w, bool first) {
+                 double oy, Rgba* out, int dst_w, bool first, const RowExtents& ext) {
     const double gx = g.m[0][0], gy = g.m[1][0];
     const double x0 = g.m[0][0] * ox + g.m[0][1] * oy + g.m[0][2];
     const double y0 = g.m[1][0] * ox + g.m[1][1] * oy + g.m[1][2];
@@ -211,12 +239,24 @@ void affine_taps(const float* src, int src_w, int src_h, const Homography& g, do
         };
         for (int px = 0; px < p0; ++px) out[px] = Rgba{};
         for (int px = p0; px < pa; ++px) checked(px);
-        for (int px = pa; px < pb; ++px) out[px] = bilinear_interior(src, src_w, tap_x(px), tap_y(px));
+        for (int px = pa; px < pb; ++px) {
+            const float x = tap_x(px), y = tap_y(px);
+            const int x0 = static_cast<int>(x + 1.0f) - 1, y0 = static_cast<int>(y + 1.0f) - 1;
+            const std::size_t r = static_cast<std::size_t>(y0);
+            // All four neighbours zero: the tap is 0 (= 0 * 4 neighbours, as computed).
+            out[px] = x0 + 1 < ext.first[r] || x0 > ext.last[r] ? Rgba{} : bilinear_interior(src, src_w, x, y);
+        }
         for (int px = pb; px < p1; ++px) checked(px);
         for (int px = p1; px < dst_w; ++px) out[px] = Rgba{};
     } else {
         for (int px = p0; px < pa; ++px) bilinear(src, src_w, src_h, tap_x(px), tap_y(px), out[px]);
-        for (int px = pa; px < pb; ++px) out[px] += bilinear_interior(src, src_w, tap_x(px), tap_y(px));
+        for (int px = pa; px < pb; ++px) {
+            const float x = tap_x(px), y = tap_y(px);
+            const int x0 = static_cast<int>(x + 1.0f) - 1, y0 = static_cast<int>(y + 1.0f) - 1;
+            const std::size_t r = static_cast<std::size_t>(y0);
+            if (x0 + 1 < ext.first[r] || x0 > ext.last[r]) continue;
+            out[px] += bilinear_interior(src, src_w, x, y);
+        }
         for (int px = pb; px < p1; ++px) bilinear(src, src_w, src_h, tap_x(px), tap_y(px), out[px]);
     }
 }
@@ -225,13 +265,13 @@ void affine_taps(const float* src, int src_w, int src_h, const Homography& g, do
 // when several taps are averaged). Affine maps step the source point by a constant per
 // pixel (no division); projective maps step the homogeneous numerators and divide once.
 void warp_row(const float* src, int src_w, int src_h, const Homography& g, bool affine, int py,
-              int tx, int ty, Rgba* out, int dst_w) {
+              int tx, int ty, Rgba* out, int dst_w, const RowExtents& ext) {
     if (affine) {
         for (int sy = 0; sy < ty; ++sy) {
             const double oy = py + (sy + 0.5) / ty - 0.5;
             for (int sx = 0; sx < tx; ++sx) {
                 affine_taps(src, src_w, src_h, g, (sx + 0.5) / tx - 0.5, oy, out, dst_w,
-                            sx == 0 && sy == 0);
+                            sx == 0 && sy == 0, ext);
             }
         }
         if (tx * ty > 1) {
@@ -334,10 +374,15 @@ void warp_image(const float* src, int src_w, int src_h, const Homography& g, flo
         ty = taps_for(ly, 8);
     }
     const bool affine = lg.m[2][0] == 0.0 && lg.m[2][1] == 0.0 && lg.m[2][2] == 1.0;
+    // The calling thread's extents buffer (grown, never shrunk), read by the workers.
+    // (a reference: inside the lambda the thread_local itself would be each worker's own)
+    thread_local RowExtents mine;
+    RowExtents& ext = mine;
+    if (affine) row_extents(level, lw, lh, ext);
     parallel_for(dst_h, threads, [&](long row, int) {
         const int py = static_cast<int>(row);
         Rgba* out = reinterpret_cast<Rgba*>(dst + 4 * static_cast<std::size_t>(py) * dst_w);
-        warp_row(level, lw, lh, lg, affine, py, tx, ty, out, dst_w);
+        warp_row(level, lw, lh, lg, affine, py, tx, ty, out, dst_w, ext);
     });
 }
 
