@@ -4,6 +4,8 @@
 #include <algorithm>
 #include <cmath>
 #include <cstddef>
+#include <cstdint>
+#include <cstring>
 #include <vector>
 
 #include "shearcast/parallel.hpp"
@@ -157,9 +159,11 @@ struct RowExtents {
 void row_extents(const float* src, int w, int h, RowExtents& e) {
     e.first.resize(static_cast<std::size_t>(h));
     e.last.resize(static_cast<std::size_t>(h));
+    // Any bit set (a -0.0 counts as non-zero: only a conservative answer is needed).
     auto nonzero = [&](int x, int y) {
-        const float* p = src + 4 * (static_cast<std::size_t>(y) * w + x);
-        return p[0] != 0.0f || p[1] != 0.0f || p[2] != 0.0f || p[3] != 0.0f;
+        std::uint64_t b[2];
+        std::memcpy(b, src + 4 * (static_cast<std::size_t>(y) * w + x), sizeof b);
+        return (b[0] | b[1]) != 0;
     };
     for (int y = 0; y < h; ++y) {
         int lo = 0, hi = w - 1;
