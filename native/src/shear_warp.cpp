@@ -393,6 +393,7 @@ struct ShearWarp::Workspace {
     std::uint32_t shade_rgb_colour = 0;             // the colour it was built for
     bool shade_rgb_valid = false;                   // for the current shading table
     std::vector<float> alpha_direct;                // Frame::alpha_direct, 2 x 65536
+    std::vector<std::uint8_t> alpha_filled;         // which alpha-table entries a frame computed
     std::vector<Scratch<std::uint16_t>> value_scratch;  // per worker (mip/minip)
     // Post-classification leaves its gathered voxels in `scratch`; pre-classification needs
     // blank rows, so the first pre frame after a post frame refills them.
@@ -1377,42 +1378,51 @@ void ShearWarp::render(const ViewSpec& view, const RenderParams& params,
             // Opacity correction for this view's slice distance (Lacroute & Levoy 1994 §4.3),
             // for whole slices and for the half-weight first and last slice.
             const double exponent = f.sample_distance / table_.reference_length();
-            if (exponent != alpha_exponent_) {
-                // The view changes the exponent every frame: 1 - (1 - al)^e as
-                // -expm1(e ln(1 - al)) from a fixed table of logarithms, one exp per entry
-                // instead of a pow (the same float after rounding).
-                const std::vector<double>& log_t = log_transmittance();
-                // The half-weight table follows from the whole one: 1 - (1 - al)^(e/2) =
-                // 1 - sqrt(1 - t) = t / (1 + sqrt(1 - t)) for t = 1 - (1 - al)^e (no
-                // cancellation; a sqrt instead of a second expm1 per entry).
-                alpha_table_.resize(2 * (kAlphaTable + 2));
-                float* whole = alpha_table_.data();
-                float* half = alpha_table_.data() + (kAlphaTable + 2);
-                for (int n = 0; n < kAlphaTable; ++n) {
+            // The view changes the exponent every frame: 1 - (1 - al)^e as
+            // -expm1(e ln(1 - al)) from a fixed table of logarithms, one exp per entry instead
+            // of a pow (the same float after rounding). The half-weight table follows from the
+            // whole one: 1 - (1 - al)^(e/2) = 1 - sqrt(1 - t) = t / (1 + sqrt(1 - t)) for
+            // t = 1 - (1 - al)^e (no cancellation; a sqrt instead of a second expm1).
+            const std::vector<double>& log_t = log_transmittance();
+            alpha_table_.resize(2 * (kAlphaTable + 2));
+            float* whole = alpha_table_.data();
+            float* half = alpha_table_.data() + (kAlphaTable + 2);
+            auto entry = [&](int n) {
+                if (n < kAlphaTable) {
                     const double t = -std::expm1(exponent * log_t[static_cast<std::size_t>(n)]);
                     whole[n] = static_cast<float>(t);
                     half[n] = static_cast<float>(t / (1.0 + std::sqrt(1.0 - t)));
+                } else {
+                    whole[n] = half[n] = 1.0f;
                 }
-                for (float* t : {whole, half}) {
-                    t[kAlphaTable] = 1.0f;
-                    t[kAlphaTable + 1] = t[kAlphaTable];
-                }
-                alpha_exponent_ = exponent;
-            }
-            fr.alpha[0] = alpha_table_.data();
-            fr.alpha[1] = alpha_table_.data() + (kAlphaTable + 2);
+            };
+            fr.alpha[0] = whole;
+            fr.alpha[1] = half;
             // Without gradient opacity a voxel's opacity is its value's (Classifier), at most
             // q_top + 1 distinct ones: correct each once here instead of per gathered voxel
-            // (the same lookup, so the same floats).
+            // (the same lookup, so the same floats), and compute only the table entries
+            // those lookups read (for 8-bit data at most 512 of the 4097).
             const Classifier& cl = classifier();
             if (!cl.gradient_opacity() && !post) {
                 Workspace& ws = *workspace_;
+                ws.alpha_filled.assign(kAlphaTable + 2, 0);
+                for (const ClassifiedVoxel& v : cl.by_value()) {
+                    const int n = static_cast<int>(v.alpha * kAlphaScale);  // as alpha_lookup
+                    for (int m = n; m <= n + 1; ++m) {
+                        if (!ws.alpha_filled[static_cast<std::size_t>(m)]) entry(m);
+                        ws.alpha_filled[static_cast<std::size_t>(m)] = 1;
+                    }
+                }
+                alpha_exponent_ = -1.0;  // the table is filled only where read
                 ws.alpha_direct.resize(2 * 65536);
                 for (int h = 0; h < 2; ++h) {
                     float* d = ws.alpha_direct.data() + h * 65536;
                     for (const ClassifiedVoxel& v : cl.by_value()) d[v.alpha] = alpha_lookup(fr.alpha[h], v.alpha);
                     fr.alpha_direct[h] = d;
                 }
+            } else if (exponent != alpha_exponent_) {
+                for (int n = 0; n < kAlphaTable + 2; ++n) entry(n);
+                alpha_exponent_ = exponent;
             }
         } else {
             // Perspective: every ray has its own slice distance; per voxel from optical depths.
