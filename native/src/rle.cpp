@@ -78,7 +78,52 @@ NormalField compute_normals(const VolumeGrid& grid, const Mat3& index_to_world, 
         std::uint16_t* nrm = field.normal.data() + first;
         std::uint16_t* mag = field.magnitude.data() + first;
         float mx = 0.0f;
-        for (int i = 0; i < nx; ++i) {
+        int i = 0;
+        // Four voxels at a time: the same float operations as encode_normal() and the scalar
+        // loop below, lane by lane (IEEE division, square root and truncation are exact), so
+        // the same indices and magnitudes.
+        typedef float F4 __attribute__((vector_size(16)));
+        typedef int I4 __attribute__((vector_size(16)));
+        const I4 abs_mask = I4{} + 0x7fffffff, sign_mask = I4{} + static_cast<int>(0x80000000u);
+        auto fabs4 = [&](F4 v) { return reinterpret_cast<F4>(reinterpret_cast<I4>(v) & abs_mask); };
+        F4 mx4 = F4{};
+        for (; i + 4 <= nx; i += 4) {
+            const float* q = g + 3 * i;
+            const F4 gx = {q[0], q[3], q[6], q[9]}, gy = {q[1], q[4], q[7], q[10]},
+                     gz = {q[2], q[5], q[8], q[11]};
+            F4 len = gx * gx + gy * gy + gz * gz;
+            for (int j = 0; j < 4; ++j) len[j] = std::sqrt(len[j]);
+            mx4 = len > mx4 ? len : mx4;
+            const F4 l1 = fabs4(gx) + fabs4(gy) + fabs4(gz);
+            const I4 zero = l1 == F4{};
+            const F4 safe = zero ? F4{} + 1.0f : l1;
+            F4 px = gx / safe, py = gy / safe;
+            // Fold the lower hemisphere: (1 - |p_other|) with the sign of p (+1 for p >= 0).
+            const F4 sx = reinterpret_cast<F4>((reinterpret_cast<I4>(F4{} + 1.0f)) |
+                                               ((px >= F4{}) ? I4{} : sign_mask));
+            const F4 sy = reinterpret_cast<F4>((reinterpret_cast<I4>(F4{} + 1.0f)) |
+                                               ((py >= F4{}) ? I4{} : sign_mask));
+            const F4 ox = (1.0f - fabs4(py)) * sx, oy = (1.0f - fabs4(px)) * sy;
+            const I4 lower = gz < F4{};
+            px = lower ? ox : px;
+            py = lower ? oy : py;
+            constexpr float half = kNormalSide / 2;
+            I4 ix = __builtin_convertvector((px + 1.0f) * half, I4);
+            I4 iy = __builtin_convertvector((py + 1.0f) * half, I4);
+            ix = ix < 0 ? I4{} : ix;
+            ix = ix > kNormalSide - 1 ? I4{} + (kNormalSide - 1) : ix;
+            iy = iy < 0 ? I4{} : iy;
+            iy = iy > kNormalSide - 1 ? I4{} + (kNormalSide - 1) : iy;
+            const I4 index = zero ? I4{} + kZeroNormal : iy * kNormalSide + ix;
+            const F4 sm = len * inv_scale + 0.5f;
+            const F4 sc = sm > 65535.0f ? F4{} + 65535.0f : sm;
+            for (int j = 0; j < 4; ++j) {
+                nrm[i + j] = static_cast<std::uint16_t>(index[j]);
+                mag[i + j] = static_cast<std::uint16_t>(sc[j]);
+            }
+        }
+        for (int j = 0; j < 4; ++j) mx = std::max(mx, mx4[j]);
+        for (; i < nx; ++i) {
             const float gx = g[3 * i], gy = g[3 * i + 1], gz = g[3 * i + 2];
             const float len = std::sqrt(gx * gx + gy * gy + gz * gz);
             mx = std::max(mx, len);
