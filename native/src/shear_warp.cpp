@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstring>
 #include <limits>
 #include <string>
 #include <type_traits>
@@ -300,7 +301,15 @@ ShearWarpFactorization factor_view(const VolumeGrid& grid, const ViewSpec& view,
         m.m[1][2] += hy;
     }
     if (!(std::fabs(m.determinant()) > 0.0)) throw ParameterError("the view collapses the volume");
-    const Mat3 g = m.inverse();
+    Mat3 g = m.inverse();
+    if (view.projection == Projection::parallel) {
+        // The inverse of an affine map is affine: its last row is exactly (0, 0, 1), which
+        // the cofactor inverse only gets to within rounding (s * det != 1). The warp tests
+        // for it exactly to take its affine paths (no per-pixel division, the pyramid).
+        g.m[2][0] = 0.0;
+        g.m[2][1] = 0.0;
+        g.m[2][2] = 1.0;
+    }
     for (int r = 0; r < 3; ++r)
         for (int c = 0; c < 3; ++c) f.out_to_intermediate.m[r][c] = g.m[r][c];
     return f;
@@ -314,7 +323,13 @@ struct ShearWarp::Frame {
     Mode mode = Mode::composite;
     float max_opacity = 0.95f;
     const float* shade = nullptr;                // kNormalCount x 2
+    // Uniform transfer-function colour: per normal the shaded colour at opacity 1,
+    // (r (k / 255) + spec, g .., b .., 1), so a voxel is alpha' times one load.
+    const void* shade_rgb = nullptr;
     const float* alpha[2] = {nullptr, nullptr};  // parallel: corrected opacity, whole / half slice
+    // Parallel, no gradient opacity: alpha[h] looked up once per frame at each opacity the
+    // classified voxels can have (65536 entries, only those written), or null.
+    const float* alpha_direct[2] = {nullptr, nullptr};
     const float* depth = nullptr;                // perspective: optical depth -ln(1 - alpha)
     double reference_length = 1.0;               // mm
     const ClassifiedRle* crle = nullptr;
@@ -374,6 +389,11 @@ struct ShearWarp::Workspace {
     std::vector<int> links;                         // opaque-pixel links, (width + 1) per scanline
     std::vector<float> values;                      // mip/minip: the extremum per pixel
     std::vector<Scratch<Shaded>> scratch;           // per worker (composite)
+    std::vector<Shaded> shade_rgb;                  // Frame::shade_rgb, kNormalCount entries
+    std::uint32_t shade_rgb_colour = 0;             // the colour it was built for
+    bool shade_rgb_valid = false;                   // for the current shading table
+    std::vector<float> alpha_direct;                // Frame::alpha_direct, 2 x 65536
+    std::vector<std::uint8_t> alpha_filled;         // which alpha-table entries a frame computed
     std::vector<Scratch<std::uint16_t>> value_scratch;  // per worker (mip/minip)
     // Post-classification leaves its gathered voxels in `scratch`; pre-classification needs
     // blank rows, so the first pre frame after a post frame refills them.
@@ -692,9 +712,14 @@ inline float alpha_lookup(const float* table, std::uint16_t alpha) {
 // Opacity correction, parallel projection: every ray has the same slice distance, so the
 // corrected opacity is a per-frame table (one for whole slices, one for the half-weight first
 // and last slice).
+// `direct` (when set): the same lookups done once per frame for the opacities the encoding
+// can hold, indexed by the stored opacity itself.
 struct TableCorrection {
     const float* table;
-    float operator()(std::uint16_t alpha, int) const { return alpha_lookup(table, alpha); }
+    const float* direct;
+    float operator()(std::uint16_t alpha, int) const {
+        return direct ? direct[alpha] : alpha_lookup(table, alpha);
+    }
 };
 
 // Opacity correction, perspective: the slice distance of the ray through voxel u of one voxel
@@ -722,9 +747,10 @@ inline void over(const Frame& fr, Shaded* img, int* links, int x, const Shaded& 
 // hold, how live pixels are found, how a resampled sample is folded into its pixel.
 // Composite: classified voxels, opacity-corrected and shaded into premultiplied colour as
 // they are gathered, "over", early ray termination through the opaque-pixel links.
-template <bool Perspective>
+template <bool Perspective, bool Uniform>
 struct CompositeMode {
     static constexpr bool kPost = false;
+    static constexpr bool kLinks = true;  // opaque-pixel links (early ray termination)
     using Voxel = ClassifiedVoxel;
     using Row = Shaded;
     using Pixel = Shaded;
@@ -742,13 +768,15 @@ struct CompositeMode {
                     h / (std::fabs(w - f.eye.z) * fr.reference_length)};
         } else {
             (void)v;
-            return {fr.alpha[fr.half_slice(w) ? 1 : 0]};
+            const int h = fr.half_slice(w) ? 1 : 0;
+            return {fr.alpha[h], fr.alpha_direct[h]};
         }
     }
 
     // One classified voxel, opacity-corrected and shaded (premultiplied colour).
     static Row convert(const Frame& fr, const Correction& corr, const Voxel& vx, int u) {
         const float a = corr(vx.alpha, u);
+        if constexpr (Uniform) return a * static_cast<const Shaded*>(fr.shade_rgb)[vx.normal];
         const float* s = fr.shade + 2 * vx.normal;
         const float k = s[0] * a * (1.0f / 255.0f), spec = s[1] * a;
         return Shaded{vx.r * k + spec, vx.g * k + spec, vx.b * k + spec, a};
@@ -775,6 +803,7 @@ struct CompositeMode {
 template <bool Max>
 struct ExtremumMode {
     static constexpr bool kPost = false;
+    static constexpr bool kLinks = false;
     using Voxel = std::uint16_t;
     using Row = std::uint16_t;
     using Pixel = float;
@@ -839,6 +868,20 @@ void scanline(const Frame& fr, Scratch<typename M::Row>& sc, int w, int y, doubl
         const typename M::Correction corr = M::correction(fr, v, w);
         const std::uint16_t* runs = slice.runs.data();
         const Voxel* vox = slice.voxels.data() + slice.row_voxels[static_cast<std::size_t>(v)];
+        int cq = -1, cur = -2;  // no link answer yet (see below)
+        if constexpr (M::kLinks) {
+            // The whole row: when every pixel its stored voxels can reach is opaque, none of
+            // its runs is walked.
+            const int hu0 = std::max<int>(slice.row_hull[2 * static_cast<std::size_t>(v)], ul);
+            const int hu1 = std::min<int>(slice.row_hull[2 * static_cast<std::size_t>(v) + 1], uh + 1);
+            if (hu0 >= hu1) continue;
+            const int hx0 = std::max(x_lo, Unit ? hu0 - 1 - ib : ifloor((hu0 - 1 - b) * inv_a));
+            const int hx1 = std::min(x_hi, Unit ? hu1 - ib : ifloor((hu1 - b) * inv_a) + 1);
+            if (hx0 >= hx1) continue;
+            cq = hx0;
+            cur = find_live(links, hx0);
+            if (cur >= hx1) continue;
+        }
         int u = 0;
         const std::uint32_t p_end = slice.row_runs[static_cast<std::size_t>(v) + 1];
         for (std::uint32_t p = slice.row_runs[static_cast<std::size_t>(v)]; p < p_end; p += 2) {
@@ -855,7 +898,7 @@ void scanline(const Frame& fr, Scratch<typename M::Row>& sc, int w, int y, doubl
             const int x0 = std::max(x_lo, Unit ? u0 - 1 - ib : ifloor((u0 - 1 - b) * inv_a));
             const int x1 = std::min(x_hi, Unit ? u1 - ib : ifloor((u1 - b) * inv_a) + 1);
             if (x0 >= x1) continue;
-            M::live(links, x0, x1, [&](int xs, int xe) {
+            auto gather = [&](int xs, int xe) {
                 // Voxels read by pixels [xs, xe): floor(u(xs)) .. floor(u(xe - 1)) + 1.
                 const int ua = std::max(u0, Unit ? xs + ib : ifloor(a_u * xs + b));
                 const int ub = std::min(u1, Unit ? xe + ib + 1 : ifloor(a_u * (xe - 1) + b) + 2);
@@ -863,7 +906,34 @@ void scanline(const Frame& fr, Scratch<typename M::Row>& sc, int w, int y, doubl
                 for (int uu = ua; uu < ub; ++uu) row[uu] = M::convert(fr, corr, first[uu], uu);
                 sc.spans[s].push_back({xs, xe, ua, ub});
                 any = true;
-            });
+            };
+            if constexpr (M::kLinks) {
+                // The stretches of live pixels of [x0, x1), as for_live() finds them, but
+                // remembering the last answer: `cur` is the first live pixel at or after
+                // `cq`, so a run whose pixels all lie in [cq, cur) is behind opaque pixels
+                // and costs one comparison instead of a link walk (most runs once the
+                // surface is reached).
+                if (!(x0 >= cq && x0 <= cur)) {
+                    cq = x0;
+                    cur = find_live(links, x0);
+                }
+                if (cur >= x1) continue;
+                int xs = cur;
+                for (;;) {
+                    int xe = xs + 1;
+                    while (xe < x1 && links[xe] == xe) ++xe;
+                    gather(xs, xe);
+                    if (xe >= x1) {
+                        cq = cur = x1 - 1;  // live: the stretch reached it
+                        break;
+                    }
+                    cq = xe;
+                    xs = cur = find_live(links, xe);
+                    if (xs >= x1) break;
+                }
+            } else {
+                M::live(links, x0, x1, gather);
+            }
         }
     }
     if (!any) return;
@@ -1129,6 +1199,16 @@ void composite_bands(const Frame& fr, std::vector<Scratch<typename M::Row>>& scr
             f.slice_map(M::kPost ? pl.w : static_cast<double>(w), a_u, a_v, b, c);
             int x_lo, x_hi;
             pixel_range(a_u, b, nu, iw, x_lo, x_hi);
+            // Pre-classification: the voxel rows the band's scanlines read (v grows with y)
+            // store nothing in this slice: no scanline call (the row index is a prefix sum).
+            bool no_voxels = false;
+            if constexpr (!M::kPost) {
+                const int nv = f.frame.n[1];
+                const int vlo = std::max(0, ifloor(a_v * y0 + c));
+                const int vhi = std::min(nv - 1, ifloor(a_v * (y1 - 1) + c) + 1);
+                const auto& runs = M::rle(fr).slices[static_cast<std::size_t>(w)].row_runs;
+                no_voxels = vlo > vhi || runs[static_cast<std::size_t>(vlo)] == runs[static_cast<std::size_t>(vhi) + 1];
+            }
             bool any_live = !kLinks;
             for (int y = y0; y < y1; ++y) {
                 int* l = kLinks ? link_base + static_cast<std::size_t>(y) * (iw + 1) : nullptr;
@@ -1141,7 +1221,7 @@ void composite_bands(const Frame& fr, std::vector<Scratch<typename M::Row>>& scr
                     }
                     any_live = true;
                 }
-                if (x_lo >= x_hi) continue;
+                if (x_lo >= x_hi || no_voxels) continue;
                 if constexpr (M::kPost) {
                     post_scanline<M>(fr, sc, pl, y, a_u, a_v, b, c, x_lo, x_hi,
                                      img + static_cast<std::size_t>(y) * iw, l);
@@ -1177,6 +1257,24 @@ const std::vector<float>& normal_directions() {
         return u;
     }();
     return units;
+}
+
+// The same unit directions as three arrays (x, y, z), for the shading table's vector loop.
+struct NormalsSoA {
+    std::vector<float> x, y, z;
+};
+const NormalsSoA& normal_directions_soa() {
+    static const NormalsSoA soa = [] {
+        const std::vector<float>& u = normal_directions();
+        NormalsSoA t;
+        for (int n = 0; n < kZeroNormal; ++n) {
+            t.x.push_back(u[3 * static_cast<std::size_t>(n)]);
+            t.y.push_back(u[3 * static_cast<std::size_t>(n) + 1]);
+            t.z.push_back(u[3 * static_cast<std::size_t>(n) + 2]);
+        }
+        return t;
+    }();
+    return soa;
 }
 
 // The same unit directions, 4 floats per normal index and a zero vector for kZeroNormal: the
@@ -1280,25 +1378,52 @@ void ShearWarp::render(const ViewSpec& view, const RenderParams& params,
             // Opacity correction for this view's slice distance (Lacroute & Levoy 1994 §4.3),
             // for whole slices and for the half-weight first and last slice.
             const double exponent = f.sample_distance / table_.reference_length();
-            if (exponent != alpha_exponent_) {
-                // The view changes the exponent every frame: 1 - (1 - al)^e as
-                // -expm1(e ln(1 - al)) from a fixed table of logarithms, one exp per entry
-                // instead of a pow (the same float after rounding).
-                const std::vector<double>& log_t = log_transmittance();
-                alpha_table_.resize(2 * (kAlphaTable + 2));
-                for (int h = 0; h < 2; ++h) {
-                    float* t = alpha_table_.data() + h * (kAlphaTable + 2);
-                    const double e = h ? 0.5 * exponent : exponent;
-                    for (int n = 0; n < kAlphaTable; ++n) {
-                        t[n] = static_cast<float>(-std::expm1(e * log_t[static_cast<std::size_t>(n)]));
-                    }
-                    t[kAlphaTable] = 1.0f;
-                    t[kAlphaTable + 1] = t[kAlphaTable];
+            // The view changes the exponent every frame: 1 - (1 - al)^e as
+            // -expm1(e ln(1 - al)) from a fixed table of logarithms, one exp per entry instead
+            // of a pow (the same float after rounding). The half-weight table follows from the
+            // whole one: 1 - (1 - al)^(e/2) = 1 - sqrt(1 - t) = t / (1 + sqrt(1 - t)) for
+            // t = 1 - (1 - al)^e (no cancellation; a sqrt instead of a second expm1).
+            const std::vector<double>& log_t = log_transmittance();
+            alpha_table_.resize(2 * (kAlphaTable + 2));
+            float* whole = alpha_table_.data();
+            float* half = alpha_table_.data() + (kAlphaTable + 2);
+            auto entry = [&](int n) {
+                if (n < kAlphaTable) {
+                    const double t = -std::expm1(exponent * log_t[static_cast<std::size_t>(n)]);
+                    whole[n] = static_cast<float>(t);
+                    half[n] = static_cast<float>(t / (1.0 + std::sqrt(1.0 - t)));
+                } else {
+                    whole[n] = half[n] = 1.0f;
                 }
+            };
+            fr.alpha[0] = whole;
+            fr.alpha[1] = half;
+            // Without gradient opacity a voxel's opacity is its value's (Classifier), at most
+            // q_top + 1 distinct ones: correct each once here instead of per gathered voxel
+            // (the same lookup, so the same floats), and compute only the table entries
+            // those lookups read (for 8-bit data at most 512 of the 4097).
+            const Classifier& cl = classifier();
+            if (!cl.gradient_opacity() && !post) {
+                Workspace& ws = *workspace_;
+                ws.alpha_filled.assign(kAlphaTable + 2, 0);
+                for (const ClassifiedVoxel& v : cl.by_value()) {
+                    const int n = static_cast<int>(v.alpha * kAlphaScale);  // as alpha_lookup
+                    for (int m = n; m <= n + 1; ++m) {
+                        if (!ws.alpha_filled[static_cast<std::size_t>(m)]) entry(m);
+                        ws.alpha_filled[static_cast<std::size_t>(m)] = 1;
+                    }
+                }
+                alpha_exponent_ = -1.0;  // the table is filled only where read
+                ws.alpha_direct.resize(2 * 65536);
+                for (int h = 0; h < 2; ++h) {
+                    float* d = ws.alpha_direct.data() + h * 65536;
+                    for (const ClassifiedVoxel& v : cl.by_value()) d[v.alpha] = alpha_lookup(fr.alpha[h], v.alpha);
+                    fr.alpha_direct[h] = d;
+                }
+            } else if (exponent != alpha_exponent_) {
+                for (int n = 0; n < kAlphaTable + 2; ++n) entry(n);
                 alpha_exponent_ = exponent;
             }
-            fr.alpha[0] = alpha_table_.data();
-            fr.alpha[1] = alpha_table_.data() + (kAlphaTable + 2);
         } else {
             // Perspective: every ray has its own slice distance; per voxel from optical depths.
             if (depth_table_.empty()) {
@@ -1312,6 +1437,26 @@ void ShearWarp::render(const ViewSpec& view, const RenderParams& params,
             }
             fr.depth = depth_table_.data();
         }
+        // Pre-classification with a uniform transfer-function colour: the colour folds into a
+        // per-normal table of shaded colour at opacity 1 (Frame::shade_rgb), filled with the
+        // shading table in the same pass (no extra parallel call), or alone when only the
+        // colour changed.
+        const Classifier* uniform_cl = nullptr;
+        if (!post && classifier().uniform_colour()) uniform_cl = &classifier();
+        float rgb[3] = {0.0f, 0.0f, 0.0f};
+        std::uint32_t colour = 0;
+        if (uniform_cl) {
+            const std::uint8_t* c = uniform_cl->colour();
+            rgb[0] = c[0], rgb[1] = c[1], rgb[2] = c[2];
+            colour = c[0] | c[1] << 8 | c[2] << 16;
+            workspace_->shade_rgb.resize(kNormalCount);
+        }
+        Shaded* shade_rgb = workspace_->shade_rgb.data();
+        auto put_rgb = [&](int n) {
+            const float k = shade_table_[2 * static_cast<std::size_t>(n)] * (1.0f / 255.0f);
+            const float spec = shade_table_[2 * static_cast<std::size_t>(n) + 1];
+            shade_rgb[n] = Shaded{rgb[0] * k + spec, rgb[1] * k + spec, rgb[2] * k + spec, 1.0f};
+        };
         // Shading table over the quantized normals (shading.hpp's model, two-sided).
         if (!shade_valid_ || !same_lighting(shade_lighting_, params.lighting)) {
             const ShadingSetup sh(params.lighting);
@@ -1326,9 +1471,40 @@ void ShearWarp::render(const ViewSpec& view, const RenderParams& params,
                 sh.shininess >= 0.0f && sh.shininess <= 256.0f && sh.shininess == std::floor(sh.shininess);
             const int shininess_n = integer_shininess ? static_cast<int>(sh.shininess) : 0;
             shade_table_.resize(2 * static_cast<std::size_t>(kNormalCount));
+            const NormalsSoA& soa = normal_directions_soa();
             parallel_for((kNormalCount + 1023) / 1024, threads, [&](long item, int) {
-                const int n1 = std::min<int>(kNormalCount, static_cast<int>(item + 1) * 1024);
-                for (int n = static_cast<int>(item) * 1024; n < n1; ++n) {
+                const int n0 = static_cast<int>(item) * 1024;
+                const int n1 = std::min<int>(kNormalCount, n0 + 1024);
+                int n = n0;
+                if (sh.enabled && integer_shininess) {
+                    // Four normals at a time (the same float operations as the scalar loop
+                    // below, lane by lane; x^n by squaring with the same steps).
+                    typedef int Int4 __attribute__((vector_size(16)));
+                    const Shaded lx = Shaded{} + sh.l[0], ly = Shaded{} + sh.l[1], lz = Shaded{} + sh.l[2];
+                    const Shaded hx = Shaded{} + sh.h[0], hy = Shaded{} + sh.h[1], hz = Shaded{} + sh.h[2];
+                    const Int4 abs_mask = Int4{} + 0x7fffffff;
+                    for (; n + 4 <= std::min(n1, kZeroNormal); n += 4) {
+                        Shaded x, y, z;
+                        std::memcpy(&x, soa.x.data() + n, sizeof x);
+                        std::memcpy(&y, soa.y.data() + n, sizeof y);
+                        std::memcpy(&z, soa.z.data() + n, sizeof z);
+                        const Shaded ndotl = reinterpret_cast<Shaded>(reinterpret_cast<Int4>(x * lx + y * ly + z * lz) & abs_mask);
+                        const Shaded ndoth = reinterpret_cast<Shaded>(reinterpret_cast<Int4>(x * hx + y * hy + z * hz) & abs_mask);
+                        const Shaded k = sh.ka + sh.kd * ndotl;
+                        Shaded r = Shaded{} + 1.0f, b = ndoth;
+                        for (int e = shininess_n; e > 0; e >>= 1) {
+                            if (e & 1) r *= b;
+                            b *= b;
+                        }
+                        const Shaded spec = sh.ks > 0.0f ? (ndoth >= spec_cut ? sh.ks * r : Shaded{}) : Shaded{};
+                        for (int j = 0; j < 4; ++j) {
+                            shade_table_[2 * static_cast<std::size_t>(n + j)] = k[j];
+                            shade_table_[2 * static_cast<std::size_t>(n + j) + 1] = spec[j];
+                            if (uniform_cl) put_rgb(n + j);
+                        }
+                    }
+                }
+                for (; n < n1; ++n) {
                     float k = 1.0f, spec = 0.0f;
                     if (sh.enabled) {
                         k = sh.ka + sh.kd;
@@ -1345,12 +1521,20 @@ void ShearWarp::render(const ViewSpec& view, const RenderParams& params,
                     }
                     shade_table_[2 * n] = k;
                     shade_table_[2 * n + 1] = spec;
+                    if (uniform_cl) put_rgb(n);
                 }
             });
+            workspace_->shade_rgb_valid = uniform_cl != nullptr;
+            workspace_->shade_rgb_colour = colour;
             shade_lighting_ = params.lighting;
             shade_valid_ = true;
         }
         fr.shade = shade_table_.data();
+        if (uniform_cl && !(workspace_->shade_rgb_valid && workspace_->shade_rgb_colour == colour)) {
+            for (int n = 0; n < kNormalCount; ++n) put_rgb(n);  // the colour alone changed
+            workspace_->shade_rgb_valid = true;
+            workspace_->shade_rgb_colour = colour;
+        }
 
         // Composite: bands of intermediate scanlines, all slices front to back per band.
         Workspace& ws = *workspace_;
@@ -1365,12 +1549,21 @@ void ShearWarp::render(const ViewSpec& view, const RenderParams& params,
             } else {
                 composite_bands<PostCompositeMode<false>, false>(fr, ws.scratch, img, Shaded{}, links, threads);
             }
-        } else if (f.projection == Projection::perspective) {
-            composite_bands<CompositeMode<true>, false>(fr, ws.scratch, img, Shaded{}, links, threads);
-        } else if (f.supersample_u == 1.0 && nu > 1) {
-            composite_bands<CompositeMode<false>, true>(fr, ws.scratch, img, Shaded{}, links, threads);
         } else {
-            composite_bands<CompositeMode<false>, false>(fr, ws.scratch, img, Shaded{}, links, threads);
+            // A uniform transfer-function colour folds into the shading table (per normal,
+            // once per frame), so converting a voxel is its opacity times one load.
+            const bool uniform = uniform_cl != nullptr;
+            if (uniform) fr.shade_rgb = shade_rgb;
+            if (f.projection == Projection::perspective) {
+                if (uniform) composite_bands<CompositeMode<true, true>, false>(fr, ws.scratch, img, Shaded{}, links, threads);
+                else composite_bands<CompositeMode<true, false>, false>(fr, ws.scratch, img, Shaded{}, links, threads);
+            } else if (f.supersample_u == 1.0 && nu > 1) {
+                if (uniform) composite_bands<CompositeMode<false, true>, true>(fr, ws.scratch, img, Shaded{}, links, threads);
+                else composite_bands<CompositeMode<false, false>, true>(fr, ws.scratch, img, Shaded{}, links, threads);
+            } else {
+                if (uniform) composite_bands<CompositeMode<false, true>, false>(fr, ws.scratch, img, Shaded{}, links, threads);
+                else composite_bands<CompositeMode<false, false>, false>(fr, ws.scratch, img, Shaded{}, links, threads);
+            }
         }
     } else {
         // mip / minip: extremum of the resampled value, classified at the end.

@@ -4,6 +4,8 @@
 #include <algorithm>
 #include <cmath>
 #include <cstddef>
+#include <cstdint>
+#include <cstring>
 #include <vector>
 
 #include "shearcast/parallel.hpp"
@@ -131,11 +133,157 @@ Pyramid& thread_pyramid() {
     return p;
 }
 
+// The bilinear tap of bilinear() at a point whose four neighbours all exist (interior()),
+// with no bounds checks: the same arithmetic, so the same floats.
+inline bool interior(int w, int h, float x, float y) {
+    if (!(x >= 0.0f && y >= 0.0f)) return false;
+    const int x0 = static_cast<int>(x + 1.0f) - 1, y0 = static_cast<int>(y + 1.0f) - 1;
+    return x0 >= 0 && y0 >= 0 && x0 + 1 < w && y0 + 1 < h;
+}
+inline Rgba bilinear_interior(const float* src, int w, float x, float y) {
+    const int x0 = static_cast<int>(x + 1.0f) - 1, y0 = static_cast<int>(y + 1.0f) - 1;
+    const float fx = x - static_cast<float>(x0), fy = y - static_cast<float>(y0);
+    const float* p = src + 4 * (static_cast<std::size_t>(y0) * w + x0);
+    const float* q = p + 4 * static_cast<std::size_t>(w);
+    return ((1 - fx) * (1 - fy)) * load(p) + (fx * (1 - fy)) * load(p + 4) +
+           ((1 - fx) * fy) * load(q) + (fx * fy) * load(q + 4);
+}
+
+// Per source row pair (y, y + 1): the first and last column holding a non-zero pixel in either
+// row (first > last when both are empty), so a tap whose four neighbours all lie outside is
+// zero without loading them (the intermediate image is mostly empty around the volume).
+struct RowExtents {
+    std::vector<int> first, last;  // src_h entries (the last row pairs with nothing)
+};
+
+void row_extents(const float* src, int w, int h, RowExtents& e) {
+    e.first.resize(static_cast<std::size_t>(h));
+    e.last.resize(static_cast<std::size_t>(h));
+    // Any bit set (a -0.0 counts as non-zero: only a conservative answer is needed).
+    auto nonzero = [&](int x, int y) {
+        std::uint64_t b[2];
+        std::memcpy(b, src + 4 * (static_cast<std::size_t>(y) * w + x), sizeof b);
+        return (b[0] | b[1]) != 0;
+    };
+    for (int y = 0; y < h; ++y) {
+        int lo = 0, hi = w - 1;
+        while (lo < w && !nonzero(lo, y)) ++lo;
+        while (hi > lo && !nonzero(hi, y)) --hi;
+        e.first[static_cast<std::size_t>(y)] = lo;
+        e.last[static_cast<std::size_t>(y)] = lo < w ? hi : -1;
+    }
+    for (int y = 0; y + 1 < h; ++y) {
+        const std::size_t i = static_cast<std::size_t>(y);
+        e.first[i] = std::min(e.first[i], e.first[i + 1]);
+        e.last[i] = std::max(e.last[i], e.last[i + 1]);
+    }
+}
+
+// One tap per pixel of an affine map at offset (ox, oy) from the pixel centres of row py
+// (warp_row's tap positions): pixels whose tap has all four neighbours take
+// bilinear_interior() with no checks; the few at the volume's outline go through bilinear().
+// `first`: the row's first tap, written (zero where it misses) so the row need not be
+// cleared; otherwise added, as bilinear() does.
+void affine_taps(const float* src, int src_w, int src_h, const Homography& g, double ox,
+                 double oy, Rgba* out, int dst_w, bool first, const RowExtents& ext) {
+    const double gx = g.m[0][0], gy = g.m[1][0];
+    const double x0 = g.m[0][0] * ox + g.m[0][1] * oy + g.m[0][2];
+    const double y0 = g.m[1][0] * ox + g.m[1][1] * oy + g.m[1][2];
+    auto tap_x = [&](int px) { return static_cast<float>(x0 + px * gx); };
+    auto tap_y = [&](int px) { return static_cast<float>(y0 + px * gy); };
+    // The interior is an interval of px (the tap moves monotonically along the row): a
+    // guess from the exact map, shrunk until both ends pass the float test that bilinear()
+    // applies (pixels the guess leaves out still get the checked tap).
+    double lo = 0.0, hi = dst_w;
+    const double bounds[2][3] = {{x0, gx, src_w - 1.0}, {y0, gy, src_h - 1.0}};
+    for (const auto& bd : bounds) {
+        if (bd[1] == 0.0) {
+            if (!(bd[0] >= 0.0 && bd[0] < bd[2])) hi = lo;
+        } else {
+            const double t0 = (0.0 - bd[0]) / bd[1], t1 = (bd[2] - bd[0]) / bd[1];
+            lo = std::max(lo, std::min(t0, t1));
+            hi = std::min(hi, std::max(t0, t1));
+        }
+    }
+    int pa = 0, pb = 0;
+    if (hi > lo) {
+        pa = std::max(0, std::min(dst_w, static_cast<int>(std::ceil(lo))));
+        pb = std::max(pa, std::min(dst_w, static_cast<int>(std::floor(hi)) + 1));
+        while (pa < pb && !interior(src_w, src_h, tap_x(pa), tap_y(pa))) ++pa;
+        while (pb > pa && !interior(src_w, src_h, tap_x(pb - 1), tap_y(pb - 1))) --pb;
+    }
+    // Outside the conservative range of warp_row (taps within (-1, w) x (-1, h)) a pixel is
+    // zero without a test.
+    double clo = 0.0, chi = dst_w;
+    const double outer[2][3] = {{x0, gx, static_cast<double>(src_w)},
+                                {y0, gy, static_cast<double>(src_h)}};
+    for (const auto& bd : outer) {
+        if (bd[1] == 0.0) {
+            if (!(bd[0] > -1.0 && bd[0] < bd[2])) chi = clo;
+        } else {
+            const double t0 = (-1.0 - bd[0]) / bd[1], t1 = (bd[2] - bd[0]) / bd[1];
+            clo = std::max(clo, std::min(t0, t1));
+            chi = std::min(chi, std::max(t0, t1));
+        }
+    }
+    clo = std::min(clo, static_cast<double>(dst_w));
+    chi = std::max(chi, -1.0);
+    int p0 = std::min(pa, std::max(0, static_cast<int>(std::floor(clo))));
+    int p1 = std::max(pb, std::min(dst_w, static_cast<int>(std::ceil(chi)) + 1));
+    if (pa == pb) {  // no interior: the whole conservative range is checked
+        p0 = std::max(0, static_cast<int>(std::floor(clo)));
+        p1 = std::max(p0, std::min(dst_w, static_cast<int>(std::ceil(chi)) + 1));
+        pa = pb = p1;
+    }
+    if (first) {
+        auto checked = [&](int px) {
+            Rgba v{};
+            bilinear(src, src_w, src_h, tap_x(px), tap_y(px), v);
+            out[px] = v;
+        };
+        for (int px = 0; px < p0; ++px) out[px] = Rgba{};
+        for (int px = p0; px < pa; ++px) checked(px);
+        for (int px = pa; px < pb; ++px) {
+            const float x = tap_x(px), y = tap_y(px);
+            const int x0 = static_cast<int>(x + 1.0f) - 1, y0 = static_cast<int>(y + 1.0f) - 1;
+            const std::size_t r = static_cast<std::size_t>(y0);
+            // All four neighbours zero: the tap is 0 (= 0 * 4 neighbours, as computed).
+            out[px] = x0 + 1 < ext.first[r] || x0 > ext.last[r] ? Rgba{} : bilinear_interior(src, src_w, x, y);
+        }
+        for (int px = pb; px < p1; ++px) checked(px);
+        for (int px = p1; px < dst_w; ++px) out[px] = Rgba{};
+    } else {
+        for (int px = p0; px < pa; ++px) bilinear(src, src_w, src_h, tap_x(px), tap_y(px), out[px]);
+        for (int px = pa; px < pb; ++px) {
+            const float x = tap_x(px), y = tap_y(px);
+            const int x0 = static_cast<int>(x + 1.0f) - 1, y0 = static_cast<int>(y + 1.0f) - 1;
+            const std::size_t r = static_cast<std::size_t>(y0);
+            if (x0 + 1 < ext.first[r] || x0 > ext.last[r]) continue;
+            out[px] += bilinear_interior(src, src_w, x, y);
+        }
+        for (int px = pb; px < p1; ++px) bilinear(src, src_w, src_h, tap_x(px), tap_y(px), out[px]);
+    }
+}
+
 // Resample one output row, `ty` tap rows x `tx` taps per pixel, into `out` (zeroed first
 // when several taps are averaged). Affine maps step the source point by a constant per
 // pixel (no division); projective maps step the homogeneous numerators and divide once.
 void warp_row(const float* src, int src_w, int src_h, const Homography& g, bool affine, int py,
-              int tx, int ty, Rgba* out, int dst_w) {
+              int tx, int ty, Rgba* out, int dst_w, const RowExtents& ext) {
+    if (affine) {
+        for (int sy = 0; sy < ty; ++sy) {
+            const double oy = py + (sy + 0.5) / ty - 0.5;
+            for (int sx = 0; sx < tx; ++sx) {
+                affine_taps(src, src_w, src_h, g, (sx + 0.5) / tx - 0.5, oy, out, dst_w,
+                            sx == 0 && sy == 0, ext);
+            }
+        }
+        if (tx * ty > 1) {
+            const float norm = 1.0f / static_cast<float>(tx * ty);
+            for (int n = 0; n < dst_w; ++n) out[n] *= norm;
+        }
+        return;
+    }
     std::fill(out, out + dst_w, Rgba{});
     const double gx = g.m[0][0], gy = g.m[1][0], gh = g.m[2][0];
     // Taps at the centres of a tx x ty grid over the pixel [px - .5, px + .5]^2.
@@ -230,10 +378,15 @@ void warp_image(const float* src, int src_w, int src_h, const Homography& g, flo
         ty = taps_for(ly, 8);
     }
     const bool affine = lg.m[2][0] == 0.0 && lg.m[2][1] == 0.0 && lg.m[2][2] == 1.0;
+    // The calling thread's extents buffer (grown, never shrunk), read by the workers.
+    // (a reference: inside the lambda the thread_local itself would be each worker's own)
+    thread_local RowExtents mine;
+    RowExtents& ext = mine;
+    if (affine) row_extents(level, lw, lh, ext);
     parallel_for(dst_h, threads, [&](long row, int) {
         const int py = static_cast<int>(row);
         Rgba* out = reinterpret_cast<Rgba*>(dst + 4 * static_cast<std::size_t>(py) * dst_w);
-        warp_row(level, lw, lh, lg, affine, py, tx, ty, out, dst_w);
+        warp_row(level, lw, lh, lg, affine, py, tx, ty, out, dst_w, ext);
     });
 }
 

@@ -91,10 +91,13 @@ struct RleSlice {
     std::vector<std::uint32_t> row_voxels;  // nv + 1: index of each row's first stored voxel
     std::vector<std::uint16_t> runs;        // (skip, count) pairs
     std::vector<Voxel> voxels;
+    // 2 nv: per row [first stored voxel, one past the last stored voxel), (0, 0) when the
+    // row stores none: the renderer skips a row whose pixels there are all opaque.
+    std::vector<std::uint16_t> row_hull;
 
     std::size_t bytes() const {
         return row_runs.size() * 4 + row_voxels.size() * 4 + runs.size() * 2 +
-               voxels.size() * sizeof(Voxel);
+               voxels.size() * sizeof(Voxel) + row_hull.size() * 2;
     }
 };
 
@@ -155,9 +158,20 @@ class Classifier {
         return v;
     }
 
+    // Whether every visible value has the same colour (then a voxel's colour is colour()):
+    // the renderer folds it into its per-frame shading table.
+    bool uniform_colour() const { return uniform_colour_; }
+    // Without gradient opacity a voxel's record is by_value()[q] plus its normal: its
+    // opacity is one of these.
+    bool gradient_opacity() const { return gradient_opacity_; }
+    const std::vector<ClassifiedVoxel>& by_value() const { return by_value_; }
+    const std::uint8_t* colour() const { return colour_; }
+
   private:
     const TransferTable& table_;
     const NormalField& normals_;
+    bool uniform_colour_ = true;
+    std::uint8_t colour_[3] = {0, 0, 0};
     std::vector<ClassifiedVoxel> by_value_;  // q -> alpha, colour (normal unset)
     std::vector<float> alpha_;               // q -> table alpha (for gradient opacity)
     bool gradient_opacity_ = false;
