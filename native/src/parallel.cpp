@@ -2,10 +2,15 @@
 // The process-wide worker pool behind parallel_for (see parallel.hpp for the contract).
 #include "shearcast/parallel.hpp"
 
+#include <chrono>
 #include <deque>
 #include <mutex>
 #include <system_error>
 #include <vector>
+
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 
 #if defined(__unix__) || defined(__APPLE__)
 #include <unistd.h>
@@ -30,6 +35,36 @@ long process_id() { return 0; }
 #endif
 
 std::atomic<int> thread_budget{-1};
+
+// Before sleeping on a condition variable, a pool thread looking for work (and a caller
+// waiting for its helpers) spins this long: a frame runs several short parallel regions
+// back to back (shear-warp: bands, then the warp's rows), and waking a sleeping thread took
+// ~30 us here, as long as a whole small region (the microbenchmark in docs/architecture.md).
+constexpr std::chrono::microseconds kSpin{100};
+
+inline void cpu_relax() {
+#if defined(__SSE2__)
+    _mm_pause();
+#elif defined(__aarch64__)
+    __asm__ __volatile__("yield");
+#endif
+}
+
+// Spin until ready() or kSpin has passed; true when ready() held.
+template <typename Ready>
+bool spin_until(Ready&& ready) {
+    const auto until = std::chrono::steady_clock::now() + kSpin;
+    for (;;) {
+        for (int i = 0; i < 64; ++i) {
+            if (ready()) return true;
+            cpu_relax();
+        }
+        if (std::chrono::steady_clock::now() >= until) return ready();
+        // Give the core to any other runnable thread (on a loaded machine a spinning pool
+        // thread would otherwise delay the very caller it waits for).
+        std::this_thread::yield();
+    }
+}
 
 class Pool {
   public:
@@ -71,6 +106,7 @@ class Pool {
         } catch (...) {
             return false;
         }
+        queued_.store(static_cast<int>(queue_.size()), std::memory_order_release);
         job.helpers_wanted = helpers;
         job.queued = true;
         if (helpers >= idle_) {
@@ -89,7 +125,14 @@ class Pool {
     void retire(PoolJob& job) {
         std::unique_lock<std::mutex> lock(mutex_);
         close(job);
-        job.done.wait(lock, [&] { return job.active == 0; });
+        if (job.active.load() != 0) {
+            lock.unlock();
+            spin_until([&] { return job.active.load(std::memory_order_acquire) == 0; });
+            // Taken again even when the spin saw 0: the last helper decrements and notifies
+            // under the lock, so once we hold it that helper is done with job.
+            lock.lock();
+        }
+        job.done.wait(lock, [&] { return job.active.load() == 0; });
     }
 
   private:
@@ -105,12 +148,19 @@ class Pool {
                 break;
             }
         }
+        queued_.store(static_cast<int>(queue_.size()), std::memory_order_release);
     }
 
     // A pool thread: join the oldest open job, run its items, repeat.
     void work() {
         std::unique_lock<std::mutex> lock(mutex_);
         for (;;) {
+            if (queue_.empty()) {
+                // Spin a little before sleeping: the next region of a frame usually follows.
+                lock.unlock();
+                spin_until([&] { return queued_.load(std::memory_order_acquire) > 0; });
+                lock.lock();
+            }
             wake_.wait(lock, [&] { return !queue_.empty(); });
             PoolJob& job = *queue_.front();
             const int worker = ++job.helpers_joined;  // 1 .. helpers_wanted
@@ -130,6 +180,7 @@ class Pool {
     std::mutex mutex_;
     std::condition_variable wake_;
     std::deque<PoolJob*> queue_;
+    std::atomic<int> queued_{0};        // queue_.size(), for spinning threads (no lock)
     std::vector<std::thread> threads_;  // never joined: the pool lives as long as the process
     int idle_ = 0;                      // threads not running a job's items
 };

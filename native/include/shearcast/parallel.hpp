@@ -56,7 +56,7 @@ struct PoolJob {
     std::atomic<long> next{0};    // the next item to hand out; n once stopped
     int helpers_wanted = 0;       // pool threads that may still join
     int helpers_joined = 0;       // worker ids handed out so far, minus the caller
-    int active = 0;               // pool threads running this job's items now
+    std::atomic<int> active{0};   // pool threads running this job's items now (changed under the pool's lock)
     bool queued = false;          // still open for helpers to join
     std::mutex error_mutex;       // guards error among the workers of this job
     std::exception_ptr error;     // the first exception thrown by fn
