@@ -38,53 +38,65 @@ inline Float4 clamp01(Float4 v) {
 // argument being >= 0.5.
 inline Int4 to_levels(Float4 v) { return __builtin_convertvector(clamp01(v) * 255.0f + 0.5f, Int4); }
 
+// Four premultiplied pixels to four RGBA words over the background (bg: premultiplied
+// colour, ba: its alpha).
+// One pass over groups of four pixels, transposed to one vector per channel so every step is
+// a 4-wide vector operation: the clamps and the choice of reciprocal are lane masks, not
+// branches (GCC/Clang vector extensions; SSE2 at the baseline ISA, whose minps/maxps do the
+// clamps). A scalar loop would not vectorise: its NaN-aware selects stay branches. Lanes never
+// mix, so a pixel's word does not depend on the other three.
+inline Int4 group(const Float4* px, const float* bg, float ba) {
+    const Float4 bg_r = splat(bg[0]), bg_g = splat(bg[1]), bg_b = splat(bg[2]);
+    const Float4 b_a = splat(ba);
+    // Transpose pixels (rows) to channels.
+    const Float4 lo01 = __builtin_shufflevector(px[0], px[1], 0, 4, 1, 5);  // r0 r1 g0 g1
+    const Float4 hi01 = __builtin_shufflevector(px[0], px[1], 2, 6, 3, 7);  // b0 b1 a0 a1
+    const Float4 lo23 = __builtin_shufflevector(px[2], px[3], 0, 4, 1, 5);
+    const Float4 hi23 = __builtin_shufflevector(px[2], px[3], 2, 6, 3, 7);
+    const Float4 r = __builtin_shufflevector(lo01, lo23, 0, 1, 4, 5);
+    const Float4 g = __builtin_shufflevector(lo01, lo23, 2, 3, 6, 7);
+    const Float4 b = __builtin_shufflevector(hi01, hi23, 0, 1, 4, 5);
+    const Float4 a = clamp01(__builtin_shufflevector(hi01, hi23, 2, 3, 6, 7));
+    // "Over" the background.
+    const Float4 t = 1.0f - a;
+    const Float4 alpha = a + t * b_a;
+    // Un-premultiply where the result is not opaque (straight-alpha output): 1 / alpha
+    // below 1, 0 where alpha is 0 (the reciprocal of 1 taken there, never of 0).
+    const Float4 zero = splat(0.0f), one = splat(1.0f);
+    const Float4 recip = one / (alpha > zero ? alpha : one);
+    const Float4 inv = alpha >= one ? one : (alpha > zero ? recip : zero);
+    // Bytes, packed back to RGBA order in one 32-bit word per pixel (little endian).
+    return to_levels((r + t * bg_r) * inv) | to_levels((g + t * bg_g) * inv) << 8 |
+           to_levels((b + t * bg_b) * inv) << 16 | to_levels(alpha) << 24;
+}
+
 }  // namespace
 
-void compose_rgba8(const float* premultiplied, int width, int height,
-                   const std::array<float, 4>& background, std::uint8_t* out) {
-    if (width < 0 || height < 0) throw ParameterError("image size must be non-negative");
+Compositor::Compositor(const std::array<float, 4>& background) {
     for (float b : background) {
         if (!std::isfinite(b) || b < 0.0f || b > 1.0f) {
             throw ParameterError("background components must be in [0, 1]");
         }
     }
     // The background premultiplied, added under whatever the rays left uncovered: C' = C + (1 - A) * bg, A' = A + (1 - A) * b_a.
-    const float ba = background[3];
-    const float bg[3] = {background[0] * ba, background[1] * ba, background[2] * ba};
-    const std::size_t n = static_cast<std::size_t>(width) * static_cast<std::size_t>(height);
-    // One pass over groups of four pixels, transposed to one vector per channel so every
-    // step is a 4-wide vector operation: the clamps and the choice of reciprocal are lane
-    // masks, not branches (GCC/Clang vector extensions; SSE2 at the baseline ISA, whose
-    // minps/maxps do the clamps). A scalar loop would not vectorise: its NaN-aware selects stay branches.
-    const Float4 bg_r = splat(bg[0]), bg_g = splat(bg[1]), bg_b = splat(bg[2]);
-    const Float4 b_a = splat(ba);
-    // Four pixels to four RGBA words.
-    auto group = [&](const Float4* px) {
-        // Transpose pixels (rows) to channels.
-        const Float4 lo01 = __builtin_shufflevector(px[0], px[1], 0, 4, 1, 5);  // r0 r1 g0 g1
-        const Float4 hi01 = __builtin_shufflevector(px[0], px[1], 2, 6, 3, 7);  // b0 b1 a0 a1
-        const Float4 lo23 = __builtin_shufflevector(px[2], px[3], 0, 4, 1, 5);
-        const Float4 hi23 = __builtin_shufflevector(px[2], px[3], 2, 6, 3, 7);
-        const Float4 r = __builtin_shufflevector(lo01, lo23, 0, 1, 4, 5);
-        const Float4 g = __builtin_shufflevector(lo01, lo23, 2, 3, 6, 7);
-        const Float4 b = __builtin_shufflevector(hi01, hi23, 0, 1, 4, 5);
-        const Float4 a = clamp01(__builtin_shufflevector(hi01, hi23, 2, 3, 6, 7));
-        // "Over" the background.
-        const Float4 t = 1.0f - a;
-        const Float4 alpha = a + t * b_a;
-        // Un-premultiply where the result is not opaque (straight-alpha output): 1 / alpha
-        // below 1, 0 where alpha is 0 (the reciprocal of 1 taken there, never of 0).
-        const Float4 zero = splat(0.0f), one = splat(1.0f);
-        const Float4 recip = one / (alpha > zero ? alpha : one);
-        const Float4 inv = alpha >= one ? one : (alpha > zero ? recip : zero);
-        // Bytes, packed back to RGBA order in one 32-bit word per pixel (little endian).
-        return to_levels((r + t * bg_r) * inv) | to_levels((g + t * bg_g) * inv) << 8 |
-               to_levels((b + t * bg_b) * inv) << 16 | to_levels(alpha) << 24;
-    };
+    ba_ = background[3];
+    bg_[0] = background[0] * ba_;
+    bg_[1] = background[1] * ba_;
+    bg_[2] = background[2] * ba_;
     // Pixels the rays never reached (all four floats zero, bit for bit) are the background
-    // alone: the word of four such pixels, computed once by the same code.
+    // alone: the word of such pixels, computed once by the same code.
     const Float4 blank_px[4] = {};
-    const Int4 blank = group(blank_px);
+    const Int4 blank = group(blank_px, bg_, ba_);
+    blank_ = static_cast<std::uint32_t>(blank[0]);
+}
+
+void Compositor::fill(std::size_t n, std::uint8_t* out) const {
+    for (std::size_t p = 0; p < n; ++p) std::memcpy(out + 4 * p, &blank_, sizeof blank_);
+}
+
+void Compositor::compose(const float* premultiplied, std::size_t n, std::uint8_t* out) const {
+    const Int4 blank = {static_cast<int>(blank_), static_cast<int>(blank_), static_cast<int>(blank_),
+                        static_cast<int>(blank_)};
     for (std::size_t p = 0; p < n; p += 4) {
         // The last group is padded with transparent pixels and written only as far as n
         // (constant-size copies elsewhere, so they compile to plain vector loads and stores).
@@ -103,13 +115,20 @@ void compose_rgba8(const float* premultiplied, int width, int height,
         } else {
             std::memcpy(px, premultiplied + 4 * p, m * sizeof px[0]);
         }
-        const Int4 word = group(px);
+        const Int4 word = group(px, bg_, ba_);
         if (full) {
             std::memcpy(out + 4 * p, &word, sizeof word);
         } else {
             std::memcpy(out + 4 * p, &word, m * 4);
         }
     }
+}
+
+void compose_rgba8(const float* premultiplied, int width, int height,
+                   const std::array<float, 4>& background, std::uint8_t* out) {
+    if (width < 0 || height < 0) throw ParameterError("image size must be non-negative");
+    const Compositor c(background);
+    c.compose(premultiplied, static_cast<std::size_t>(width) * static_cast<std::size_t>(height), out);
 }
 
 }  // namespace shearcast

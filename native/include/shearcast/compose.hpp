@@ -14,9 +14,32 @@
 #pragma once
 
 #include <array>
+#include <cstddef>
 #include <cstdint>
 
 namespace shearcast {
+
+// The compositing of compose_rgba8 over one background, for a span of pixels at a time (the
+// shear-warp's warp composes each output row as it resamples it, docs/shear_warp.md): every
+// pixel gets the same float operations as in compose_rgba8, whatever span it arrives in.
+class Compositor {
+  public:
+    // Throws ParameterError for a background outside [0, 1].
+    explicit Compositor(const std::array<float, 4>& background);
+
+    // `n` premultiplied pixels (4 floats each) to `n` RGBA words at `out`.
+    void compose(const float* premultiplied, std::size_t n, std::uint8_t* out) const;
+
+    // The word of a pixel the rays never reached (all four floats zero): the background
+    // alone. `fill` writes it to `n` pixels.
+    std::uint32_t background_word() const { return blank_; }
+    void fill(std::size_t n, std::uint8_t* out) const;
+
+  private:
+    float bg_[3];  // the background premultiplied
+    float ba_;     // its alpha
+    std::uint32_t blank_;
+};
 
 // `premultiplied`: height x width x 4 floats; `out`: height x width x 4 bytes. Throws
 // ParameterError for a background outside [0, 1].
