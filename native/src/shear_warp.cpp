@@ -1315,6 +1315,17 @@ inline float ipow(float x, int n) {
 void ShearWarp::render(const ViewSpec& view, const RenderParams& params,
                        float* out_premultiplied_rgba) {
     if (out_premultiplied_rgba == nullptr) throw ParameterError("output buffer is null");
+    draw(view, params, out_premultiplied_rgba, nullptr);
+}
+
+void ShearWarp::render_rgba8(const ViewSpec& view, const RenderParams& params,
+                             std::uint8_t* out_rgba8) {
+    if (out_rgba8 == nullptr) throw ParameterError("output buffer is null");
+    draw(view, params, nullptr, out_rgba8);
+}
+
+void ShearWarp::draw(const ViewSpec& view, const RenderParams& params, float* out_premultiplied_rgba,
+                     std::uint8_t* out_rgba8) {
     view.validate();
     params.validate();
     if (params.mode != Mode::composite && params.mode != Mode::mip && params.mode != Mode::minip) {
@@ -1615,9 +1626,16 @@ void ShearWarp::render(const ViewSpec& view, const RenderParams& params,
 
     last_encode_ms_ = encode_ms_ - encode_before;
 
-    // Warp the intermediate image to the output.
-    warp_image(image, iw, ih, f.out_to_intermediate, out_premultiplied_rgba, view.width,
-               view.height, prefilter_, threads);
+    // Warp the intermediate image to the output: floats, or composed over the background row
+    // by row (the same bytes as compose_rgba8 of the floats).
+    if (out_rgba8 != nullptr) {
+        const Compositor compositor(params.background);
+        warp_image_rgba8(image, iw, ih, f.out_to_intermediate, compositor, out_rgba8, view.width,
+                         view.height, prefilter_, threads);
+    } else {
+        warp_image(image, iw, ih, f.out_to_intermediate, out_premultiplied_rgba, view.width,
+                   view.height, prefilter_, threads);
+    }
 }
 
 }  // namespace shearcast

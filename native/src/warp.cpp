@@ -6,8 +6,10 @@
 #include <cstddef>
 #include <cstdint>
 #include <cstring>
+#include <utility>
 #include <vector>
 
+#include "shearcast/compose.hpp"
 #include "shearcast/parallel.hpp"
 
 namespace shearcast {
@@ -182,10 +184,12 @@ void row_extents(const float* src, int w, int h, RowExtents& e) {
 // One tap per pixel of an affine map at offset (ox, oy) from the pixel centres of row py
 // (warp_row's tap positions): pixels whose tap has all four neighbours take
 // bilinear_interior() with no checks; the few at the volume's outline go through bilinear().
-// `first`: the row's first tap, written (zero where it misses) so the row need not be
-// cleared; otherwise added, as bilinear() does.
-void affine_taps(const float* src, int src_w, int src_h, const Homography& g, double ox,
-                 double oy, Rgba* out, int dst_w, bool first, const RowExtents& ext) {
+// `first`: the row's first tap, written (zero where it misses, unless `zero_outside` is false:
+// then only the returned span is written) so the row need not be cleared; otherwise added, as
+// bilinear() does. Returns the span [p0, p1) of pixels this tap may have made non-zero.
+std::pair<int, int> affine_taps(const float* src, int src_w, int src_h, const Homography& g,
+                                double ox, double oy, Rgba* out, int dst_w, bool first,
+                                bool zero_outside, const RowExtents& ext) {
     const double gx = g.m[0][0], gy = g.m[1][0];
     const double x0 = g.m[0][0] * ox + g.m[0][1] * oy + g.m[0][2];
     const double y0 = g.m[1][0] * ox + g.m[1][1] * oy + g.m[1][2];
@@ -241,7 +245,9 @@ void affine_taps(const float* src, int src_w, int src_h, const Homography& g, do
             bilinear(src, src_w, src_h, tap_x(px), tap_y(px), v);
             out[px] = v;
         };
-        for (int px = 0; px < p0; ++px) out[px] = Rgba{};
+        if (zero_outside) {
+            for (int px = 0; px < p0; ++px) out[px] = Rgba{};
+        }
         for (int px = p0; px < pa; ++px) checked(px);
         for (int px = pa; px < pb; ++px) {
             const float x = tap_x(px), y = tap_y(px);
@@ -251,7 +257,9 @@ void affine_taps(const float* src, int src_w, int src_h, const Homography& g, do
             out[px] = x0 + 1 < ext.first[r] || x0 > ext.last[r] ? Rgba{} : bilinear_interior(src, src_w, x, y);
         }
         for (int px = pb; px < p1; ++px) checked(px);
-        for (int px = p1; px < dst_w; ++px) out[px] = Rgba{};
+        if (zero_outside) {
+            for (int px = p1; px < dst_w; ++px) out[px] = Rgba{};
+        }
     } else {
         for (int px = p0; px < pa; ++px) bilinear(src, src_w, src_h, tap_x(px), tap_y(px), out[px]);
         for (int px = pa; px < pb; ++px) {
@@ -263,26 +271,39 @@ void affine_taps(const float* src, int src_w, int src_h, const Homography& g, do
         }
         for (int px = pb; px < p1; ++px) bilinear(src, src_w, src_h, tap_x(px), tap_y(px), out[px]);
     }
+    return {p0, p1};
 }
 
 // Resample one output row, `ty` tap rows x `tx` taps per pixel, into `out` (zeroed first
 // when several taps are averaged). Affine maps step the source point by a constant per
 // pixel (no division); projective maps step the homogeneous numerators and divide once.
-void warp_row(const float* src, int src_w, int src_h, const Homography& g, bool affine, int py,
-              int tx, int ty, Rgba* out, int dst_w, const RowExtents& ext) {
+// Returns the span [lo, hi) outside which the row is zero; with `whole` false (a single
+// affine tap) only that span of `out` is written.
+std::pair<int, int> warp_row(const float* src, int src_w, int src_h, const Homography& g,
+                             bool affine, int py, int tx, int ty, Rgba* out, int dst_w,
+                             const RowExtents& ext, bool whole = true) {
     if (affine) {
+        // One tap: its span is the row's. Several: the first clears the row, the union of
+        // their spans bounds it.
+        const bool zero_outside = whole || tx * ty > 1;
+        int lo = dst_w, hi = 0;
         for (int sy = 0; sy < ty; ++sy) {
             const double oy = py + (sy + 0.5) / ty - 0.5;
             for (int sx = 0; sx < tx; ++sx) {
-                affine_taps(src, src_w, src_h, g, (sx + 0.5) / tx - 0.5, oy, out, dst_w,
-                            sx == 0 && sy == 0, ext);
+                const std::pair<int, int> span =
+                    affine_taps(src, src_w, src_h, g, (sx + 0.5) / tx - 0.5, oy, out, dst_w,
+                                sx == 0 && sy == 0, zero_outside, ext);
+                if (span.first < span.second) {
+                    lo = std::min(lo, span.first);
+                    hi = std::max(hi, span.second);
+                }
             }
         }
         if (tx * ty > 1) {
             const float norm = 1.0f / static_cast<float>(tx * ty);
-            for (int n = 0; n < dst_w; ++n) out[n] *= norm;
+            for (int n = whole ? 0 : lo; n < (whole ? dst_w : hi); ++n) out[n] *= norm;
         }
-        return;
+        return lo < hi ? std::make_pair(lo, hi) : std::make_pair(0, 0);
     }
     std::fill(out, out + dst_w, Rgba{});
     const double gx = g.m[0][0], gy = g.m[1][0], gh = g.m[2][0];
@@ -330,6 +351,7 @@ void warp_row(const float* src, int src_w, int src_h, const Homography& g, bool 
         const float norm = 1.0f / static_cast<float>(tx * ty);
         for (int n = 0; n < dst_w; ++n) out[n] *= norm;
     }
+    return {0, dst_w};
 }
 
 }  // namespace
@@ -342,51 +364,91 @@ void warp_taps(const Homography& g, int width, int height, int max_taps, int& ta
     taps_y = taps_for(ly, max_taps);
 }
 
-void warp_image(const float* src, int src_w, int src_h, const Homography& g, float* dst,
-                int dst_w, int dst_h, bool prefilter, int threads) {
+namespace {
+
+// What every output row of one warp reads: the source level (the image or a pyramid level),
+// its homography, the taps per pixel and the row extents (affine maps).
+struct WarpPlan {
+    const float* level;
+    int lw, lh;
+    Homography lg;
+    int tx = 1, ty = 1;
+    bool affine;
+    const RowExtents* ext;
+};
+
+WarpPlan plan_warp(const float* src, int src_w, int src_h, const Homography& g, int dst_w,
+                   int dst_h, bool prefilter, int threads) {
     // Minification: halve the source with a 2x2 box filter while an output pixel's footprint
     // spans at least kPyramidFootprint source pixels along both output axes, so the area
     // sampling below needs at most 3 x 3 taps instead of up to 8 x 8 (a mip-map level for
     // the whole frame, Williams 1983; the box levels and the taps together still average
     // the footprint, so the output does not alias).
-    const float* level = src;
-    int lw = src_w, lh = src_h;
-    Homography lg = g;
-    int tx = 1, ty = 1;
+    WarpPlan w{src, src_w, src_h, g, 1, 1, false, nullptr};
     if (prefilter) {
         double lx, ly;
-        footprint(lg, dst_w, dst_h, lx, ly);
+        footprint(w.lg, dst_w, dst_h, lx, ly);
         Pyramid& pyr = thread_pyramid();
         // Only for affine maps, whose footprint is the same everywhere: a perspective
         // footprint varies over the image, and a level chosen for its largest would blur the
         // rest (those keep the taps at full resolution).
         const bool uniform = g.m[2][0] == 0.0 && g.m[2][1] == 0.0 && g.m[2][2] == 1.0;
-        for (int n = 0; uniform && lx >= kPyramidFootprint && ly >= kPyramidFootprint && lw >= 2 && lh >= 2;
+        for (int n = 0; uniform && lx >= kPyramidFootprint && ly >= kPyramidFootprint && w.lw >= 2 &&
+                        w.lh >= 2;
              ++n) {
-            const int dw = (lw + 1) / 2, dh = (lh + 1) / 2;
+            const int dw = (w.lw + 1) / 2, dh = (w.lh + 1) / 2;
             std::vector<float>& buf = pyr.level[n & 1];
             const std::size_t need = 4 * static_cast<std::size_t>(dw) * dh;
             if (buf.size() < need) buf.resize(need);
-            downsample2(level, lw, lh, buf.data(), dw, dh, threads);
-            level = buf.data();
-            lw = dw;
-            lh = dh;
-            lg = halved(lg);
-            footprint(lg, dst_w, dst_h, lx, ly);
+            downsample2(w.level, w.lw, w.lh, buf.data(), dw, dh, threads);
+            w.level = buf.data();
+            w.lw = dw;
+            w.lh = dh;
+            w.lg = halved(w.lg);
+            footprint(w.lg, dst_w, dst_h, lx, ly);
         }
-        tx = taps_for(lx, 8);
-        ty = taps_for(ly, 8);
+        w.tx = taps_for(lx, 8);
+        w.ty = taps_for(ly, 8);
     }
-    const bool affine = lg.m[2][0] == 0.0 && lg.m[2][1] == 0.0 && lg.m[2][2] == 1.0;
+    w.affine = w.lg.m[2][0] == 0.0 && w.lg.m[2][1] == 0.0 && w.lg.m[2][2] == 1.0;
     // The calling thread's extents buffer (grown, never shrunk), read by the workers.
-    // (a reference: inside the lambda the thread_local itself would be each worker's own)
     thread_local RowExtents mine;
-    RowExtents& ext = mine;
-    if (affine) row_extents(level, lw, lh, ext);
+    if (w.affine) row_extents(w.level, w.lw, w.lh, mine);
+    w.ext = &mine;
+    return w;
+}
+
+}  // namespace
+
+void warp_image(const float* src, int src_w, int src_h, const Homography& g, float* dst,
+                int dst_w, int dst_h, bool prefilter, int threads) {
+    const WarpPlan w = plan_warp(src, src_w, src_h, g, dst_w, dst_h, prefilter, threads);
     parallel_for(dst_h, threads, [&](long row, int) {
         const int py = static_cast<int>(row);
         Rgba* out = reinterpret_cast<Rgba*>(dst + 4 * static_cast<std::size_t>(py) * dst_w);
-        warp_row(level, lw, lh, lg, affine, py, tx, ty, out, dst_w, ext);
+        warp_row(w.level, w.lw, w.lh, w.lg, w.affine, py, w.tx, w.ty, out, dst_w, *w.ext);
+    });
+}
+
+void warp_image_rgba8(const float* src, int src_w, int src_h, const Homography& g,
+                      const Compositor& compositor, std::uint8_t* dst, int dst_w, int dst_h,
+                      bool prefilter, int threads) {
+    const WarpPlan w = plan_warp(src, src_w, src_h, g, dst_w, dst_h, prefilter, threads);
+    parallel_for(dst_h, threads, [&](long row, int) {
+        const int py = static_cast<int>(row);
+        // The worker's float row (grown, never shrunk): the warp's floats for this row, each
+        // composed as compose_rgba8 would compose it from the float image.
+        thread_local std::vector<Rgba> scratch;
+        if (scratch.size() < static_cast<std::size_t>(dst_w)) scratch.resize(static_cast<std::size_t>(dst_w));
+        Rgba* out = scratch.data();
+        const std::pair<int, int> span =
+            warp_row(w.level, w.lw, w.lh, w.lg, w.affine, py, w.tx, w.ty, out, dst_w, *w.ext, false);
+        // Outside the span the floats are zero: the background word, written directly.
+        std::uint8_t* line = dst + 4 * static_cast<std::size_t>(py) * dst_w;
+        const auto lo = static_cast<std::size_t>(span.first), hi = static_cast<std::size_t>(span.second);
+        compositor.fill(lo, line);
+        compositor.compose(reinterpret_cast<const float*>(out + lo), hi - lo, line + 4 * lo);
+        compositor.fill(static_cast<std::size_t>(dst_w) - hi, line + 4 * hi);
     });
 }
 

@@ -171,6 +171,11 @@ class ShearWarp {
     // RenderError when no transfer table is set. Calls on one renderer are serialized.
     void render(const ViewSpec& view, const RenderParams& params, float* out_premultiplied_rgba);
 
+    // Render straight to `out_rgba8` (height x width x 4 bytes): the frame composed over
+    // params.background, byte for byte compose_rgba8 of render()'s floats, with the
+    // compositing fused into the warp (no float image is written). Throws as render().
+    void render_rgba8(const ViewSpec& view, const RenderParams& params, std::uint8_t* out_rgba8);
+
     // Intermediate-image supersampling S (intermediate pixels per voxel, both in-slice axes):
     // 1 is the classic algorithm; > 1 for high-resolution output; 0 (the default) = automatic
     // and anisotropic, per view and in-slice axis (auto_supersample above).
@@ -224,6 +229,10 @@ class ShearWarp {
     struct Workspace;  // per-frame buffers kept across frames (shear_warp.cpp)
 
   private:
+    // render() (floats to `out_premultiplied_rgba`) or render_rgba8() (bytes to `out_rgba8`):
+    // exactly one of them is non-null.
+    void draw(const ViewSpec& view, const RenderParams& params, float* out_premultiplied_rgba,
+              std::uint8_t* out_rgba8);
     const ClassifiedRle& classified(int axis, int threads);
     const ValueRle& values(int axis, bool max, int threads);
     const Classifier& classifier();

@@ -18,6 +18,9 @@
 #pragma once
 
 #include <array>
+#include <cstdint>
+
+#include "shearcast/compose.hpp"
 
 namespace shearcast {
 
@@ -46,5 +49,13 @@ void warp_taps(const Homography& out_to_src, int width, int height, int max_taps
 // count).
 void warp_image(const float* src, int src_w, int src_h, const Homography& out_to_src, float* dst,
                 int dst_w, int dst_h, bool prefilter, int threads);
+
+// The same warp composed to 8 bits as it goes: `dst` (dst_h x dst_w x 4 bytes) is
+// compose_rgba8 of warp_image's float image, byte for byte, without that image. Each output
+// row is resampled into a per-worker float row and composed by `compositor`; pixels the warp
+// never reaches (outside the projection of the volume's box) are its background word.
+void warp_image_rgba8(const float* src, int src_w, int src_h, const Homography& out_to_src,
+                      const Compositor& compositor, std::uint8_t* dst, int dst_w, int dst_h,
+                      bool prefilter, int threads);
 
 }  // namespace shearcast
