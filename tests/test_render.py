@@ -686,3 +686,77 @@ def test_import_shearcast_stays_light() -> None:
         "('PySide6', 'pydicom', 'SimpleITK', 'PIL', 'imageio')]; print(heavy); assert not heavy"
     )
     subprocess.run([sys.executable, "-c", code], check=True, cwd="/")
+
+
+# -- backends that compose over the background themselves -------------------------------------
+
+
+class _FusedBackend:
+    """A flat premultiplied colour; ``render_rgba8`` composes it (or returns ``bad``)."""
+
+    name = "fused"
+    modes = ("composite",)
+    projections = ("parallel",)
+    bad: np.ndarray | None = None
+
+    def __init__(self, prepared: PreparedVolume) -> None:
+        self.calls: list[str] = []
+
+    def set_transfer_function(self, classification: object) -> None:
+        pass
+
+    def render(self, view: object, params: object) -> np.ndarray:
+        self.calls.append("render")
+        rgba = np.array([0.2, 0.1, 0.05, 0.5], np.float32)
+        return np.broadcast_to(rgba, (view.height, view.width, 4)).copy()  # type: ignore[attr-defined]
+
+    def render_rgba8(self, view: object, params: object) -> np.ndarray:
+        self.calls.append("render_rgba8")
+        if self.bad is not None:
+            return self.bad
+        from shearcast.render import compose
+
+        image = self.render(view, params)
+        self.calls.pop()
+        return compose(image, params.background)  # type: ignore[attr-defined]
+
+    @property
+    def memory_bytes(self) -> int:
+        return 0
+
+
+def test_renderer_uses_a_backends_render_rgba8_and_falls_back_without() -> None:
+    from shearcast.errors import RenderError
+    from shearcast.render import compose
+    from shearcast.renderers import register_renderer, unregister_renderer
+
+    register_renderer("fused-test", _FusedBackend, replace=True)  # type: ignore[arg-type]
+    try:
+        vol = _smooth_phantom()
+        tf = TransferFunction(opacity=[(100.0, 0.0), (900.0, 0.3)])
+        r = Renderer(vol, tf, algorithm="fused-test")
+        bg = (0.1, 0.9, 0.3, 0.6)
+        img = r.render(size=(9, 7), background=bg)
+        backend = r.backend
+        assert backend.calls == ["render_rgba8"]  # type: ignore[attr-defined]
+        assert np.array_equal(img, compose(r.render_float(size=(9, 7)), bg))
+        assert backend.calls == ["render_rgba8", "render"]  # type: ignore[attr-defined]
+        t = r.last_timing
+        assert t is not None and t.compose_ms == 0.0
+        # A composed result must be uint8 of the frame's shape.
+        backend.bad = np.zeros((7, 9, 4), np.float32)  # type: ignore[attr-defined]
+        with pytest.raises(RenderError, match="uint8"):
+            r.render(size=(9, 7))
+        backend.bad = np.zeros((7, 8, 4), np.uint8)  # type: ignore[attr-defined]
+        with pytest.raises(RenderError, match="shape"):
+            r.render(size=(9, 7))
+    finally:
+        unregister_renderer("fused-test")
+    # The ray caster has no render_rgba8: render + compose, timed as compositing.
+    rc = Renderer(_smooth_phantom(), TransferFunction(opacity=[(100.0, 0.0), (900.0, 0.3)]))
+    assert not hasattr(rc.backend, "render_rgba8")
+    cam = Camera(azimuth=30.0)
+    assert np.array_equal(
+        rc.render(cam, size=(9, 7), background=(0.1, 0.9, 0.3, 0.6)),
+        compose(rc.render_float(cam, size=(9, 7)), (0.1, 0.9, 0.3, 0.6)),
+    )

@@ -6,6 +6,7 @@ the run-length encoding's exact round trip, thread determinism and typed errors.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -14,6 +15,7 @@ import pytest
 
 import shearcast
 from shearcast import Camera, ParameterError, Renderer, TransferFunction, Volume
+from shearcast.render import compose
 
 OUT = Path(__file__).resolve().parents[1] / "build" / "test-output" / "shear_warp"
 
@@ -615,3 +617,92 @@ def test_uniform_colour_agrees_with_general_path(phantom: Volume, projection: st
         a = sw.render_float(cam, size=SIZE, step=0.25)
         worst = min(worst, _psnr(a, rc.render_float(cam, size=SIZE, step=0.25)))
     assert worst >= 30.0
+
+
+# -- the warp fused with the final compositing ----------------------------------------------
+
+BACKGROUNDS = [
+    (0.0, 0.0, 0.0, 1.0),  # opaque black (the default)
+    (1.0, 1.0, 1.0, 1.0),  # opaque white
+    (0.0, 0.0, 0.0, 0.0),  # transparent: the colour is un-premultiplied
+    (0.2, 0.5, 0.9, 0.4),  # coloured, translucent
+]
+
+
+@pytest.mark.parametrize("projection", ["parallel", "perspective"])
+@pytest.mark.parametrize("mode", ["composite", "mip", "minip"])
+@pytest.mark.parametrize("supersample", [1.0, 0.0, 4.0])
+def test_fused_rgba8_equals_compose_of_float(
+    phantom: Volume, mode: str, projection: str, supersample: float
+) -> None:
+    # Renderer.render (the backend's render_rgba8: the warp composes each row) is byte for
+    # byte compose(render_float) over every background; supersample 4 at small sizes
+    # minifies (pyramid levels and several taps per pixel), 0 is automatic.
+    sw = Renderer(phantom, MIP_TF if mode != "composite" else TF, algorithm="shear-warp")
+    sw.backend.supersample = supersample  # type: ignore[attr-defined]
+    for az, el in [(33.0, 21.0), (101.0, -40.0)]:
+        cam = _camera(az, el, projection)
+        for size in [(61, 47), (13, 90), (80, 80)]:
+            ref = sw.render_float(cam, size=size, mode=mode)
+            if mode != "minip":
+                assert ref[..., 3].max() > 0.1
+            for bg in BACKGROUNDS:
+                fused = sw.render(cam, size=size, mode=mode, background=bg)
+                assert fused.dtype == np.uint8 and fused.shape == (size[1], size[0], 4)
+                expected = compose(ref, bg)
+                if not np.array_equal(fused, expected):
+                    _dump(f"fused_{mode}_{projection}", fused * 1.0, expected * 1.0)
+                assert np.array_equal(fused, expected), (az, el, size, bg)
+                t = sw.last_timing
+                assert t is not None and t.compose_ms == 0.0 and t.frame_ms > 0.0
+
+
+def test_fused_rgba8_post_classified_and_unprefiltered(phantom: Volume) -> None:
+    sw = Renderer(phantom, TF, algorithm="shear-warp")
+    sw.backend.classification = "post"  # type: ignore[attr-defined]
+    sw.backend.supersample = 4.0  # type: ignore[attr-defined]
+    sw.backend.prefilter = False  # type: ignore[attr-defined]
+    for projection in ("parallel", "perspective"):
+        cam = _camera(57.0, 12.0, projection)
+        ref = sw.render_float(cam, size=(37, 29))
+        for bg in BACKGROUNDS:
+            assert np.array_equal(sw.render(cam, size=(37, 29), background=bg), compose(ref, bg))
+
+
+@pytest.mark.parametrize("projection", ["parallel", "perspective"])
+def test_fused_rgba8_empty_view_is_the_background(phantom: Volume, projection: str) -> None:
+    # The volume panned out of the frame: the warp reaches no pixel.
+    sw = Renderer(phantom, TF, algorithm="shear-warp")
+    cam = Camera(azimuth=20.0, elevation=10.0, projection=projection, pan=(3.0, 2.0))
+    ref = sw.render_float(cam, size=(45, 31))
+    assert not ref.any()
+    for bg in BACKGROUNDS:
+        fused = sw.render(cam, size=(45, 31), background=bg)
+        assert np.array_equal(fused, compose(ref, bg))
+        assert np.array_equal(fused, np.broadcast_to(fused[0, 0], fused.shape))
+
+
+@pytest.mark.parametrize("mode", ["composite", "mip"])
+@pytest.mark.parametrize("projection", ["parallel", "perspective"])
+def test_fused_rgba8_thread_determinism(phantom: Volume, mode: str, projection: str) -> None:
+    sw = Renderer(phantom, TF, algorithm="shear-warp")
+    cam = _camera(33.0, 21.0, projection)
+    bg = (0.2, 0.5, 0.9, 0.4)
+    ref = sw.render(cam, size=(67, 45), mode=mode, background=bg, threads=1)
+    for threads in (2, 3, 7):
+        img = sw.render(cam, size=(67, 45), mode=mode, background=bg, threads=threads)
+        assert np.array_equal(img, ref)
+
+
+def test_native_render_rgba8_matches_compose_rgba8(phantom: Volume) -> None:
+    # The backend and the binding directly: the same bytes as compose_rgba8 of the floats.
+    sw = Renderer(phantom, TF, algorithm="shear-warp")
+    bg = (0.3, 0.1, 0.7, 0.8)
+    cam = Camera(azimuth=70.0, elevation=-30.0)
+    view, params = sw._frame_inputs(cam, 50, 42, {"background": bg})
+    f = sw.backend.render(view, params)
+    b = sw.backend.render_rgba8(view, params)  # type: ignore[attr-defined]
+    assert b.dtype == np.uint8 and b.shape == (42, 50, 4)
+    assert np.array_equal(b, shearcast._native.compose_rgba8(f, bg))
+    with pytest.raises(ParameterError, match="shear-warp"):
+        sw.backend.render_rgba8(view, dataclasses.replace(params, mode="average"))  # type: ignore[attr-defined]

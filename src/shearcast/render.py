@@ -23,7 +23,7 @@ import math
 import os
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -431,9 +431,13 @@ class RenderTiming:
         the backend's ``set_transfer_function`` and its lazy preprocessing so far).
     frame_ms : float
         The backend's render call alone, less the lazy preprocessing it reported
-        (``last_preprocess_ms``, e.g. the shear-warp's per-axis encodings).
+        (``last_preprocess_ms``, e.g. the shear-warp's per-axis encodings). For a backend
+        that composes over the background itself (``render_rgba8``, the shear-warp's fused
+        warp) it includes that compositing.
     compose_ms : float
-        Compositing over the background and conversion to 8 bits (0 for ``render_float``).
+        Compositing over the background and conversion to 8 bits by :func:`compose`: 0 for
+        ``render_float``, and 0 when the backend composed the frame itself (its cost is then
+        in ``frame_ms``).
     total_ms : float
         Wall time of the call, including any preprocessing it had to do.
     """
@@ -652,26 +656,34 @@ class Renderer:
                     f"algorithm {self._algorithm!r} supports modes {', '.join(backend.modes)}; "
                     f"got {params.mode!r}"
                 )
+            # A backend that composes over the background itself (the optional
+            # render_rgba8, e.g. the shear-warp's fused warp) does so when uint8 is wanted.
+            fused: Callable[[ViewSpec, FrameParams], np.ndarray] | None = (
+                getattr(backend, "render_rgba8", None) if compose_result else None
+            )
             t0 = time.perf_counter()
-            image = backend.render(view, params)
+            image = backend.render(view, params) if fused is None else fused(view, params)
             frame_ms = (time.perf_counter() - t0) * 1e3
             # Lazy preprocessing inside the render call is preprocessing, not frame time.
             lazy_ms = min(frame_ms, float(getattr(backend, "last_preprocess_ms", 0.0)))
             frame_ms -= lazy_ms
             slot.lazy_ms += lazy_ms
             image = np.asarray(image)
-            if image.shape != (h, w, 4):
+            if image.shape != (h, w, 4) or (fused is not None and image.dtype != np.uint8):
                 raise RenderError(
-                    f"algorithm {self._algorithm!r} returned an image of shape {image.shape}, "
-                    f"expected {(h, w, 4)}"
+                    f"algorithm {self._algorithm!r} returned an image of shape {image.shape} "
+                    f"and dtype {image.dtype}, expected {(h, w, 4)}"
+                    + (" uint8" if fused is not None else "")
                 )
             t1 = time.perf_counter()
-            result = (
-                compose(image, params.background)
-                if compose_result
-                else image.astype(np.float32, copy=False)
-            )
-            compose_ms = (time.perf_counter() - t1) * 1e3 if compose_result else 0.0
+            if fused is not None:
+                result = image
+            elif compose_result:
+                result = compose(image, params.background)
+            else:
+                result = image.astype(np.float32, copy=False)
+            composed_here = fused is None and compose_result
+            compose_ms = (time.perf_counter() - t1) * 1e3 if composed_here else 0.0
             self.last_timing = RenderTiming(
                 algorithm=self._algorithm,
                 preprocess_ms=self._prepared.prepare_ms

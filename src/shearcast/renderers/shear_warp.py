@@ -8,8 +8,8 @@ image with early ray termination, then a 2D warp (with an area-sampling prefilte
 intermediate image is larger than the output). Parallel and perspective projection; modes
 ``composite``, ``mip`` and ``minip``. Pre-classification with bilinear resampling within each
 slice, or post-classification with interpolated sample planes between slices (Sweeney &
-Mueller 2002; automatic for thick-slice data); see ``docs/shear_warp.md``. ``render``
-releases the GIL.
+Mueller 2002; automatic for thick-slice data); see ``docs/shear_warp.md``. ``render`` and
+``render_rgba8`` (the frame composed to ``uint8`` inside the warp) release the GIL.
 """
 
 from __future__ import annotations
@@ -73,13 +73,27 @@ class ShearWarpBackend:
         self._native.set_transfer(classification.native_table())
 
     def render(self, view: ViewSpec, params: FrameParams) -> np.ndarray:
+        self._check_mode(params)
+        image: np.ndarray = self._native.render(view.to_native(), params.to_native())
+        return image
+
+    def render_rgba8(self, view: ViewSpec, params: FrameParams) -> np.ndarray:
+        """The frame composed over ``params.background``: straight ``uint8`` ``(h, w, 4)``.
+
+        Byte for byte ``compose(render(view, params), params.background)``, with the
+        compositing fused into the warp (each output row is composed as it is resampled, so
+        no float image is written); :meth:`shearcast.Renderer.render` uses it.
+        """
+        self._check_mode(params)
+        image: np.ndarray = self._native.render_rgba8(view.to_native(), params.to_native())
+        return image
+
+    def _check_mode(self, params: FrameParams) -> None:
         if params.mode not in self.modes:
             raise ParameterError(
                 f"mode {params.mode!r} is not supported by the shear-warp renderer; "
                 f"use one of {', '.join(self.modes)} (or algorithm='ray-cast')"
             )
-        image: np.ndarray = self._native.render(view.to_native(), params.to_native())
-        return image
 
     @property
     def supersample(self) -> float:
