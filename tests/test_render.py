@@ -22,6 +22,7 @@ from shearcast import (
     VolumeError,
     render,
 )
+from shearcast.render import compose
 
 MODES = ("composite", "mip", "minip", "average", "isosurface")
 
@@ -619,7 +620,6 @@ def test_antialias_bad_values_and_size_limit() -> None:
         r.render(size=(4096, 8), mode="mip")
 
 
-
 @pytest.mark.parametrize(
     "kwargs",
     [
@@ -714,8 +714,6 @@ class _FusedBackend:
         self.calls.append("render_rgba8")
         if self.bad is not None:
             return self.bad
-        from shearcast.render import compose
-
         image = self.render(view, params)
         self.calls.pop()
         return compose(image, params.background)  # type: ignore[attr-defined]
@@ -727,7 +725,6 @@ class _FusedBackend:
 
 def test_renderer_uses_a_backends_render_rgba8_and_falls_back_without() -> None:
     from shearcast.errors import RenderError
-    from shearcast.render import compose
     from shearcast.renderers import register_renderer, unregister_renderer
 
     register_renderer("fused-test", _FusedBackend, replace=True)  # type: ignore[arg-type]
@@ -760,3 +757,55 @@ def test_renderer_uses_a_backends_render_rgba8_and_falls_back_without() -> None:
         rc.render(cam, size=(9, 7), background=(0.1, 0.9, 0.3, 0.6)),
         compose(rc.render_float(cam, size=(9, 7)), (0.1, 0.9, 0.3, 0.6)),
     )
+
+
+def _compose_reference(image: np.ndarray, background: tuple[float, ...]) -> np.ndarray:
+    """compose.hpp's formula in float32, the general (un-premultiplying) form for every pixel."""
+    f32 = np.float32
+
+    def clamp01(v: np.ndarray) -> np.ndarray:
+        return np.minimum(np.maximum(np.nan_to_num(v, nan=0.0, posinf=np.inf), f32(0)), f32(1))
+
+    ba = f32(background[3])
+    bg = [f32(background[c]) * ba for c in range(3)]
+    a = clamp01(image[..., 3])
+    t = f32(1) - a
+    alpha = a + t * ba
+    with np.errstate(divide="ignore"):
+        inv = np.where(
+            alpha >= 1,
+            f32(1),
+            np.where(alpha > 0, f32(1) / np.where(alpha > 0, alpha, f32(1)), f32(0)),
+        )
+    out = np.empty(image.shape, np.uint8)
+    for c in range(3):
+        with np.errstate(invalid="ignore"):  # inf * 0 is NaN, which clamps to 0
+            v = (image[..., c] + t * bg[c]) * inv.astype(np.float32)
+        out[..., c] = (clamp01(v) * f32(255) + f32(0.5)).astype(np.int32)
+    out[..., 3] = (clamp01(alpha) * f32(255) + f32(0.5)).astype(np.int32)
+    return out
+
+
+@pytest.mark.parametrize(
+    "background",
+    [(0.0, 0.0, 0.0, 1.0), (0.3, 0.8, 1.0, 1.0), (0.0, 0.0, 0.0, 0.0), (0.2, 0.5, 0.9, 0.4)],
+)
+def test_compose_is_the_float32_formula(background: tuple[float, ...]) -> None:
+    # Every alpha near 0, 1/2 and 1 (where an opaque background's A' = a + (1 - a) must be
+    # exactly 1), random colours, out-of-range and non-finite values, an odd pixel count.
+    rng = np.random.default_rng(5)
+    a = np.concatenate(
+        [
+            np.float32(0.5) + np.arange(-300, 300, dtype=np.float32) * np.float32(2**-24),
+            np.float32(1) - np.arange(0, 300, dtype=np.float32) * np.float32(2**-24),
+            np.arange(0, 300, dtype=np.float32) * np.float32(2**-20),
+            rng.random(20_000, dtype=np.float32),
+            np.array([-0.5, 1.5, np.nan, np.inf, -np.inf, -0.0], np.float32),
+        ]
+    )
+    img = np.empty((1, a.size, 4), np.float32)
+    img[0, :, 3] = a
+    img[0, :, :3] = rng.random((a.size, 3), dtype=np.float32) * np.clip(a, 0, 1)[:, None]
+    img[0, -8:, :3] = np.array([np.nan, np.inf, -1.0], np.float32)
+    img = img[:, : img.shape[1] - (img.shape[1] % 4 == 0), :]  # not a multiple of 4
+    assert np.array_equal(compose(img, background), _compose_reference(img, background))

@@ -45,6 +45,10 @@ inline Int4 to_levels(Float4 v) { return __builtin_convertvector(clamp01(v) * 25
 // branches (GCC/Clang vector extensions; SSE2 at the baseline ISA, whose minps/maxps do the
 // clamps). A scalar loop would not vectorise: its NaN-aware selects stay branches. Lanes never
 // mix, so a pixel's word does not depend on the other three.
+// `Opaque`: the background's alpha is 1. Then A' = a + (1 - a) is exactly 1 for every a in
+// [0, 1] (1 - a is exact for a >= 1/2, and below it the sum is 1 + e with |e| <= 2^-25, which
+// rounds to 1), so the reciprocal is 1 and the un-premultiply is left out: the same bytes.
+template <bool Opaque>
 inline Int4 group(const Float4* px, const float* bg, float ba) {
     const Float4 bg_r = splat(bg[0]), bg_g = splat(bg[1]), bg_b = splat(bg[2]);
     const Float4 b_a = splat(ba);
@@ -59,6 +63,11 @@ inline Int4 group(const Float4* px, const float* bg, float ba) {
     const Float4 a = clamp01(__builtin_shufflevector(hi01, hi23, 2, 3, 6, 7));
     // "Over" the background.
     const Float4 t = 1.0f - a;
+    if (Opaque) {
+        constexpr int kAlpha = static_cast<int>(0xff000000u);  // 255 in the top byte
+        return to_levels(r + t * bg_r) | to_levels(g + t * bg_g) << 8 |
+               to_levels(b + t * bg_b) << 16 | Int4{kAlpha, kAlpha, kAlpha, kAlpha};
+    }
     const Float4 alpha = a + t * b_a;
     // Un-premultiply where the result is not opaque (straight-alpha output): 1 / alpha
     // below 1, 0 where alpha is 0 (the reciprocal of 1 taken there, never of 0).
@@ -86,7 +95,7 @@ Compositor::Compositor(const std::array<float, 4>& background) {
     // Pixels the rays never reached (all four floats zero, bit for bit) are the background
     // alone: the word of such pixels, computed once by the same code.
     const Float4 blank_px[4] = {};
-    const Int4 blank = group(blank_px, bg_, ba_);
+    const Int4 blank = group<false>(blank_px, bg_, ba_);
     blank_ = static_cast<std::uint32_t>(blank[0]);
 }
 
@@ -94,9 +103,13 @@ void Compositor::fill(std::size_t n, std::uint8_t* out) const {
     for (std::size_t p = 0; p < n; ++p) std::memcpy(out + 4 * p, &blank_, sizeof blank_);
 }
 
-void Compositor::compose(const float* premultiplied, std::size_t n, std::uint8_t* out) const {
-    const Int4 blank = {static_cast<int>(blank_), static_cast<int>(blank_), static_cast<int>(blank_),
-                        static_cast<int>(blank_)};
+namespace {
+
+template <bool Opaque>
+void compose_span(const float* premultiplied, std::size_t n, const float* bg, float ba,
+                  std::uint32_t blank_word, std::uint8_t* out) {
+    const int bw = static_cast<int>(blank_word);
+    const Int4 blank = {bw, bw, bw, bw};
     for (std::size_t p = 0; p < n; p += 4) {
         // The last group is padded with transparent pixels and written only as far as n
         // (constant-size copies elsewhere, so they compile to plain vector loads and stores).
@@ -115,12 +128,23 @@ void Compositor::compose(const float* premultiplied, std::size_t n, std::uint8_t
         } else {
             std::memcpy(px, premultiplied + 4 * p, m * sizeof px[0]);
         }
-        const Int4 word = group(px, bg_, ba_);
+        const Int4 word = group<Opaque>(px, bg, ba);
         if (full) {
             std::memcpy(out + 4 * p, &word, sizeof word);
         } else {
             std::memcpy(out + 4 * p, &word, m * 4);
         }
+    }
+}
+
+}  // namespace
+
+void Compositor::compose(const float* premultiplied, std::size_t n, std::uint8_t* out) const {
+    // An opaque background (the default) needs no un-premultiply: chosen once per span.
+    if (ba_ == 1.0f) {
+        compose_span<true>(premultiplied, n, bg_, ba_, blank_, out);
+    } else {
+        compose_span<false>(premultiplied, n, bg_, ba_, blank_, out);
     }
 }
 
