@@ -10,7 +10,8 @@ The pipeline (``docs/architecture.md``, "Native render core"):
    ``q`` (alpha per reference length = the volume's smallest spacing).
 3. A backend from :mod:`shearcast.renderers` (``"ray-cast"``, ``"shear-warp"``, plug-ins)
    renders premultiplied float RGBA for a :class:`~shearcast.camera.ViewSpec` and
-   :class:`FrameParams`; :func:`compose` puts it over the background as straight ``uint8``.
+   :class:`FrameParams`; :func:`compose` puts it over the background as straight ``uint8``
+   (a backend with the optional ``render_rgba8``, the shear-warp, does both at once).
 
 Every option is validated here, with :class:`~shearcast.errors.ParameterError` naming it, so
 the native code receives clean input.
