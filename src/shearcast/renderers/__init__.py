@@ -91,6 +91,12 @@ class RendererBackend(Protocol):
         :class:`~shearcast.Renderer` reports them as preprocessing, not as frame time.
         Backends without it do all their preprocessing in ``__init__`` and
         ``set_transfer_function``.
+    ``render_rgba8(view, params)`` (optional)
+        The frame already composited over ``params.background``: uint8 ``(h, w, 4)``
+        straight RGBA, byte-identical to ``compose(render(view, params), background)``.
+        :meth:`~shearcast.Renderer.render` uses it when present (the shear-warp composes
+        inside its warp, without a full-size float image); ``render_float`` always calls
+        ``render``.
     """
 
     name: ClassVar[str]
