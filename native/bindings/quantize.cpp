@@ -2,6 +2,7 @@
 // Binding of the volume quantization (quantize.hpp), what shearcast.PreparedVolume calls.
 #include "shearcast/quantize.hpp"
 
+#include <memory>
 #include <string>
 
 #include "common.hpp"
@@ -43,14 +44,22 @@ void bind_quantize(py::module_& m) {
                                   std::to_string(volume.ndim()) + " dimensions");
             }
             const auto count = static_cast<std::size_t>(volume.size());
-            py::array_t<std::uint16_t> q({volume.shape(0), volume.shape(1), volume.shape(2)});
-            std::uint16_t* out = q.mutable_data();
+            // Our own allocation, not numpy's: numpy asks for transparent huge pages for
+            // arrays of 4 MB and more, and on this project's VM faulting those in cost
+            // 70-770 ms for a 176 MB volume against a steady ~120 ms on 4 KiB pages
+            // (buffer.hpp). Not zero-filled: quantize's parallel pass writes every element.
+            std::unique_ptr<std::uint16_t[]> buffer(new std::uint16_t[count > 0 ? count : 1]);
+            std::uint16_t* out = buffer.get();
             const Quantization r = dispatch_quantize_dtype(volume, [&](auto tag) {
                 using T = decltype(tag);
                 const T* data = static_cast<const T*>(volume.data());
                 py::gil_scoped_release release;
                 return quantize(data, count, out, threads);
             });
+            py::capsule owner(out, [](void* p) { delete[] static_cast<std::uint16_t*>(p); });
+            buffer.release();  // the capsule owns it now
+            py::array_t<std::uint16_t> q({volume.shape(0), volume.shape(1), volume.shape(2)}, out,
+                                         owner);
             return py::make_tuple(q, r.value_offset, r.value_scale, r.q_max, r.exact);
         },
         py::arg("volume").noconvert(), py::arg("threads") = 0,
