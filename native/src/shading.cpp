@@ -27,7 +27,7 @@ void Lighting::validate() const {
     }
 }
 
-ShadingSetup::ShadingSetup(const Lighting& lighting)
+ShadingSetup::ShadingSetup(const Lighting& lighting, bool specular_table)
     : enabled(lighting.enabled),
       ka(lighting.ambient),
       kd(lighting.diffuse),
@@ -41,6 +41,7 @@ ShadingSetup::ShadingSetup(const Lighting& lighting)
         l[c] = static_cast<float>(ln[c]);
         h[c] = static_cast<float>(hv[c]);
     }
+    if (!specular_table) return;
     // The specular table: ks * x^p at n + 1 points (all zero when ks = 0).
     const int n = std::max(kSpecularEntries,
                            static_cast<int>(std::min(65536.0f, std::ceil(16.0f * shininess))));

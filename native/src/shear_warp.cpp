@@ -1470,7 +1470,7 @@ void ShearWarp::draw(const ViewSpec& view, const RenderParams& params, float* ou
         };
         // Shading table over the quantized normals (shading.hpp's model, two-sided).
         if (!shade_valid_ || !same_lighting(shade_lighting_, params.lighting)) {
-            const ShadingSetup sh(params.lighting);
+            const ShadingSetup sh(params.lighting, /*specular_table=*/false);  // ours below
             // Below this |n.h| the specular term is < 1e-5 (invisible in 8 bits): skip pow().
             const float spec_cut = sh.ks > 0.0f && sh.shininess > 0.0f
                                        ? std::pow(1e-5f / sh.ks, 1.0f / sh.shininess)

@@ -48,7 +48,10 @@ struct ShadingSetup {
     std::vector<float> specular;  // ks * (e / n)^p, e = 0..n, n = specular.size() - 1
     float specular_scale = 0.0f;  // n as a float
 
-    explicit ShadingSetup(const Lighting& lighting);
+    // specular_table = false leaves `specular` empty: for callers that evaluate the specular
+    // term themselves (the shear-warp's per-normal table) and never call specular_of() or
+    // shade(); the table is ~1000 pow() calls, rebuilt every frame under a headlight.
+    explicit ShadingSetup(const Lighting& lighting, bool specular_table = true);
     ShadingSetup() : ShadingSetup(Lighting{}) {}
 
     // ks * x^p for x = |n.h| in [0, 1] (rounding just above 1 is clamped), by table.
