@@ -34,20 +34,27 @@ void require_ndim(const CArray<T>& a, int ndim, const char* name) {
     }
 }
 
-// Dispatch a generic lambda on the dtype of a volume array: fn(static_cast<const T*>(...),
-// T{}) for every supported scalar type. Throws VolumeError for any other dtype.
+// fn(T{}) for the first of Ts whose dtype equals the array's (equivalent dtypes match:
+// numpy's long long arrays are int64 too; another byte order does not); VolumeError with
+// `unsupported` otherwise.
+template <typename T, typename... Rest, typename Fn>
+decltype(auto) dispatch_dtype_of(const py::dtype& dt, const std::string& unsupported, Fn&& fn) {
+    if (dt.equal(py::dtype::of<T>())) return fn(T{});
+    if constexpr (sizeof...(Rest) == 0) {
+        throw VolumeError(unsupported);
+    } else {
+        return dispatch_dtype_of<Rest...>(dt, unsupported, fn);
+    }
+}
+
+// Dispatch a generic lambda on the dtype of a volume array: fn(T{}) for every scalar type
+// the statistics take. Throws VolumeError for any other dtype.
 template <typename Fn>
 decltype(auto) dispatch_dtype(const py::array& a, Fn&& fn) {
     const py::dtype dt = a.dtype();
-    if (dt.is(py::dtype::of<std::uint8_t>())) return fn(std::uint8_t{});
-    if (dt.is(py::dtype::of<std::int8_t>())) return fn(std::int8_t{});
-    if (dt.is(py::dtype::of<std::uint16_t>())) return fn(std::uint16_t{});
-    if (dt.is(py::dtype::of<std::int16_t>())) return fn(std::int16_t{});
-    if (dt.is(py::dtype::of<std::int32_t>())) return fn(std::int32_t{});
-    if (dt.is(py::dtype::of<std::uint32_t>())) return fn(std::uint32_t{});
-    if (dt.is(py::dtype::of<float>())) return fn(float{});
-    if (dt.is(py::dtype::of<double>())) return fn(double{});
-    throw VolumeError("unsupported volume dtype " + std::string(py::str(dt)));
+    return dispatch_dtype_of<std::uint8_t, std::int8_t, std::uint16_t, std::int16_t, std::int32_t,
+                             std::uint32_t, float, double>(
+        dt, "unsupported volume dtype " + std::string(py::str(dt)), fn);
 }
 
 // Throw VolumeError unless `a` is C-contiguous.

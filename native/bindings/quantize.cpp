@@ -2,10 +2,10 @@
 // Binding of the volume quantization (quantize.hpp), what shearcast.PreparedVolume calls.
 #include "shearcast/quantize.hpp"
 
-#include <memory>
 #include <string>
 
 #include "common.hpp"
+#include "shearcast/buffer.hpp"
 
 namespace py = pybind11;
 using namespace shearcast;
@@ -13,23 +13,18 @@ using namespace shearcast::bindings;
 
 namespace {
 
-// fn(T{}) for the scalar types quantize() takes, matched by equivalence (numpy's long long
-// arrays are int64 too); a non-native byte order or any other dtype is a VolumeError.
+// fn(T{}) for the scalar types quantize() takes; a non-native byte order or any other
+// dtype is a VolumeError.
 template <typename Fn>
 decltype(auto) dispatch_quantize_dtype(const py::array& a, Fn&& fn) {
     const py::dtype dt = a.dtype();
-    if (dt.equal(py::dtype::of<std::uint8_t>())) return fn(std::uint8_t{});
-    if (dt.equal(py::dtype::of<std::int8_t>())) return fn(std::int8_t{});
-    if (dt.equal(py::dtype::of<std::uint16_t>())) return fn(std::uint16_t{});
-    if (dt.equal(py::dtype::of<std::int16_t>())) return fn(std::int16_t{});
-    if (dt.equal(py::dtype::of<std::uint32_t>())) return fn(std::uint32_t{});
-    if (dt.equal(py::dtype::of<std::int32_t>())) return fn(std::int32_t{});
-    if (dt.equal(py::dtype::of<std::uint64_t>())) return fn(std::uint64_t{});
-    if (dt.equal(py::dtype::of<std::int64_t>())) return fn(std::int64_t{});
-    if (dt.equal(py::dtype::of<float>())) return fn(float{});
-    if (dt.equal(py::dtype::of<double>())) return fn(double{});
-    throw VolumeError("volume must have a native-byte-order integer or float32/float64 dtype, got " +
-                      std::string(py::str(dt)) + " (convert it explicitly with astype)");
+    return dispatch_dtype_of<std::uint8_t, std::int8_t, std::uint16_t, std::int16_t,
+                             std::uint32_t, std::int32_t, std::uint64_t, std::int64_t, float,
+                             double>(
+        dt,
+        "volume must have a native-byte-order integer or float32/float64 dtype, got " +
+            std::string(py::str(dt)) + " (convert it explicitly with astype)",
+        fn);
 }
 
 }  // namespace
@@ -46,10 +41,12 @@ void bind_quantize(py::module_& m) {
             const auto count = static_cast<std::size_t>(volume.size());
             // Our own allocation, not numpy's: numpy asks for transparent huge pages for
             // arrays of 4 MB and more, and on this project's VM faulting those in cost
-            // 70-770 ms for a 176 MB volume against a steady ~120 ms on 4 KiB pages
-            // (buffer.hpp). Not zero-filled: quantize's parallel pass writes every element.
-            std::unique_ptr<std::uint16_t[]> buffer(new std::uint16_t[count > 0 ? count : 1]);
-            std::uint16_t* out = buffer.get();
+            // 70-770 ms for a 176 MB volume against ~50 ms here (an A/B of the two
+            // allocations, three runs each; buffer.hpp). Not zero-filled: quantize's parallel
+            // pass writes every element.
+            VoxelBuffer<std::uint16_t> buffer;
+            buffer.allocate(count);
+            std::uint16_t* out = buffer.data();
             const Quantization r = dispatch_quantize_dtype(volume, [&](auto tag) {
                 using T = decltype(tag);
                 const T* data = static_cast<const T*>(volume.data());

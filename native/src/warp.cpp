@@ -181,6 +181,27 @@ void row_extents(const float* src, int w, int h, RowExtents& e) {
     }
 }
 
+// The real interval [lo, hi] (within [0, dst_w]) of pixels px whose tap (x0 + px gx,
+// y0 + px gy) lies, along both axes, between `lower` and the axis' upper bound (ux, uy;
+// excluded), `lower` itself included when `closed_lower`. A step of 0 along an axis leaves
+// the start alone to decide (hi = lo when it is outside).
+inline void tap_interval(double x0, double gx, double y0, double gy, double lower, double ux,
+                         double uy, bool closed_lower, int dst_w, double& lo, double& hi) {
+    lo = 0.0;
+    hi = dst_w;
+    const double bounds[2][3] = {{x0, gx, ux}, {y0, gy, uy}};
+    for (const auto& bd : bounds) {
+        if (bd[1] == 0.0) {
+            const bool above = closed_lower ? bd[0] >= lower : bd[0] > lower;
+            if (!(above && bd[0] < bd[2])) hi = lo;
+        } else {
+            const double t0 = (lower - bd[0]) / bd[1], t1 = (bd[2] - bd[0]) / bd[1];
+            lo = std::max(lo, std::min(t0, t1));
+            hi = std::min(hi, std::max(t0, t1));
+        }
+    }
+}
+
 // One tap per pixel of an affine map at offset (ox, oy) from the pixel centres of row py
 // (warp_row's tap positions): pixels whose tap has all four neighbours take
 // bilinear_interior() with no checks; the few at the volume's outline go through bilinear().
@@ -198,17 +219,8 @@ std::pair<int, int> affine_taps(const float* src, int src_w, int src_h, const Ho
     // The interior is an interval of px (the tap moves monotonically along the row): a
     // guess from the exact map, shrunk until both ends pass the float test that bilinear()
     // applies (pixels the guess leaves out still get the checked tap).
-    double lo = 0.0, hi = dst_w;
-    const double bounds[2][3] = {{x0, gx, src_w - 1.0}, {y0, gy, src_h - 1.0}};
-    for (const auto& bd : bounds) {
-        if (bd[1] == 0.0) {
-            if (!(bd[0] >= 0.0 && bd[0] < bd[2])) hi = lo;
-        } else {
-            const double t0 = (0.0 - bd[0]) / bd[1], t1 = (bd[2] - bd[0]) / bd[1];
-            lo = std::max(lo, std::min(t0, t1));
-            hi = std::min(hi, std::max(t0, t1));
-        }
-    }
+    double lo, hi;
+    tap_interval(x0, gx, y0, gy, 0.0, src_w - 1.0, src_h - 1.0, true, dst_w, lo, hi);
     int pa = 0, pb = 0;
     if (hi > lo) {
         pa = std::max(0, std::min(dst_w, static_cast<int>(std::ceil(lo))));
@@ -218,18 +230,8 @@ std::pair<int, int> affine_taps(const float* src, int src_w, int src_h, const Ho
     }
     // Outside the conservative range of warp_row (taps within (-1, w) x (-1, h)) a pixel is
     // zero without a test.
-    double clo = 0.0, chi = dst_w;
-    const double outer[2][3] = {{x0, gx, static_cast<double>(src_w)},
-                                {y0, gy, static_cast<double>(src_h)}};
-    for (const auto& bd : outer) {
-        if (bd[1] == 0.0) {
-            if (!(bd[0] > -1.0 && bd[0] < bd[2])) chi = clo;
-        } else {
-            const double t0 = (-1.0 - bd[0]) / bd[1], t1 = (bd[2] - bd[0]) / bd[1];
-            clo = std::max(clo, std::min(t0, t1));
-            chi = std::min(chi, std::max(t0, t1));
-        }
-    }
+    double clo, chi;
+    tap_interval(x0, gx, y0, gy, -1.0, src_w, src_h, false, dst_w, clo, chi);
     clo = std::min(clo, static_cast<double>(dst_w));
     chi = std::max(chi, -1.0);
     int p0 = std::min(pa, std::max(0, static_cast<int>(std::floor(clo))));
@@ -317,18 +319,8 @@ std::pair<int, int> warp_row(const float* src, int src_w, int src_h, const Homog
             if (affine) {
                 // Only the pixels whose tap falls within (-1, w) x (-1, h) can be non-zero
                 // (a conservative range: bilinear() checks the exact grid).
-                double lo = 0.0, hi = dst_w;
-                const double bounds[2][3] = {{x0, gx, static_cast<double>(src_w)},
-                                             {y0, gy, static_cast<double>(src_h)}};
-                for (const auto& bd : bounds) {
-                    if (bd[1] == 0.0) {
-                        if (!(bd[0] > -1.0 && bd[0] < bd[2])) hi = lo;
-                    } else {
-                        const double t0 = (-1.0 - bd[0]) / bd[1], t1 = (bd[2] - bd[0]) / bd[1];
-                        lo = std::max(lo, std::min(t0, t1));
-                        hi = std::min(hi, std::max(t0, t1));
-                    }
-                }
+                double lo, hi;
+                tap_interval(x0, gx, y0, gy, -1.0, src_w, src_h, false, dst_w, lo, hi);
                 const int p0 = std::max(0, static_cast<int>(std::floor(lo)));
                 const int p1 = std::min(dst_w, static_cast<int>(std::ceil(hi)) + 1);
                 for (int px = p0; px < p1; ++px) {

@@ -30,6 +30,12 @@ class VoxelBuffer {
     std::size_t size() const { return size_; }
     T& operator[](std::size_t i) { return data_[i]; }
     const T& operator[](std::size_t i) const { return data_[i]; }
+    // Give up ownership: the caller deletes the array with delete[] (e.g. a numpy array's
+    // capsule, so a volume built here reaches Python without a copy).
+    T* release() {
+        size_ = 0;
+        return data_.release();
+    }
 
   private:
     std::unique_ptr<T[]> data_;

@@ -1,0 +1,31 @@
+#!/usr/bin/env bash
+# SPDX-License-Identifier: BSD-3-Clause
+# Build and run the C++-level benchmarks of the core (no Python in the timed loop), the
+# commands behind the per-step figures in docs/benchmarks.md ("Ray casting vs VTK") and
+# docs/architecture.md ("Threads"):
+#
+#   bench/native/run.sh                 # ray caster on CT 512x512x28, one thread, every 3rd view
+#   bench/native/run.sh pool            # parallel_for latency, two threads vs one
+#   CALLGRIND=1 bench/native/run.sh     # the same ray-caster run under callgrind (3 views)
+#
+# Built at -O3 with the default flags (no -march) against native/src into build/bench-native;
+# the inputs come from dump_raycast_views.py (the views and transfer function of
+# bench_raycast.py). Pin with taskset for stable timings on a shared machine.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+out=build/bench-native
+mkdir -p "$out"
+CXX=${CXX:-g++}
+if [ "${1:-raycast}" = pool ]; then
+    "$CXX" -O3 -std=c++17 -Inative/include bench/native/pool_latency.cpp native/src/parallel.cpp \
+        -o "$out/pool_latency" -lpthread
+    exec "$out/pool_latency"
+fi
+"$CXX" -O3 -g -DNDEBUG -std=c++17 -Inative/include bench/native/raycast_driver.cpp native/src/*.cpp \
+    -o "$out/raycast_driver" -lpthread
+[ -f "$out/ct28.q" ] || .venv-dev/bin/python bench/native/dump_raycast_views.py "$out" 28
+if [ -n "${CALLGRIND:-}" ]; then
+    exec valgrind --tool=callgrind --callgrind-out-file="$out/callgrind.out" \
+        "$out/raycast_driver" "$out/ct28" 1 1 256 12
+fi
+exec "$out/raycast_driver" "$out/ct28" 1 1 0 3
