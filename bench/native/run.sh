@@ -7,6 +7,8 @@
 #   bench/native/run.sh                 # ray caster on CT 512x512x28, one thread, every 3rd view
 #   bench/native/run.sh pool            # parallel_for latency, two threads vs one
 #   CALLGRIND=1 bench/native/run.sh     # the same ray-caster run under callgrind (3 views)
+#   bench/native/run.sh encode [N]      # shear-warp preprocessing of bench_volpack.py's
+#                                       # N^2 x (N*84/128) volume (N = 128, 256, 512: default)
 #
 # Built at -O3 with the default flags (no -march) against native/src into build/bench-native;
 # the inputs come from dump_raycast_views.py (the views and transfer function of
@@ -20,6 +22,13 @@ if [ "${1:-raycast}" = pool ]; then
     "$CXX" -O3 -std=c++17 -Inative/include bench/native/pool_latency.cpp native/src/parallel.cpp \
         -o "$out/pool_latency" -lpthread
     exec "$out/pool_latency"
+fi
+if [ "${1:-raycast}" = encode ]; then
+    n=${2:-512}
+    "$CXX" -O3 -g -DNDEBUG -std=c++17 -Inative/include bench/native/encode_driver.cpp native/src/*.cpp \
+        -o "$out/encode_driver" -lpthread
+    [ -f "$out/brain$n.q" ] || .venv-dev/bin/python bench/native/dump_shearwarp_volume.py "$out" "$n"
+    exec "$out/encode_driver" "$out/brain$n" "${THREADS:-0}" "${REPEATS:-3}"
 fi
 "$CXX" -O3 -g -DNDEBUG -std=c++17 -Inative/include bench/native/raycast_driver.cpp native/src/*.cpp \
     -o "$out/raycast_driver" -lpthread

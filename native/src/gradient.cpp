@@ -69,44 +69,55 @@ GradientField compute_gradients(const VolumeGrid& grid, const Mat3& index_to_wor
     const int nx = grid.nx;
     // Quantize one voxel's gradient into o[first_gradient ..] (rounding half away from zero,
     // as lround, without the libm call per component); returns its squared magnitude.
-    auto quantize = [&](const float* gi, std::int16_t* o) {
+    auto quantize = [&](float gx, float gy, float gz, std::int16_t* o) {
+        const float gi[3] = {gx, gy, gz};
         for (int r = 0; r < 3; ++r) {
             const float s = gi[r] * inv_scale;
             o[first_gradient + r] = static_cast<std::int16_t>(s + (s >= 0.0f ? 0.5f : -0.5f));
         }
-        return gi[0] * gi[0] + gi[1] * gi[1] + gi[2] * gi[2];
+        return gx * gx + gy * gy + gz * gz;
     };
-    for_each_gradient(grid, setup.m, threads, [&](int k, std::size_t first, const float* g) {
+    for_each_gradient(grid, setup.m, threads,
+                      [&](int k, std::size_t first, const float* gx, const float* gy,
+                          const float* gz) {
         std::int16_t* o = out + stride * first;
         const std::uint16_t* q = grid.data + first;
         float mx = slice_max[static_cast<std::size_t>(k)];
         int i = 0;
 #if defined(__SSE2__)
         if (with_values) {
-            // The same arithmetic four lanes at a time: one 16-byte load per voxel (its three
-            // components and the next voxel's first, unused), one 8-byte (q, gx, gy, gz) store.
+            // The same arithmetic four voxels at a time, then interleaved into four 8-byte
+            // (q, gx, gy, gz) records with two 16-bit and two 32-bit unpacks.
             const __m128 inv = _mm_set1_ps(inv_scale), half = _mm_set1_ps(0.5f);
             const __m128 sign = _mm_set1_ps(-0.0f);
-            __m128 best = _mm_set_ss(mx);
-            for (; i + 1 < nx; ++i) {
-                const __m128 v = _mm_loadu_ps(g + 3 * i);
+            // s + (s >= 0 ? 0.5 : -0.5), truncated: -0.0 gives -0.5 here and 0.5 there, both 0.
+            auto round4 = [&](__m128 v) {
                 const __m128 sc = _mm_mul_ps(v, inv);
-                // s + (s >= 0 ? 0.5 : -0.5): -0.0 gives -0.5 here and 0.5 there, both 0.
-                const __m128 rounded = _mm_add_ps(sc, _mm_or_ps(half, _mm_and_ps(sc, sign)));
-                __m128i t = _mm_slli_si128(_mm_cvttps_epi32(rounded), 4);  // (0, gx, gy, gz)
-                t = _mm_insert_epi16(_mm_packs_epi32(t, t), q[i], 0);
-                _mm_storel_epi64(reinterpret_cast<__m128i*>(o + 4 * i), t);
-                // (gx^2 + gy^2) + gz^2 in lane 0, in the scalar order.
-                const __m128 sq = _mm_mul_ps(v, v);
-                const __m128 xy = _mm_add_ss(sq, _mm_shuffle_ps(sq, sq, _MM_SHUFFLE(1, 1, 1, 1)));
-                best = _mm_max_ss(best, _mm_add_ss(xy, _mm_shuffle_ps(sq, sq, _MM_SHUFFLE(2, 2, 2, 2))));
+                return _mm_cvttps_epi32(_mm_add_ps(sc, _mm_or_ps(half, _mm_and_ps(sc, sign))));
+            };
+            __m128 best = _mm_set1_ps(mx);
+            for (; i + 4 <= nx; i += 4) {
+                const __m128 x = _mm_loadu_ps(gx + i), y = _mm_loadu_ps(gy + i),
+                             z = _mm_loadu_ps(gz + i);
+                const __m128i qx = _mm_packs_epi32(round4(x), round4(x));
+                const __m128i yz = _mm_unpacklo_epi16(_mm_packs_epi32(round4(y), round4(y)),
+                                                      _mm_packs_epi32(round4(z), round4(z)));
+                const __m128i qv = _mm_loadl_epi64(reinterpret_cast<const __m128i*>(q + i));
+                const __m128i qg = _mm_unpacklo_epi16(qv, qx);  // (q, gx) per voxel
+                _mm_storeu_si128(reinterpret_cast<__m128i*>(o + 4 * i), _mm_unpacklo_epi32(qg, yz));
+                _mm_storeu_si128(reinterpret_cast<__m128i*>(o + 4 * i + 8), _mm_unpackhi_epi32(qg, yz));
+                // (gx^2 + gy^2) + gz^2, in the scalar order.
+                best = _mm_max_ps(best, _mm_add_ps(_mm_add_ps(_mm_mul_ps(x, x), _mm_mul_ps(y, y)),
+                                                   _mm_mul_ps(z, z)));
             }
-            mx = _mm_cvtss_f32(best);
+            alignas(16) float lanes[4];
+            _mm_store_ps(lanes, best);
+            mx = std::max(std::max(lanes[0], lanes[1]), std::max(lanes[2], lanes[3]));
         }
 #endif
         for (; i < nx; ++i) {
             if (with_values) o[stride * i] = static_cast<std::int16_t>(q[i]);  // the uint16 bits
-            mx = std::max(mx, quantize(g + 3 * i, o + stride * i));
+            mx = std::max(mx, quantize(gx[i], gy[i], gz[i], o + stride * i));
         }
         slice_max[static_cast<std::size_t>(k)] = mx;
     });

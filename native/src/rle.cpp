@@ -3,9 +3,14 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 
 #include "shearcast/error.hpp"
 #include "shearcast/parallel.hpp"
+
+#if defined(__SSE__)
+#include <xmmintrin.h>
+#endif
 
 namespace shearcast {
 
@@ -58,7 +63,9 @@ NormalField compute_normals(const VolumeGrid& grid, const Mat3& index_to_world, 
     field.magnitude.allocate(count);
     std::vector<float> slice_max(static_cast<std::size_t>(grid.nz), 0.0f);
     const int nx = grid.nx;
-    for_each_gradient(grid, setup.m, threads, [&](int k, std::size_t first, const float* g) {
+    for_each_gradient(grid, setup.m, threads,
+                      [&](int k, std::size_t first, const float* gxs, const float* gys,
+                          const float* gzs) {
         std::uint16_t* nrm = field.normal.data() + first;
         std::uint16_t* mag = field.magnitude.data() + first;
         float mx = 0.0f;
@@ -72,11 +79,18 @@ NormalField compute_normals(const VolumeGrid& grid, const Mat3& index_to_world, 
         auto fabs4 = [&](F4 v) { return reinterpret_cast<F4>(reinterpret_cast<I4>(v) & abs_mask); };
         F4 mx4 = F4{};
         for (; i + 4 <= nx; i += 4) {
-            const float* q = g + 3 * i;
-            const F4 gx = {q[0], q[3], q[6], q[9]}, gy = {q[1], q[4], q[7], q[10]},
-                     gz = {q[2], q[5], q[8], q[11]};
+            F4 gx, gy, gz;
+            std::memcpy(&gx, gxs + i, sizeof(F4));
+            std::memcpy(&gy, gys + i, sizeof(F4));
+            std::memcpy(&gz, gzs + i, sizeof(F4));
             F4 len = gx * gx + gy * gy + gz * gz;
+#if defined(__SSE__)
+            // sqrtps: the IEEE square root of each lane, as std::sqrt (which, with errno
+            // semantics, the compiler does not vectorize).
+            len = _mm_sqrt_ps(len);
+#else
             for (int j = 0; j < 4; ++j) len[j] = std::sqrt(len[j]);
+#endif
             mx4 = len > mx4 ? len : mx4;
             const F4 l1 = fabs4(gx) + fabs4(gy) + fabs4(gz);
             const I4 zero = l1 == F4{};
@@ -108,7 +122,7 @@ NormalField compute_normals(const VolumeGrid& grid, const Mat3& index_to_world, 
         }
         for (int j = 0; j < 4; ++j) mx = std::max(mx, mx4[j]);
         for (; i < nx; ++i) {
-            const float gx = g[3 * i], gy = g[3 * i + 1], gz = g[3 * i + 2];
+            const float gx = gxs[i], gy = gys[i], gz = gzs[i];
             const float len = std::sqrt(gx * gx + gy * gy + gz * gz);
             mx = std::max(mx, len);
             nrm[i] = static_cast<std::uint16_t>(encode_normal(gx, gy, gz));
@@ -173,102 +187,237 @@ VisibleRange visible_range(const TransferTable& table) {
 
 namespace {
 
-// The skeleton shared by both encodings. `store(q, index, Voxel&)` says whether voxel `index`
-// is stored and fills its record. Slices are built in blocks of consecutive w so that memory
-// is read in long contiguous stretches: for axis x (w is the memory-contiguous axis) the block
-// is innermost (64 slices: 128 contiguous bytes of q per voxel scanline); for axis y the rows
-// of `block` consecutive slices are contiguous in memory and are walked one after another;
-// z slices are contiguous already.
+// Per voxel scanline of an encoding: where its first stored voxel is and one past its last
+// (0, 0 for none), from its runs.
+template <typename Voxel>
+void fill_row_hulls(RleSlice<Voxel>& s, int nv) {
+    s.row_hull.assign(2 * static_cast<std::size_t>(nv), 0);
+    for (int v = 0; v < nv; ++v) {
+        const std::uint32_t p0 = s.row_runs[static_cast<std::size_t>(v)];
+        const std::uint32_t p1 = s.row_runs[static_cast<std::size_t>(v) + 1];
+        if (p0 == p1) continue;
+        unsigned end = 0;
+        for (std::uint32_t p = p0; p < p1; p += 2) end += s.runs[p] + s.runs[p + 1u];
+        s.row_hull[2 * static_cast<std::size_t>(v)] = s.runs[p0];
+        s.row_hull[2 * static_cast<std::size_t>(v) + 1] = static_cast<std::uint16_t>(end);
+    }
+}
+
+// Per-worker rows of the z encoder, grown once.
+template <typename Voxel>
+struct ZScratch {
+    std::vector<Voxel> records;          // one voxel row's records (store() writes every one)
+    std::vector<std::uint64_t> stored;   // its stored voxels as bits, plus a zero sentinel word
+    std::vector<std::uint16_t> runs;     // the slice's runs and stored records so far, copied
+    std::vector<Voxel> voxels;           // into the slice at exactly their size at its end
+};
+
+// First index >= i whose bit is `want` (1: stored, 0: not), or n.
+inline int next_bit(const std::uint64_t* bits, int i, int n, bool want) {
+    while (i < n) {
+        std::uint64_t w = bits[i >> 6];
+        if (!want) w = ~w;
+        w >>= (i & 63);
+        if (w != 0) return std::min(n, i + __builtin_ctzll(w));
+        i = (i | 63) + 1;
+    }
+    return n;
+}
+
+// The z encoding (axis 2: slices z, voxel scanlines along x), the one built from the volume;
+// the other two are derived from it (derive_encoding). `store(q, index, Voxel&)` fills the
+// record of voxel `index` and says whether it is stored. Each voxel row is contiguous in
+// memory: first every record and a stored bit per voxel (no branch on the run structure),
+// then the runs from the bits, each run's records copied at once.
 template <typename Voxel, typename Store>
-RleVolume<Voxel> encode(const VolumeGrid& grid, int axis, int threads, Store&& store) {
+RleVolume<Voxel> encode_z(const VolumeGrid& grid, int threads, Store&& store) {
     grid.validate();
     RleVolume<Voxel> rle;
-    rle.frame = AxisFrame::of(grid, axis);
-    const AxisFrame& f = rle.frame;
-    const int nu = f.n[0], nv = f.n[1], nw = f.n[2];
-    const std::size_t strides[3] = {1, grid.stride_y(), grid.stride_z()};
-    const std::size_t su = strides[f.axes[0]], sv = strides[f.axes[1]], sw = strides[f.axes[2]];
-    rle.slices.resize(static_cast<std::size_t>(nw));
-    constexpr int kBlockX = 64;
-    const int block = axis == 0 ? kBlockX : (axis == 1 ? 8 : 1);
-    const long blocks = (nw + block - 1) / block;
-
-    parallel_for(blocks, threads, [&](long item, int) {
-        const int w0 = static_cast<int>(item) * block;
-        const int w1 = std::min(nw, w0 + block);
-        const int nb = w1 - w0;
-        for (int w = w0; w < w1; ++w) {
-            RleSlice<Voxel>& s = rle.slices[static_cast<std::size_t>(w)];
-            s.row_runs.assign(static_cast<std::size_t>(nv) + 1, 0);
-            s.row_voxels.assign(static_cast<std::size_t>(nv) + 1, 0);
-        }
-        // Pending (skip, count) of the current row of each slice in the block.
-        std::uint16_t skip[kBlockX], count[kBlockX];
-        auto visit = [&](int b, std::size_t index, RleSlice<Voxel>& s) {
-            Voxel vox;
-            if (store(grid.data[index], index, vox)) {
-                s.voxels.push_back(vox);
-                ++count[b];
-            } else {
-                // A transparent voxel closes the pending stored run.
-                if (count[b] > 0) {
-                    s.runs.push_back(skip[b]);
-                    s.runs.push_back(count[b]);
-                    skip[b] = count[b] = 0;
+    rle.frame = AxisFrame::of(grid, 2);
+    const int nx = grid.nx, ny = grid.ny, nz = grid.nz;
+    const std::size_t sy = grid.stride_y(), sz = grid.stride_z();
+    rle.slices.resize(static_cast<std::size_t>(nz));
+    std::vector<ZScratch<Voxel>> scratch(
+        static_cast<std::size_t>(std::min(resolve_threads(threads), max_pool_workers())));
+    parallel_for(nz, threads, [&](long k, int worker) {
+        ZScratch<Voxel>& w = scratch[static_cast<std::size_t>(worker)];
+        w.records.resize(static_cast<std::size_t>(nx));
+        w.stored.assign(static_cast<std::size_t>(nx + 63) / 64 + 1, 0);
+        w.runs.clear();
+        w.voxels.clear();
+        RleSlice<Voxel>& s = rle.slices[static_cast<std::size_t>(k)];
+        s.row_runs.assign(static_cast<std::size_t>(ny) + 1, 0);
+        s.row_voxels.assign(static_cast<std::size_t>(ny) + 1, 0);
+        s.row_hull.assign(2 * static_cast<std::size_t>(ny), 0);
+        for (int j = 0; j < ny; ++j) {
+            const std::size_t first = static_cast<std::size_t>(k) * sz + j * sy;
+            const std::uint16_t* q = grid.data + first;
+            Voxel* rec = w.records.data();
+            std::uint64_t* bits = w.stored.data();
+            for (int i0 = 0; i0 < nx; i0 += 64) {
+                const int i1 = std::min(nx, i0 + 64);
+                std::uint64_t word = 0;
+                for (int i = i0; i < i1; ++i) {
+                    word |= static_cast<std::uint64_t>(store(q[i], first + i, rec[i]) ? 1 : 0)
+                            << (i - i0);
                 }
-                ++skip[b];
+                bits[i0 >> 6] = word;
             }
-        };
-        // Close row v of slice w0 + b: emit the last stored run, record where row v + 1 starts.
-        auto close = [&](int b, int v) {
-            RleSlice<Voxel>& s = rle.slices[static_cast<std::size_t>(w0 + b)];
-            if (count[b] > 0) {
-                s.runs.push_back(skip[b]);
-                s.runs.push_back(count[b]);
-            }
-            s.row_runs[static_cast<std::size_t>(v) + 1] = static_cast<std::uint32_t>(s.runs.size());
-            s.row_voxels[static_cast<std::size_t>(v) + 1] =
-                static_cast<std::uint32_t>(s.voxels.size());
-        };
-        for (int v = 0; v < nv; ++v) {
-            for (int b = 0; b < nb; ++b) skip[b] = count[b] = 0;
-            if (axis == 0) {
-                for (int u = 0; u < nu; ++u) {
-                    const std::size_t base = static_cast<std::size_t>(v) * sv + u * su + w0 * sw;
-                    for (int b = 0; b < nb; ++b) {
-                        visit(b, base + b * sw, rle.slices[static_cast<std::size_t>(w0 + b)]);
-                    }
+            int end = 0;  // one past the last run emitted
+            for (int a = next_bit(bits, 0, nx, true); a < nx; a = next_bit(bits, end, nx, true)) {
+                const int b = next_bit(bits, a, nx, false);
+                if (end == 0) {  // the row's first run
+                    s.row_hull[2 * static_cast<std::size_t>(j)] = static_cast<std::uint16_t>(a);
                 }
-                for (int b = 0; b < nb; ++b) close(b, v);
-            } else {
-                for (int b = 0; b < nb; ++b) {
-                    RleSlice<Voxel>& s = rle.slices[static_cast<std::size_t>(w0 + b)];
-                    const std::size_t base =
-                        static_cast<std::size_t>(v) * sv + static_cast<std::size_t>(w0 + b) * sw;
-                    for (int u = 0; u < nu; ++u) visit(b, base + u * su, s);
-                    close(b, v);
-                }
+                w.runs.push_back(static_cast<std::uint16_t>(a - end));
+                w.runs.push_back(static_cast<std::uint16_t>(b - a));
+                w.voxels.insert(w.voxels.end(), rec + a, rec + b);
+                end = b;
             }
+            if (end > 0) s.row_hull[2 * static_cast<std::size_t>(j) + 1] = static_cast<std::uint16_t>(end);
+            s.row_runs[static_cast<std::size_t>(j) + 1] = static_cast<std::uint32_t>(w.runs.size());
+            s.row_voxels[static_cast<std::size_t>(j) + 1] = static_cast<std::uint32_t>(w.voxels.size());
         }
-        for (int w = w0; w < w1; ++w) {
-            RleSlice<Voxel>& s = rle.slices[static_cast<std::size_t>(w)];
-            s.runs.shrink_to_fit();
-            s.voxels.shrink_to_fit();
-            // Per row the first stored voxel and one past the last (0, 0 for none).
-            s.row_hull.assign(2 * static_cast<std::size_t>(nv), 0);
-            for (int v = 0; v < nv; ++v) {
-                const std::uint32_t p0 = s.row_runs[static_cast<std::size_t>(v)];
-                const std::uint32_t p1 = s.row_runs[static_cast<std::size_t>(v) + 1];
-                if (p0 == p1) continue;
-                unsigned end = 0;
-                for (std::uint32_t p = p0; p < p1; p += 2) end += s.runs[p] + s.runs[p + 1u];
-                s.row_hull[2 * static_cast<std::size_t>(v)] = s.runs[p0];
-                s.row_hull[2 * static_cast<std::size_t>(v) + 1] = static_cast<std::uint16_t>(end);
-            }
-        }
+        s.runs.assign(w.runs.begin(), w.runs.end());
+        s.voxels.assign(w.voxels.begin(), w.voxels.end());
     });
     for (const auto& s : rle.slices) rle.stored += s.voxels.size();
     return rle;
+}
+
+// Axis 1 (slices y, voxel scanlines along x, rows z) from the z encoding: row z of slice y is
+// row y of z slice z, runs and records as they are, so slices are regrouped rows.
+template <typename Voxel>
+RleVolume<Voxel> regroup_y(const RleVolume<Voxel>& zr, int threads) {
+    RleVolume<Voxel> out;
+    const int nx = zr.frame.n[0], ny = zr.frame.n[1], nz = zr.frame.n[2];
+    out.frame = zr.frame;
+    out.frame.axis = 1;
+    out.frame.axes[1] = 2;
+    out.frame.axes[2] = 1;
+    out.frame.n[0] = nx, out.frame.n[1] = nz, out.frame.n[2] = ny;
+    out.slices.resize(static_cast<std::size_t>(ny));
+    parallel_for(ny, threads, [&](long jj, int) {
+        const std::size_t j = static_cast<std::size_t>(jj);
+        RleSlice<Voxel>& s = out.slices[j];
+        s.row_runs.resize(static_cast<std::size_t>(nz) + 1);
+        s.row_voxels.resize(static_cast<std::size_t>(nz) + 1);
+        s.row_hull.resize(2 * static_cast<std::size_t>(nz));
+        s.row_runs[0] = s.row_voxels[0] = 0;
+        for (int k = 0; k < nz; ++k) {
+            const RleSlice<Voxel>& src = zr.slices[static_cast<std::size_t>(k)];
+            s.row_runs[k + 1u] = s.row_runs[k] + (src.row_runs[j + 1] - src.row_runs[j]);
+            s.row_voxels[k + 1u] = s.row_voxels[k] + (src.row_voxels[j + 1] - src.row_voxels[j]);
+            s.row_hull[2u * k] = src.row_hull[2 * j];
+            s.row_hull[2u * k + 1] = src.row_hull[2 * j + 1];
+        }
+        s.runs.resize(s.row_runs[static_cast<std::size_t>(nz)]);
+        s.voxels.resize(s.row_voxels[static_cast<std::size_t>(nz)]);
+        for (int k = 0; k < nz; ++k) {
+            const RleSlice<Voxel>& src = zr.slices[static_cast<std::size_t>(k)];
+            std::copy(src.runs.begin() + src.row_runs[j], src.runs.begin() + src.row_runs[j + 1],
+                      s.runs.begin() + s.row_runs[static_cast<std::size_t>(k)]);
+            std::copy(src.voxels.begin() + src.row_voxels[j],
+                      src.voxels.begin() + src.row_voxels[j + 1],
+                      s.voxels.begin() + s.row_voxels[static_cast<std::size_t>(k)]);
+        }
+    });
+    out.stored = zr.stored;
+    return out;
+}
+
+// Axis 0 (slices x, voxel scanlines along y, rows z) from the z encoding: each z slice is
+// transposed. Threads take blocks of x slices; for every z they walk the slice's rows y in
+// order and, within the block, hand each stored voxel to its x slice, where it extends that
+// slice's pending run (stored at y - 1 too) or starts a new one. Transparent voxels cost
+// nothing: only runs are walked.
+template <typename Voxel>
+RleVolume<Voxel> transpose_x(const RleVolume<Voxel>& zr, int threads) {
+    RleVolume<Voxel> out;
+    const int nx = zr.frame.n[0], ny = zr.frame.n[1], nz = zr.frame.n[2];
+    out.frame.axis = 0;
+    out.frame.axes[0] = 1, out.frame.axes[1] = 2, out.frame.axes[2] = 0;
+    out.frame.n[0] = ny, out.frame.n[1] = nz, out.frame.n[2] = nx;
+    out.slices.resize(static_cast<std::size_t>(nx));
+    constexpr int kBlock = 64;
+    const long blocks = (nx + kBlock - 1) / kBlock;
+    parallel_for(blocks, threads, [&](long item, int) {
+        const int x0 = static_cast<int>(item) * kBlock, x1 = std::min(nx, x0 + kBlock);
+        const int nb = x1 - x0;
+        // Stored voxels per slice of the block, from the runs (a difference array over x), so
+        // every slice's records are allocated once at their size.
+        std::size_t count[kBlock + 1] = {};
+        for (int k = 0; k < nz; ++k) {
+            const RleSlice<Voxel>& src = zr.slices[static_cast<std::size_t>(k)];
+            for (int j = 0; j < ny; ++j) {
+                if (src.row_hull[2u * j + 1] <= x0 || src.row_hull[2u * j] >= x1) continue;
+                int x = 0;
+                for (std::uint32_t p = src.row_runs[j]; p < src.row_runs[j + 1u]; p += 2) {
+                    x += src.runs[p];
+                    const int a = std::max(x, x0), b = std::min(x + src.runs[p + 1u], x1);
+                    x += src.runs[p + 1u];
+                    if (a < b) ++count[a - x0], --count[b - x0];
+                }
+            }
+        }
+        std::size_t stored = 0;
+        for (int b = 0; b < nb; ++b) {
+            stored += count[b];
+            RleSlice<Voxel>& s = out.slices[static_cast<std::size_t>(x0 + b)];
+            s.voxels.reserve(stored);
+            s.row_runs.assign(static_cast<std::size_t>(nz) + 1, 0);
+            s.row_voxels.assign(static_cast<std::size_t>(nz) + 1, 0);
+        }
+        int start[kBlock], length[kBlock], end[kBlock];
+        for (int k = 0; k < nz; ++k) {
+            const RleSlice<Voxel>& src = zr.slices[static_cast<std::size_t>(k)];
+            for (int b = 0; b < nb; ++b) start[b] = length[b] = end[b] = 0;
+            for (int j = 0; j < ny; ++j) {
+                if (src.row_hull[2u * j + 1] <= x0 || src.row_hull[2u * j] >= x1) continue;
+                const Voxel* rec = src.voxels.data() + src.row_voxels[j];
+                int x = 0;
+                for (std::uint32_t p = src.row_runs[j]; p < src.row_runs[j + 1u]; p += 2) {
+                    x += src.runs[p];
+                    const int n = src.runs[p + 1u];
+                    const int a = std::max(x, x0), e = std::min(x + n, x1);
+                    for (int i = a; i < e; ++i) {
+                        const int b = i - x0;
+                        RleSlice<Voxel>& s = out.slices[static_cast<std::size_t>(i)];
+                        if (length[b] > 0 && start[b] + length[b] == j) {
+                            ++length[b];
+                        } else {
+                            if (length[b] > 0) {
+                                s.runs.push_back(static_cast<std::uint16_t>(start[b] - end[b]));
+                                s.runs.push_back(static_cast<std::uint16_t>(length[b]));
+                                end[b] = start[b] + length[b];
+                            }
+                            start[b] = j;
+                            length[b] = 1;
+                        }
+                        s.voxels.push_back(rec[i - x]);
+                    }
+                    rec += n;
+                    x += n;
+                }
+            }
+            for (int b = 0; b < nb; ++b) {
+                RleSlice<Voxel>& s = out.slices[static_cast<std::size_t>(x0 + b)];
+                if (length[b] > 0) {
+                    s.runs.push_back(static_cast<std::uint16_t>(start[b] - end[b]));
+                    s.runs.push_back(static_cast<std::uint16_t>(length[b]));
+                }
+                s.row_runs[k + 1u] = static_cast<std::uint32_t>(s.runs.size());
+                s.row_voxels[k + 1u] = static_cast<std::uint32_t>(s.voxels.size());
+            }
+        }
+        for (int b = 0; b < nb; ++b) {
+            RleSlice<Voxel>& s = out.slices[static_cast<std::size_t>(x0 + b)];
+            s.runs.shrink_to_fit();
+            fill_row_hulls(s, nz);
+        }
+    });
+    out.stored = zr.stored;
+    return out;
 }
 
 // Visit every stored voxel of an encoding: fn(volume index, record).
@@ -298,24 +447,34 @@ void for_each_stored(const RleVolume<Voxel>& rle, const VolumeGrid& grid, Fn&& f
 
 }  // namespace
 
-ClassifiedRle encode_classified(const VolumeGrid& grid, const Classifier& classifier, int axis,
+ClassifiedRle encode_classified(const VolumeGrid& grid, const Classifier& classifier,
                                 int threads) {
-    return encode<ClassifiedVoxel>(
-        grid, axis, threads, [&](std::uint16_t q, std::size_t index, ClassifiedVoxel& out) {
+    return encode_z<ClassifiedVoxel>(
+        grid, threads, [&](std::uint16_t q, std::size_t index, ClassifiedVoxel& out) {
             out = classifier.classify(q, index);
             return out.alpha != 0;
         });
 }
 
-ValueRle encode_values(const VolumeGrid& grid, const std::vector<std::uint8_t>& keep, int axis,
+ValueRle encode_values(const VolumeGrid& grid, const std::vector<std::uint8_t>& keep,
                        int threads) {
     if (keep.size() != grid.voxel_count()) throw RenderError("value mask has the wrong size");
-    return encode<std::uint16_t>(grid, axis, threads,
-                                 [&](std::uint16_t q, std::size_t index, std::uint16_t& out) {
-                                     out = q;
-                                     return keep[index] != 0;
-                                 });
+    return encode_z<std::uint16_t>(grid, threads,
+                                   [&](std::uint16_t q, std::size_t index, std::uint16_t& out) {
+                                       out = q;
+                                       return keep[index] != 0;
+                                   });
 }
+
+template <typename Voxel>
+RleVolume<Voxel> derive_encoding(const RleVolume<Voxel>& z, int axis, int threads) {
+    if (z.frame.axis != 2) throw RenderError("derive_encoding needs the z encoding");
+    if (axis == 1) return regroup_y(z, threads);
+    if (axis == 0) return transpose_x(z, threads);
+    throw ParameterError("derive_encoding: axis must be 0 or 1, got " + std::to_string(axis));
+}
+template ClassifiedRle derive_encoding(const ClassifiedRle&, int, int);
+template ValueRle derive_encoding(const ValueRle&, int, int);
 
 std::vector<std::uint8_t> hot_mask(const VolumeGrid& grid, const VisibleRange& range, bool max,
                                    int threads) {

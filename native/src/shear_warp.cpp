@@ -510,12 +510,17 @@ const Classifier& ShearWarp::classifier() {
     return *classifier_;
 }
 
+// The z encoding is built from the volume, the other two from it (derive_encoding: the same
+// records, without classifying again), so any axis first builds z.
 const ClassifiedRle& ShearWarp::classified(int axis, int threads) {
     if (!classified_[axis]) {
         const Classifier& c = classifier();
         const double t0 = now_ms();
-        classified_[axis] =
-            std::make_unique<ClassifiedRle>(encode_classified(grid_, c, axis, threads));
+        auto& z = classified_[2];
+        if (!z) z = std::make_unique<ClassifiedRle>(encode_classified(grid_, c, threads));
+        if (axis != 2) {
+            classified_[axis] = std::make_unique<ClassifiedRle>(derive_encoding(*z, axis, threads));
+        }
         encode_ms_ += now_ms() - t0;
     }
     return *classified_[axis];
@@ -523,15 +528,19 @@ const ClassifiedRle& ShearWarp::classified(int axis, int threads) {
 
 const ValueRle& ShearWarp::values(int axis, bool max, int threads) {
     if (!has_table_) throw RenderError("set_transfer must be called before rendering");
-    auto& slot = values_[max ? 1 : 0][axis];
-    if (!slot) {
+    auto& side = values_[max ? 1 : 0];
+    if (!side[axis]) {
         const double t0 = now_ms();
-        auto& mask = masks_[max ? 1 : 0];
-        if (mask.empty()) mask = hot_mask(grid_, visible_range(table_), max, threads);
-        slot = std::make_unique<ValueRle>(encode_values(grid_, mask, axis, threads));
+        auto& z = side[2];
+        if (!z) {
+            auto& mask = masks_[max ? 1 : 0];
+            if (mask.empty()) mask = hot_mask(grid_, visible_range(table_), max, threads);
+            z = std::make_unique<ValueRle>(encode_values(grid_, mask, threads));
+        }
+        if (axis != 2) side[axis] = std::make_unique<ValueRle>(derive_encoding(*z, axis, threads));
         encode_ms_ += now_ms() - t0;
     }
-    return *slot;
+    return *side[axis];
 }
 
 const CellRuns& ShearWarp::cells(int axis, CellKind kind, int threads) {

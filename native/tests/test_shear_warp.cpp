@@ -92,8 +92,15 @@ void test_round_trip() {
         std::uint16_t q_top = 0;
         for (std::uint16_t v : q) q_top = std::max(q_top, v);
         const Classifier classifier(t, normals, q_top);
+        const ClassifiedRle z = encode_classified(g, classifier, 2);
         for (int axis = 0; axis < 3; ++axis) {
-            const ClassifiedRle rle = encode_classified(g, classifier, axis, 2);
+            const ClassifiedRle rle = axis == 2 ? encode_classified(g, classifier, 1)
+                                                : derive_encoding(z, axis, 2);
+            assert(rle.stored == stored);
+            const AxisFrame expect = AxisFrame::of(g, axis);
+            for (int a = 0; a < 3; ++a) {
+                assert(rle.frame.axes[a] == expect.axes[a] && rle.frame.n[a] == expect.n[a]);
+            }
             const AxisFrame& f = rle.frame;
             for (int w = 0; w < f.n[2]; ++w) {
                 const auto& slice = rle.slices[static_cast<std::size_t>(w)];

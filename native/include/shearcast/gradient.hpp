@@ -48,18 +48,21 @@ GradientSetup gradient_setup(const VolumeGrid& grid, const Mat3& index_to_world,
                              double value_scale, int threads);
 
 // The loop compute_gradients runs, for renderers that keep something else per voxel (the
-// shear-warp's quantized normals): fn(k, first, g) for every voxel row (k its slice, first
-// the linear index of its voxel i = 0, g the row's nx gradients as (gx, gy, gz) triples in
-// patient space, value units per mm), computed exactly as compute_gradients computes them
-// before quantization. `m` is value_scale * index_to_world^-T (float). Slices are shared out
-// with parallel_for; one slice is visited by one worker, row by row.
+// shear-warp's quantized normals): fn(k, first, gx, gy, gz) for every voxel row (k its slice,
+// first the linear index of its voxel i = 0, gx/gy/gz the row's nx gradient components in
+// patient space, value units per mm, one array each), computed exactly as compute_gradients
+// computes them before quantization. `m` is value_scale * index_to_world^-T (float). Slices
+// are shared out with parallel_for; one slice is visited by one worker, row by row.
 template <typename Fn>
 void for_each_gradient(const VolumeGrid& grid, const float m[3][3], int threads, Fn&& fn) {
     const int nx = grid.nx, ny = grid.ny, nz = grid.nz;
     const std::size_t sy = grid.stride_y(), sz = grid.stride_z();
     parallel_for(nz, threads, [&](long kk, int) {
         const int k = static_cast<int>(kk);
-        std::vector<float> g(3 * static_cast<std::size_t>(nx));
+        std::vector<float> rows(3 * static_cast<std::size_t>(nx));
+        float* const gx = rows.data();
+        float* const gy = gx + nx;
+        float* const gz = gy + nx;
         const int k0 = k > 0 ? k - 1 : k, k1 = k < nz - 1 ? k + 1 : k;
         const float fk = (k1 - k0) == 2 ? 0.5f : 1.0f;
         for (int j = 0; j < ny; ++j) {
@@ -71,34 +74,30 @@ void for_each_gradient(const VolumeGrid& grid, const float m[3][3], int threads,
             const std::uint16_t* row_j1 = grid.data + k * sz + j1 * sy;
             const std::uint16_t* row_k0 = grid.data + k0 * sz + j * sy;
             const std::uint16_t* row_k1 = grid.data + k1 * sz + j * sy;
-            // One voxel with the border rule (one-sided differences at the ends of an axis).
-            auto at = [&](int i) {
-                const int i0 = i > 0 ? i - 1 : i, i1 = i < nx - 1 ? i + 1 : i;
-                const float fi = (i1 - i0) == 2 ? 0.5f : 1.0f;
-                const float d0 = fi * (static_cast<float>(row[i1]) - static_cast<float>(row[i0]));
-                const float d1 = fj * (static_cast<float>(row_j1[i]) - static_cast<float>(row_j0[i]));
-                const float d2 = fk * (static_cast<float>(row_k1[i]) - static_cast<float>(row_k0[i]));
-                g[3 * i] = m[0][0] * d0 + m[0][1] * d1 + m[0][2] * d2;
-                g[3 * i + 1] = m[1][0] * d0 + m[1][1] * d1 + m[1][2] * d2;
-                g[3 * i + 2] = m[2][0] * d0 + m[2][1] * d1 + m[2][2] * d2;
-            };
-            at(0);
-            if (nx > 1) at(nx - 1);
-            // The interior, where the rule is a central difference (fi = 0.5): the same
-            // arithmetic without the per-voxel border tests, so the compiler vectorizes it.
             const float m00 = m[0][0], m01 = m[0][1], m02 = m[0][2];
             const float m10 = m[1][0], m11 = m[1][1], m12 = m[1][2];
             const float m20 = m[2][0], m21 = m[2][1], m22 = m[2][2];
-            float* out = g.data();
-            for (int i = 1; i < nx - 1; ++i) {
-                const float d0 = 0.5f * (static_cast<float>(row[i + 1]) - static_cast<float>(row[i - 1]));
+            // One voxel: d0 from the neighbours i0, i1 with factor fi.
+            auto at = [&](int i, int i0, int i1, float fi) {
+                const float d0 = fi * (static_cast<float>(row[i1]) - static_cast<float>(row[i0]));
                 const float d1 = fj * (static_cast<float>(row_j1[i]) - static_cast<float>(row_j0[i]));
                 const float d2 = fk * (static_cast<float>(row_k1[i]) - static_cast<float>(row_k0[i]));
-                out[3 * i] = m00 * d0 + m01 * d1 + m02 * d2;
-                out[3 * i + 1] = m10 * d0 + m11 * d1 + m12 * d2;
-                out[3 * i + 2] = m20 * d0 + m21 * d1 + m22 * d2;
+                gx[i] = m00 * d0 + m01 * d1 + m02 * d2;
+                gy[i] = m10 * d0 + m11 * d1 + m12 * d2;
+                gz[i] = m20 * d0 + m21 * d1 + m22 * d2;
+            };
+            // The ends with the border rule (one-sided differences), the interior with the
+            // central difference and no per-voxel tests, so the compiler vectorizes it (one
+            // array per component: no interleaved stores).
+            if (nx == 1) {
+                at(0, 0, 0, 1.0f);
+            } else {
+                at(0, 0, 1, 1.0f);
+                at(nx - 1, nx - 2, nx - 1, 1.0f);
             }
-            fn(k, base, static_cast<const float*>(g.data()));
+            for (int i = 1; i < nx - 1; ++i) at(i, i - 1, i + 1, 0.5f);
+            fn(k, base, static_cast<const float*>(gx), static_cast<const float*>(gy),
+               static_cast<const float*>(gz));
         }
     });
 }

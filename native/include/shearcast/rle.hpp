@@ -220,14 +220,21 @@ struct CellRuns {
 CellRuns encode_cells(const VolumeGrid& grid, const std::vector<std::uint8_t>& mask, int axis,
                       int threads);
 
-// Classified encoding of axis `axis` (0, 1, 2). Threads split blocks of slices.
-ClassifiedRle encode_classified(const VolumeGrid& grid, const Classifier& classifier, int axis,
+// The classified encoding of axis 2 (z slices, scanlines along x), built from the volume.
+// Threads split the slices.
+ClassifiedRle encode_classified(const VolumeGrid& grid, const Classifier& classifier,
                                 int threads);
 
-// Value encoding of axis `axis`: `keep` is a dense per-voxel mask (volume order, non-zero =
+// The value encoding of axis 2: `keep` is a dense per-voxel mask (volume order, non-zero =
 // store), typically hot_mask() below.
-ValueRle encode_values(const VolumeGrid& grid, const std::vector<std::uint8_t>& keep, int axis,
+ValueRle encode_values(const VolumeGrid& grid, const std::vector<std::uint8_t>& keep,
                        int threads);
+
+// The encoding of axis 0 or 1 from the axis-2 encoding `z`: the same stored voxels and
+// records in the other axis's order (axis 1 regroups z's scanlines, axis 0 transposes each z
+// slice), without classifying again. Equal to encoding that axis from the volume.
+template <typename Voxel>
+RleVolume<Voxel> derive_encoding(const RleVolume<Voxel>& z, int axis, int threads);
 
 // The 3x3x3 dilation of {q > range.lo} (max = true) or {q < range.hi} (max = false).
 std::vector<std::uint8_t> hot_mask(const VolumeGrid& grid, const VisibleRange& range, bool max,
