@@ -516,80 +516,212 @@ std::vector<std::uint8_t> hot_mask(const VolumeGrid& grid, const VisibleRange& r
     return b;
 }
 
-std::vector<std::uint8_t> cell_mask(const VolumeGrid& grid, const TransferTable& table,
-                                    CellKind kind, int threads) {
-    grid.validate();
+namespace {
+
+// Whether a cell whose corners span [lo, hi] can be visible (the rules of rle.hpp), answered
+// with per-value tables: composite is TransferTable::any_visible(lo, hi) -- a visible entry
+// among floor(lo s) .. ceil(hi s) -- as "the first visible entry at or after floor(lo s) is
+// at most ceil(hi s)", two loads and a compare instead of floor, ceil and two prefix loads.
+struct CellQuery {
+    CellKind kind = CellKind::composite;
+    VisibleRange range;
+    std::vector<std::int32_t> first_visible;  // q -> first visible entry >= floor(q s), or entries
+    std::vector<std::int32_t> last_entry;     // q -> ceil(q s), clamped
+
+    CellQuery(const TransferTable& table, CellKind k, std::uint16_t q_top)
+        : kind(k), range(visible_range(table)) {
+        if (kind != CellKind::composite) return;
+        const int n = table.entries();
+        std::vector<std::int32_t> next(static_cast<std::size_t>(n) + 1, n);
+        for (int e = n - 1; e >= 0; --e) next[e] = table.rgba()[4 * e + 3] > 0.0f ? e : next[e + 1u];
+        const double s = (n - 1) / table.q_max();
+        first_visible.resize(static_cast<std::size_t>(q_top) + 1);
+        last_entry.resize(first_visible.size());
+        for (std::size_t q = 0; q < first_visible.size(); ++q) {
+            const int e0 = std::max(0, std::min(static_cast<int>(std::floor(q * s)), n - 1));
+            const int e1 = std::max(0, std::min(static_cast<int>(std::ceil(q * s)), n - 1));
+            first_visible[q] = next[static_cast<std::size_t>(e0)];
+            last_entry[q] = e1;
+        }
+    }
+    template <CellKind K>
+    bool visible(std::uint16_t lo, std::uint16_t hi) const {
+        if (K == CellKind::composite) return first_visible[lo] <= last_entry[hi];
+        if (K == CellKind::mip) return range.any && hi >= range.lo;
+        return range.any && lo <= range.hi;
+    }
+};
+
+// Per-worker rows of the z cell encoder, grown once.
+struct CellScratch {
+    std::vector<std::uint16_t> lo, hi;  // per voxel column of a cell row: min / max of 4 voxels
+    std::vector<std::uint64_t> bits;    // visible cells of the row
+    std::vector<std::uint16_t> runs;    // the slab's runs so far
+};
+
+template <CellKind K>
+void encode_cell_slab(const VolumeGrid& grid, const CellQuery& query, int k, CellScratch& w,
+                      CellSlab& s) {
     const int nx = grid.nx, ny = grid.ny, nz = grid.nz;
     const std::size_t sy = grid.stride_y(), sz = grid.stride_z();
-    const VisibleRange range = visible_range(table);
-    std::vector<std::uint8_t> mask(grid.voxel_count(), 0);
-    const int cx = std::max(nx - 1, 1), cy = std::max(ny - 1, 1), cz = std::max(nz - 1, 1);
-    parallel_for(cz, threads, [&](long kk, int) {
-        const int k = static_cast<int>(kk), k1 = nz > 1 ? k + 1 : k;
-        // Min and max over the 2 x 2 voxel rows (j, j + 1) x (k, k + 1) of each cell row, then
-        // over the voxel pair (i, i + 1).
-        std::vector<std::uint16_t> lo(static_cast<std::size_t>(nx)), hi(static_cast<std::size_t>(nx));
-        for (int j = 0; j < cy; ++j) {
-            const int j1 = ny > 1 ? j + 1 : j;
-            const std::uint16_t* r[4] = {grid.data + k * sz + j * sy, grid.data + k * sz + j1 * sy,
-                                         grid.data + k1 * sz + j * sy, grid.data + k1 * sz + j1 * sy};
-            for (int i = 0; i < nx; ++i) {
-                lo[i] = std::min(std::min(r[0][i], r[1][i]), std::min(r[2][i], r[3][i]));
-                hi[i] = std::max(std::max(r[0][i], r[1][i]), std::max(r[2][i], r[3][i]));
-            }
-            std::uint8_t* out = mask.data() + k * sz + j * sy;
-            for (int i = 0; i < cx; ++i) {
-                const int i1 = nx > 1 ? i + 1 : i;
-                const std::uint16_t a = std::min(lo[i], lo[i1]), b = std::max(hi[i], hi[i1]);
-                bool visible = false;
-                if (kind == CellKind::composite) visible = table.any_visible(a, b);
-                else if (kind == CellKind::mip) visible = range.any && b >= range.lo;
-                else visible = range.any && a <= range.hi;
-                out[i] = visible;
-            }
+    const int cx = std::max(nx - 1, 1), cy = std::max(ny - 1, 1);
+    const int k1 = nz > 1 ? k + 1 : k;
+    w.lo.resize(static_cast<std::size_t>(nx));
+    w.hi.resize(static_cast<std::size_t>(nx));
+    w.bits.assign(static_cast<std::size_t>(cx + 63) / 64, 0);
+    w.runs.clear();
+    s.row_runs.assign(static_cast<std::size_t>(cy) + 1, 0);
+    std::uint16_t* lo = w.lo.data();
+    std::uint16_t* hi = w.hi.data();
+    for (int j = 0; j < cy; ++j) {
+        // Min and max over the 2 x 2 voxel rows (j, j + 1) x (k, k + 1), then over the voxel
+        // pair (i, i + 1) of each cell.
+        const int j1 = ny > 1 ? j + 1 : j;
+        const std::uint16_t* r[4] = {grid.data + k * sz + j * sy, grid.data + k * sz + j1 * sy,
+                                     grid.data + k1 * sz + j * sy, grid.data + k1 * sz + j1 * sy};
+        for (int i = 0; i < nx; ++i) {
+            lo[i] = std::min(std::min(r[0][i], r[1][i]), std::min(r[2][i], r[3][i]));
+            hi[i] = std::max(std::max(r[0][i], r[1][i]), std::max(r[2][i], r[3][i]));
         }
-    });
-    return mask;
+        std::uint64_t* bits = w.bits.data();
+        for (int i0 = 0; i0 < cx; i0 += 64) {
+            const int i1 = std::min(cx, i0 + 64);
+            std::uint64_t word = 0;
+            for (int i = i0; i < i1; ++i) {
+                const int n = nx > 1 ? i + 1 : i;
+                const bool on = query.visible<K>(std::min(lo[i], lo[n]), std::max(hi[i], hi[n]));
+                word |= static_cast<std::uint64_t>(on ? 1 : 0) << (i - i0);
+            }
+            bits[i0 >> 6] = word;
+        }
+        for (int a = next_bit(bits, 0, cx, true); a < cx;) {
+            const int e = next_bit(bits, a, cx, false);
+            w.runs.push_back(static_cast<std::uint16_t>(a));
+            w.runs.push_back(static_cast<std::uint16_t>(e));
+            a = next_bit(bits, e, cx, true);
+        }
+        s.row_runs[static_cast<std::size_t>(j) + 1] = static_cast<std::uint32_t>(w.runs.size());
+    }
+    s.runs.assign(w.runs.begin(), w.runs.end());
 }
 
-CellRuns encode_cells(const VolumeGrid& grid, const std::vector<std::uint8_t>& mask, int axis,
-                      int threads) {
-    if (mask.size() != grid.voxel_count()) throw RenderError("cell mask has the wrong size");
-    CellRuns cells;
-    cells.frame = AxisFrame::of(grid, axis);
-    const AxisFrame& f = cells.frame;
-    for (int a = 0; a < 3; ++a) cells.nc[a] = std::max(f.n[a] - 1, 1);
-    const std::size_t strides[3] = {1, grid.stride_y(), grid.stride_z()};
-    const std::size_t su = strides[f.axes[0]], sv = strides[f.axes[1]], sw = strides[f.axes[2]];
-    const int ncu = cells.nc[0], ncv = cells.nc[1], ncw = cells.nc[2];
-    cells.slabs.resize(static_cast<std::size_t>(ncw));
-    parallel_for(ncw, threads, [&](long wc, int) {
-        CellSlab& s = cells.slabs[static_cast<std::size_t>(wc)];
-        s.row_runs.assign(static_cast<std::size_t>(ncv) + 1, 0);
-        for (int vc = 0; vc < ncv; ++vc) {
-            const std::uint8_t* m = mask.data() + static_cast<std::size_t>(wc) * sw + vc * sv;
-            int start = -1;
-            for (int uc = 0; uc < ncu; ++uc) {
-                const bool on = m[uc * su] != 0;
-                if (on && start < 0) start = uc;
-                if (!on && start >= 0) {
-                    s.runs.push_back(static_cast<std::uint16_t>(start));
-                    s.runs.push_back(static_cast<std::uint16_t>(uc));
-                    start = -1;
+std::size_t visible_cells(const CellRuns& cells) {
+    std::size_t n = 0;
+    for (const auto& s : cells.slabs) {
+        for (std::size_t p = 0; p < s.runs.size(); p += 2) n += s.runs[p + 1] - s.runs[p];
+    }
+    return n;
+}
+
+// Axis 1 from the z cell runs: row zc of slab yc is row yc of z slab zc.
+CellRuns regroup_cells_y(const CellRuns& zc, const VolumeGrid& grid, int threads) {
+    CellRuns out;
+    out.frame = AxisFrame::of(grid, 1);
+    for (int a = 0; a < 3; ++a) out.nc[a] = std::max(out.frame.n[a] - 1, 1);
+    const int cy = zc.nc[1], cz = zc.nc[2];
+    out.slabs.resize(static_cast<std::size_t>(cy));
+    parallel_for(cy, threads, [&](long jj, int) {
+        const std::size_t j = static_cast<std::size_t>(jj);
+        CellSlab& s = out.slabs[j];
+        s.row_runs.resize(static_cast<std::size_t>(cz) + 1);
+        s.row_runs[0] = 0;
+        for (int k = 0; k < cz; ++k) {
+            const CellSlab& src = zc.slabs[static_cast<std::size_t>(k)];
+            s.row_runs[k + 1u] = s.row_runs[k] + (src.row_runs[j + 1] - src.row_runs[j]);
+        }
+        s.runs.resize(s.row_runs[static_cast<std::size_t>(cz)]);
+        for (int k = 0; k < cz; ++k) {
+            const CellSlab& src = zc.slabs[static_cast<std::size_t>(k)];
+            std::copy(src.runs.begin() + src.row_runs[j], src.runs.begin() + src.row_runs[j + 1],
+                      s.runs.begin() + s.row_runs[static_cast<std::size_t>(k)]);
+        }
+    });
+    out.visible = zc.visible;
+    return out;
+}
+
+// Axis 0 from the z cell runs: each z slab transposed (blocks of 64 x-cell slabs per thread,
+// as transpose_x does for voxels; runs along y-cells, rows zc).
+CellRuns transpose_cells_x(const CellRuns& zc, const VolumeGrid& grid, int threads) {
+    CellRuns out;
+    out.frame = AxisFrame::of(grid, 0);
+    for (int a = 0; a < 3; ++a) out.nc[a] = std::max(out.frame.n[a] - 1, 1);
+    const int cx = zc.nc[0], cy = zc.nc[1], cz = zc.nc[2];
+    out.slabs.resize(static_cast<std::size_t>(cx));
+    constexpr int kBlock = 64;
+    parallel_for((cx + kBlock - 1) / kBlock, threads, [&](long item, int) {
+        const int x0 = static_cast<int>(item) * kBlock, x1 = std::min(cx, x0 + kBlock);
+        const int nb = x1 - x0;
+        int start[kBlock], end[kBlock];  // the pending run of each slab: [start, end), or empty
+        for (int b = 0; b < nb; ++b) {
+            out.slabs[static_cast<std::size_t>(x0 + b)].row_runs.assign(static_cast<std::size_t>(cz) + 1, 0);
+        }
+        for (int k = 0; k < cz; ++k) {
+            const CellSlab& src = zc.slabs[static_cast<std::size_t>(k)];
+            for (int b = 0; b < nb; ++b) start[b] = end[b] = 0;
+            for (int j = 0; j < cy; ++j) {
+                for (std::uint32_t p = src.row_runs[j]; p < src.row_runs[j + 1u]; p += 2) {
+                    const int a = std::max<int>(src.runs[p], x0), e = std::min<int>(src.runs[p + 1u], x1);
+                    for (int i = a; i < e; ++i) {
+                        const int b = i - x0;
+                        if (end[b] > start[b] && end[b] == j) {
+                            ++end[b];
+                            continue;
+                        }
+                        if (end[b] > start[b]) {
+                            auto& runs = out.slabs[static_cast<std::size_t>(i)].runs;
+                            runs.push_back(static_cast<std::uint16_t>(start[b]));
+                            runs.push_back(static_cast<std::uint16_t>(end[b]));
+                        }
+                        start[b] = j;
+                        end[b] = j + 1;
+                    }
                 }
             }
-            if (start >= 0) {
-                s.runs.push_back(static_cast<std::uint16_t>(start));
-                s.runs.push_back(static_cast<std::uint16_t>(ncu));
+            for (int b = 0; b < nb; ++b) {
+                CellSlab& s = out.slabs[static_cast<std::size_t>(x0 + b)];
+                if (end[b] > start[b]) {
+                    s.runs.push_back(static_cast<std::uint16_t>(start[b]));
+                    s.runs.push_back(static_cast<std::uint16_t>(end[b]));
+                }
+                s.row_runs[k + 1u] = static_cast<std::uint32_t>(s.runs.size());
             }
-            s.row_runs[static_cast<std::size_t>(vc) + 1] = static_cast<std::uint32_t>(s.runs.size());
         }
-        s.runs.shrink_to_fit();
+        for (int b = 0; b < nb; ++b) out.slabs[static_cast<std::size_t>(x0 + b)].runs.shrink_to_fit();
     });
-    for (const auto& s : cells.slabs) {
-        for (std::size_t p = 0; p < s.runs.size(); p += 2) cells.visible += s.runs[p + 1] - s.runs[p];
-    }
+    out.visible = zc.visible;
+    return out;
+}
+
+}  // namespace
+
+CellRuns encode_cells(const VolumeGrid& grid, const TransferTable& table, CellKind kind,
+                      std::uint16_t q_top, int threads) {
+    grid.validate();
+    CellRuns cells;
+    cells.frame = AxisFrame::of(grid, 2);
+    for (int a = 0; a < 3; ++a) cells.nc[a] = std::max(cells.frame.n[a] - 1, 1);
+    const CellQuery query(table, kind, q_top);
+    cells.slabs.resize(static_cast<std::size_t>(cells.nc[2]));
+    std::vector<CellScratch> scratch(
+        static_cast<std::size_t>(std::min(resolve_threads(threads), max_pool_workers())));
+    parallel_for(cells.nc[2], threads, [&](long k, int worker) {
+        CellScratch& w = scratch[static_cast<std::size_t>(worker)];
+        CellSlab& s = cells.slabs[static_cast<std::size_t>(k)];
+        const int kk = static_cast<int>(k);
+        if (kind == CellKind::composite) encode_cell_slab<CellKind::composite>(grid, query, kk, w, s);
+        else if (kind == CellKind::mip) encode_cell_slab<CellKind::mip>(grid, query, kk, w, s);
+        else encode_cell_slab<CellKind::minip>(grid, query, kk, w, s);
+    });
+    cells.visible = visible_cells(cells);
     return cells;
+}
+
+CellRuns derive_cells(const CellRuns& z, const VolumeGrid& grid, int axis, int threads) {
+    if (z.frame.axis != 2) throw RenderError("derive_cells needs the z cell runs");
+    if (axis == 1) return regroup_cells_y(z, grid, threads);
+    if (axis == 0) return transpose_cells_x(z, grid, threads);
+    throw ParameterError("derive_cells: axis must be 0 or 1, got " + std::to_string(axis));
 }
 
 std::vector<ClassifiedVoxel> classify_dense(const VolumeGrid& grid, const Classifier& classifier,

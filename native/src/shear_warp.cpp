@@ -488,7 +488,6 @@ void ShearWarp::set_transfer(const TransferTable& table) {
     for (auto& m : masks_) m = std::vector<std::uint8_t>();
     for (auto& kind : cells_)
         for (auto& c : kind) c.reset();
-    for (auto& m : cell_masks_) m = std::vector<std::uint8_t>();
     post_step_ = -1.0;
     table_ = table;
     has_table_ = true;
@@ -543,18 +542,20 @@ const ValueRle& ShearWarp::values(int axis, bool max, int threads) {
     return *side[axis];
 }
 
+// As classified(): the z cell runs from the volume, the other axes derived from them.
 const CellRuns& ShearWarp::cells(int axis, CellKind kind, int threads) {
     if (!has_table_) throw RenderError("set_transfer must be called before rendering");
-    const int k = static_cast<int>(kind);
-    auto& slot = cells_[k][axis];
-    if (!slot) {
+    auto& kind_slots = cells_[static_cast<int>(kind)];
+    if (!kind_slots[axis]) {
         const double t0 = now_ms();
-        auto& mask = cell_masks_[k];
-        if (mask.empty()) mask = cell_mask(grid_, table_, kind, threads);
-        slot = std::make_unique<CellRuns>(encode_cells(grid_, mask, axis, threads));
+        auto& z = kind_slots[2];
+        if (!z) z = std::make_unique<CellRuns>(encode_cells(grid_, table_, kind, q_top_, threads));
+        if (axis != 2) {
+            kind_slots[axis] = std::make_unique<CellRuns>(derive_cells(*z, grid_, axis, threads));
+        }
         encode_ms_ += now_ms() - t0;
     }
-    return *slot;
+    return *kind_slots[axis];
 }
 
 void ShearWarp::prepare(Mode mode, int threads) {
@@ -588,7 +589,6 @@ std::size_t ShearWarp::memory_bytes() const {
     for (int a = 0; a < 3; ++a) b += encoding_bytes(a);
     std::lock_guard<std::mutex> lock(mutex_);
     for (const auto& m : masks_) b += m.size();
-    for (const auto& m : cell_masks_) b += m.size();
     return b;
 }
 

@@ -144,6 +144,70 @@ void test_round_trip() {
     std::printf("round trip: %zu of %zu voxels stored\n", stored, dense.size());
 }
 
+// Cell runs (post-classification): for every kind and axis, the runs are exactly the cells a
+// brute-force test over each cell's 8 corners calls visible (rle.hpp's rules), also on a
+// volume with an axis of one voxel and with a table whose visible band is narrow.
+void test_cell_runs() {
+    const int shapes[2][3] = {{23, 17, 11}, {9, 1, 6}};
+    for (const auto& shape : shapes) {
+        const int nx = shape[0], ny = shape[1], nz = shape[2];
+        std::vector<std::uint16_t> q(static_cast<std::size_t>(nx) * ny * nz);
+        for (std::size_t n = 0; n < q.size(); ++n) q[n] = static_cast<std::uint16_t>((n * 2654435761u >> 7) % 1101);
+        const std::uint16_t q_top = *std::max_element(q.begin(), q.end());
+        const VolumeGrid g{q.data(), nx, ny, nz};
+        for (const TransferTable& t : {ramp_table(1100.0, 0.3f, 0.7f, 0.8f), ramp_table(1100.0, 0.95f, 0.97f, 1.0f)}) {
+            const VisibleRange range = visible_range(t);
+            for (CellKind kind : {CellKind::composite, CellKind::mip, CellKind::minip}) {
+                const CellRuns z = encode_cells(g, t, kind, q_top, 2);
+                std::size_t expected_visible = 0;
+                for (int axis = 0; axis < 3; ++axis) {
+                    const CellRuns cells = axis == 2 ? encode_cells(g, t, kind, q_top, 1)
+                                                     : derive_cells(z, g, axis, 2);
+                    const AxisFrame expect = AxisFrame::of(g, axis);
+                    int nc[3];
+                    for (int a = 0; a < 3; ++a) {
+                        assert(cells.frame.axes[a] == expect.axes[a] && cells.frame.n[a] == expect.n[a]);
+                        nc[a] = std::max(expect.n[a] - 1, 1);
+                        assert(cells.nc[a] == nc[a]);
+                    }
+                    assert(cells.slabs.size() == static_cast<std::size_t>(nc[2]));
+                    std::size_t visible = 0;
+                    for (int w = 0; w < nc[2]; ++w) {
+                        const CellSlab& slab = cells.slabs[static_cast<std::size_t>(w)];
+                        for (int v = 0; v < nc[1]; ++v) {
+                            std::vector<char> on(static_cast<std::size_t>(nc[0]), 0);
+                            for (std::uint32_t p = slab.row_runs[v]; p < slab.row_runs[v + 1u]; p += 2) {
+                                assert(slab.runs[p] < slab.runs[p + 1u] && slab.runs[p + 1u] <= nc[0]);
+                                for (int u = slab.runs[p]; u < slab.runs[p + 1u]; ++u) on[u] = 1;
+                            }
+                            for (int u = 0; u < nc[0]; ++u) {
+                                int c[3];
+                                c[expect.axes[0]] = u, c[expect.axes[1]] = v, c[expect.axes[2]] = w;
+                                std::uint16_t lo = 65535, hi = 0;
+                                for (int corner = 0; corner < 8; ++corner) {
+                                    const int i = std::min(c[0] + (corner & 1), nx - 1);
+                                    const int j = std::min(c[1] + (corner >> 1 & 1), ny - 1);
+                                    const int k = std::min(c[2] + (corner >> 2), nz - 1);
+                                    const std::uint16_t val = g.at(i, j, k);
+                                    lo = std::min(lo, val), hi = std::max(hi, val);
+                                }
+                                const bool want = kind == CellKind::composite ? t.any_visible(lo, hi)
+                                                  : kind == CellKind::mip     ? range.any && hi >= range.lo
+                                                                              : range.any && lo <= range.hi;
+                                assert(on[static_cast<std::size_t>(u)] == want);
+                                visible += want;
+                            }
+                        }
+                    }
+                    assert(cells.visible == visible);
+                    if (axis == 0) expected_visible = visible;
+                    assert(visible == expected_visible);
+                }
+            }
+        }
+    }
+}
+
 void test_threads_and_slab() {
     // A slab of constant value between k = 4 and k = 11 in a 32^3 volume.
     const int n = 32;
@@ -260,6 +324,7 @@ void test_errors() {
 
 int main() {
     test_round_trip();
+    test_cell_runs();
     test_threads_and_slab();
     test_errors();
     std::printf("test_shear_warp: ok\n");

@@ -193,11 +193,8 @@ VisibleRange visible_range(const TransferTable& table);
 // offset 0, along an axis of one voxel), the footprint of every trilinear sample inside it. A
 // cell is visible when the value range [min, max] of its 8 corners can be visible: composite
 // `TransferTable::any_visible(min, max)` (exact: a trilinear value lies in the corners' range),
-// mip `max > lo`, minip `min < hi` (VisibleRange), so skipping invisible cells is exact. The
-// mask is dense in volume order (cell (i, j, k) at voxel index (i, j, k)).
+// mip `max > lo`, minip `min < hi` (VisibleRange), so skipping invisible cells is exact.
 enum class CellKind { composite = 0, mip = 1, minip = 2 };
-std::vector<std::uint8_t> cell_mask(const VolumeGrid& grid, const TransferTable& table,
-                                    CellKind kind, int threads);
 
 // The visible cells of one principal axis as runs: per cell slab wc (between slices wc and
 // wc + 1) and cell row vc, (first, end) pairs of visible cells along u.
@@ -217,8 +214,13 @@ struct CellRuns {
         return b;
     }
 };
-CellRuns encode_cells(const VolumeGrid& grid, const std::vector<std::uint8_t>& mask, int axis,
-                      int threads);
+// The visible cells of axis 2 (z slabs, cell rows along x) from the volume, whose values are
+// at most q_top. Threads split the slabs.
+CellRuns encode_cells(const VolumeGrid& grid, const TransferTable& table, CellKind kind,
+                      std::uint16_t q_top, int threads);
+// Axis 0 or 1 from the z cell runs (regrouped rows for y, each z slab transposed for x), as
+// derive_encoding does for voxels.
+CellRuns derive_cells(const CellRuns& z, const VolumeGrid& grid, int axis, int threads);
 
 // The classified encoding of axis 2 (z slices, scanlines along x), built from the volume.
 // Threads split the slices.

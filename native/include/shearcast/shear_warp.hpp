@@ -250,7 +250,6 @@ class ShearWarp {
     std::unique_ptr<ValueRle> values_[2][3];          // [minip, mip][axis]
     std::vector<std::uint8_t> masks_[2];              // hot masks, [minip, mip]
     std::unique_ptr<CellRuns> cells_[3][3];           // [CellKind][axis] (post-classification)
-    std::vector<std::uint8_t> cell_masks_[3];         // [CellKind]
     Classification classification_ = Classification::automatic;
     int slice_samples_ = 0;
     double anisotropy_ = 1.0;
