@@ -485,7 +485,6 @@ void ShearWarp::set_transfer(const TransferTable& table) {
     for (auto& c : classified_) c.reset();
     for (auto& side : values_)
         for (auto& v : side) v.reset();
-    for (auto& m : masks_) m = std::vector<std::uint8_t>();
     for (auto& kind : cells_)
         for (auto& c : kind) c.reset();
     post_step_ = -1.0;
@@ -531,10 +530,10 @@ const ValueRle& ShearWarp::values(int axis, bool max, int threads) {
     if (!side[axis]) {
         const double t0 = now_ms();
         auto& z = side[2];
+        // The hot mask is needed only for z (the other axes are derived), so it is not kept.
         if (!z) {
-            auto& mask = masks_[max ? 1 : 0];
-            if (mask.empty()) mask = hot_mask(grid_, visible_range(table_), max, threads);
-            z = std::make_unique<ValueRle>(encode_values(grid_, mask, threads));
+            z = std::make_unique<ValueRle>(
+                encode_values(grid_, hot_mask(grid_, visible_range(table_), max, threads), threads));
         }
         if (axis != 2) side[axis] = std::make_unique<ValueRle>(derive_encoding(*z, axis, threads));
         encode_ms_ += now_ms() - t0;
@@ -587,8 +586,6 @@ std::size_t ShearWarp::encoding_bytes(int axis) const {
 std::size_t ShearWarp::memory_bytes() const {
     std::size_t b = normals_.bytes();
     for (int a = 0; a < 3; ++a) b += encoding_bytes(a);
-    std::lock_guard<std::mutex> lock(mutex_);
-    for (const auto& m : masks_) b += m.size();
     return b;
 }
 

@@ -201,7 +201,7 @@ class ShearWarp {
     bool prefilter() const { return prefilter_; }
     void set_prefilter(bool on) { prefilter_ = on; }
 
-    // Bytes of acceleration structures: normals, encodings, masks.
+    // Bytes of acceleration structures: normals and encodings.
     std::size_t memory_bytes() const;
     // Bytes of the encodings of one axis (0 when not built): classified + value encodings.
     std::size_t encoding_bytes(int axis) const;
@@ -248,7 +248,6 @@ class ShearWarp {
     std::unique_ptr<Classifier> classifier_;
     std::unique_ptr<ClassifiedRle> classified_[3];
     std::unique_ptr<ValueRle> values_[2][3];          // [minip, mip][axis]
-    std::vector<std::uint8_t> masks_[2];              // hot masks, [minip, mip]
     std::unique_ptr<CellRuns> cells_[3][3];           // [CellKind][axis] (post-classification)
     Classification classification_ = Classification::automatic;
     int slice_samples_ = 0;
