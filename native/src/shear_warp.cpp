@@ -690,6 +690,15 @@ inline bool footprint(double u, int n, int& u0, float& fu) {
     return true;
 }
 
+// The two voxel scanlines v0, v0 + 1 of `slice` that feed an intermediate scanline at v
+// (weight fv of the second); false when v is outside the volume or both store nothing.
+template <typename Voxel>
+inline bool feeding_rows(const RleSlice<Voxel>& slice, double v, int nv, int& v0, float& fv) {
+    if (!footprint(v, nv, v0, fv)) return false;
+    const std::size_t v_end = std::min<std::size_t>(static_cast<std::size_t>(v0) + 2, nv);
+    return slice.row_runs[static_cast<std::size_t>(v0)] != slice.row_runs[v_end];
+}
+
 // Stretches of live pixels of [x0, x1): fn(xs, xe) from a live pixel up to the next opaque one.
 template <typename Fn>
 inline void for_live(int* links, int x0, int x1, Fn&& fn) {
@@ -843,15 +852,10 @@ void scanline(const Frame& fr, Scratch<typename M::Row>& sc, int w, int y, doubl
     using Voxel = typename M::Voxel;
     const ShearWarpFactorization& f = fr.f;
     const int nu = f.frame.n[0], nv = f.frame.n[1];
-
-    // The two voxel scanlines v0, v0 + 1 of the slice that feed scanline y (weight fv of the
-    // second); nothing to do when both are empty.
+    const RleSlice<Voxel>& slice = M::rle(fr).slices[static_cast<std::size_t>(w)];
     int v0;
     float fv;
-    if (!footprint(a_v * y + c, nv, v0, fv)) return;
-    const RleSlice<Voxel>& slice = M::rle(fr).slices[static_cast<std::size_t>(w)];
-    const std::size_t v_end = std::min<std::size_t>(static_cast<std::size_t>(v0) + 2, nv);
-    if (slice.row_runs[static_cast<std::size_t>(v0)] == slice.row_runs[v_end]) return;
+    if (!feeding_rows(slice, a_v * y + c, nv, v0, fv)) return;
 
     // Gather the runs of both scanlines that reach live pixels: convert the voxels those
     // pixels read into the dense scratch rows and record the pixel spans. Voxels that only
@@ -967,6 +971,134 @@ void scanline(const Frame& fr, Scratch<typename M::Row>& sc, int w, int y, doubl
     for (int s = 0; s < 2; ++s) {
         Row* row = sc.row[s].data() + 1;
         for (const Span& span : sc.spans[s]) std::fill(row + span.u0, row + span.u1, blank);
+    }
+}
+
+// One voxel scanline of a slice read in increasing u (the merged walk of unit_scanline):
+// [us, ue) is the current run of stored voxels clipped to the kept interval, `rec[u]` the
+// record of its voxel u; us = ue = kNoRun once no run is left.
+constexpr int kNoRun = std::numeric_limits<int>::max();
+
+template <typename Voxel>
+struct RunCursor {
+    const std::uint16_t* run = nullptr;  // the next (skip, count) pair
+    const std::uint16_t* run_end = nullptr;
+    const Voxel* vox = nullptr;          // the next run's first record
+    const Voxel* rec = nullptr;
+    int u = 0;                           // end of the last run read (unclipped)
+    int us = kNoRun, ue = kNoRun;
+    int ul = 0, uh1 = 0;                 // kept voxels [ul, uh1)
+
+    // The next run that keeps a voxel.
+    void advance() {
+        while (run != run_end) {
+            const int s = u + run[0], e = s + run[1];
+            rec = vox - s;
+            vox += run[1];
+            run += 2;
+            u = e;
+            if (s >= uh1) break;
+            us = std::max(s, ul);
+            ue = std::min(e, uh1);
+            if (us < ue) return;
+        }
+        us = ue = kNoRun;
+    }
+    // Move to the run holding voxel uu or, when uu is transparent, the next one.
+    void seek(int uu) {
+        while (uu >= ue) advance();
+    }
+};
+
+// The scanline skeleton's unit fast path for composite modes (parallel, S_u = 1): the same
+// pixels, voxels and arithmetic as scanline<M, true>, hence the same image, in one pass
+// that walks both voxel scanlines' runs and the scanline's live pixels together (as VolPack
+// does, Lacroute's thesis §4.2) instead of gathering the voxels into scratch rows, listing
+// and merging pixel spans and restoring the rows: at ~2.6 composited pixels per scanline
+// and slice that fixed cost was most of the compositing. A voxel is converted when a live
+// pixel reads it (once per run of consecutive live pixels: the right voxels of a pixel are
+// the left ones of the next); a stretch of pixels that reads no stored voxel is jumped over.
+template <typename M>
+void unit_scanline(const Frame& fr, int w, int y, double a_v, double b, double c, int x_lo,
+                   int x_hi, typename M::Pixel* img, int* links) {
+    using Voxel = typename M::Voxel;
+    using Row = typename M::Row;
+    const ShearWarpFactorization& f = fr.f;
+    const int nu = f.frame.n[0], nv = f.frame.n[1];
+    const RleSlice<Voxel>& slice = M::rle(fr).slices[static_cast<std::size_t>(w)];
+    int v0;
+    float fv;
+    if (!feeding_rows(slice, a_v * y + c, nv, v0, fv)) return;
+
+    // Pixel x reads voxels x + ib and x + ib + 1 of both scanlines, with the same weights.
+    const int ib = ifloor(b);
+    RunCursor<Voxel> row[2];
+    int x_start = kNoRun, x_end = x_lo;
+    for (int s = 0; s < 2; ++s) {
+        const int v = v0 + s;
+        int ul = 0, uh = nu - 1;
+        if (v >= nv || (fr.clip->active && !fr.clip->row(f.frame, v, w, ul, uh))) continue;
+        // The row's hull: when every pixel its stored voxels can reach is opaque, none of its
+        // runs is walked.
+        const std::size_t vi = static_cast<std::size_t>(v);
+        const int hu0 = std::max<int>(slice.row_hull[2 * vi], ul);
+        const int hu1 = std::min<int>(slice.row_hull[2 * vi + 1], uh + 1);
+        if (hu0 >= hu1) continue;
+        const int hx0 = std::max(x_lo, hu0 - 1 - ib), hx1 = std::min(x_hi, hu1 - ib);
+        if (hx0 >= hx1) continue;
+        const int first_live = find_live(links, hx0);
+        if (first_live >= hx1) continue;
+        RunCursor<Voxel>& r = row[s];
+        r.run = slice.runs.data() + slice.row_runs[vi];
+        r.run_end = slice.runs.data() + slice.row_runs[vi + 1];
+        r.vox = slice.voxels.data() + slice.row_voxels[vi];
+        r.ul = ul;
+        r.uh1 = uh + 1;
+        r.advance();
+        x_start = std::min(x_start, first_live);
+        x_end = std::max(x_end, hx1);
+    }
+    if (x_start >= x_end) return;
+
+    const typename M::Correction corr = M::correction(fr, v0, w);
+    const float fu = static_cast<float>(b - ib);
+    const float wt[4] = {(1 - fu) * (1 - fv), fu * (1 - fv), (1 - fu) * fv, fu * fv};
+    // The converted voxel uu of a scanline whose cursor has been moved to it (0: transparent).
+    auto value = [&](const RunCursor<Voxel>& r, int uu) {
+        return uu >= r.us ? M::convert(fr, corr, r.rec[uu], uu) : M::blank(fr);
+    };
+    Row l0{}, l1{};
+    bool have_left = false;  // l0, l1 hold the left voxels of pixel x
+    int x = x_start;
+    while (x < x_end) {
+        const int u = x + ib;
+        if (!have_left) {
+            row[0].seek(u);
+            row[1].seek(u);
+            const int next = std::min(row[0].us, row[1].us);
+            if (next > u + 1) {
+                // Pixel x reads no stored voxel: on to the first live pixel that can.
+                if (next >= x_end + 1 + ib) break;
+                x = find_live(links, next - 1 - ib);
+                continue;
+            }
+            l0 = value(row[0], u);
+            l1 = value(row[1], u);
+        }
+        row[0].seek(u + 1);
+        row[1].seek(u + 1);
+        const Row r0 = value(row[0], u + 1), r1 = value(row[1], u + 1);
+        M::fold(fr, img, links, x, wt[0] * l0 + wt[1] * r0 + wt[2] * l1 + wt[3] * r1);
+        ++x;
+        if (links[x] == x && std::min(row[0].us, row[1].us) <= u + 2) {
+            // The next pixel is live and reads a stored voxel: its left voxels are these.
+            l0 = r0;
+            l1 = r1;
+            have_left = true;
+        } else {
+            x = find_live(links, x);
+            have_left = false;
+        }
     }
 }
 
@@ -1224,6 +1356,9 @@ void composite_bands(const Frame& fr, std::vector<Scratch<typename M::Row>>& scr
                 if (x_lo >= x_hi || no_voxels) continue;
                 if constexpr (M::kPost) {
                     post_scanline<M>(fr, sc, pl, y, a_u, a_v, b, c, x_lo, x_hi,
+                                     img + static_cast<std::size_t>(y) * iw, l);
+                } else if constexpr (Unit && M::kLinks) {
+                    unit_scanline<M>(fr, w, y, a_v, b, c, x_lo, x_hi,
                                      img + static_cast<std::size_t>(y) * iw, l);
                 } else {
                     scanline<M, Unit>(fr, sc, w, y, a_u, a_v, b, c, x_lo, x_hi,
