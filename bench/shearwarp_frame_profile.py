@@ -16,9 +16,9 @@ trilinear upsampling, the opaque or translucent ramp, white, VolPack's shading, 
 * ``--mode callgrind`` (the default) runs this script under ``valgrind --tool=callgrind``
   with collection only inside ``shearcast::ShearWarp::render*`` (the Python side is not
   counted) and prints the instructions per frame and the top functions (inclusive).
-* ``--mode time`` renders the views ``--repeat`` times pinned to one core
-  (``taskset -c 1`` is applied by the script itself through ``os.sched_setaffinity``) and
-  prints the median and minimum ms/frame of ``Renderer.render``.
+* ``--mode time`` renders the views ``--repeat`` times, with ``--threads 1`` pinned to one
+  core (the last one, as ``taskset -c 1`` on two cores, through ``os.sched_setaffinity``),
+  and prints the median and minimum ms/frame of ``Renderer.render``.
 * ``--ab OTHER_SITE`` (with ``--mode time``): a second process imports shearcast from
   ``OTHER_SITE`` (a directory holding a ``shearcast`` package with its built ``_native``,
   e.g. a copy of the package before a change) and the two render the same views
@@ -122,7 +122,8 @@ def pin() -> None:
 
 def serve(args: argparse.Namespace) -> None:
     """The A/B worker: read an azimuth per line, render it, answer with its ms."""
-    pin()
+    if args.threads == 1:
+        pin()
     ours, renderer = build(args.shape, args.ramp)
     frame(ours, renderer, 0.0, args.size, args.threads)  # warm
     print("ready", flush=True)

@@ -1307,7 +1307,26 @@ void composite_bands(const Frame& fr, std::vector<Scratch<typename M::Row>>& scr
     const ShearWarpFactorization& f = fr.f;
     const int iw = f.width, ih = f.height, nu = f.frame.n[0], nw = f.frame.n[2];
     constexpr bool kLinks = std::is_same<typename M::Pixel, Shaded>::value;
-    (void)nw;
+    // Pre-classification visits the slices, post-classification the sample planes: each
+    // one's slice map and pixel range, the same for every band, computed once (into the
+    // calling thread's table, grown and never shrunk, which the workers read).
+    struct Step {
+        Frame::Plane pl;
+        int w, x_lo, x_hi;
+        double a_u, a_v, b, c;
+    };
+    const int steps = M::kPost ? fr.planes : nw;
+    thread_local std::vector<Step> step_table;
+    if (step_table.size() < static_cast<std::size_t>(steps)) step_table.resize(static_cast<std::size_t>(steps));
+    for (int step = 0; step < steps; ++step) {
+        Step& st = step_table[static_cast<std::size_t>(step)];
+        st.w = f.forward ? step : nw - 1 - step;
+        st.pl = Frame::Plane{};
+        if constexpr (M::kPost) st.pl = fr.plane(step);
+        f.slice_map(M::kPost ? st.pl.w : static_cast<double>(st.w), st.a_u, st.a_v, st.b, st.c);
+        pixel_range(st.a_u, st.b, nu, iw, st.x_lo, st.x_hi);
+    }
+    const Step* table = step_table.data();
     const long bands = (ih + kBand - 1) / kBand;
     parallel_for(bands, threads, [&](long band, int worker) {
         Scratch<typename M::Row>& sc = scratch[static_cast<std::size_t>(worker)];
@@ -1321,16 +1340,11 @@ void composite_bands(const Frame& fr, std::vector<Scratch<typename M::Row>>& scr
             }
         }
         bool done[kBand] = {false, false, false, false};
-        // Pre-classification visits the slices, post-classification the sample planes.
-        const int steps = M::kPost ? fr.planes : nw;
         for (int step = 0; step < steps; ++step) {
-            const int w = f.forward ? step : nw - 1 - step;
-            Frame::Plane pl{};
-            if constexpr (M::kPost) pl = fr.plane(step);
-            double a_u, a_v, b, c;
-            f.slice_map(M::kPost ? pl.w : static_cast<double>(w), a_u, a_v, b, c);
-            int x_lo, x_hi;
-            pixel_range(a_u, b, nu, iw, x_lo, x_hi);
+            const Step& st = table[step];
+            const int w = st.w, x_lo = st.x_lo, x_hi = st.x_hi;
+            const double a_u = st.a_u, a_v = st.a_v, b = st.b, c = st.c;
+            const Frame::Plane& pl = st.pl;
             // Pre-classification: the voxel rows the band's scanlines read (v grows with y)
             // store nothing in this slice: no scanline call (the row index is a prefix sum).
             bool no_voxels = false;
@@ -1598,10 +1612,17 @@ void ShearWarp::draw(const ViewSpec& view, const RenderParams& params, float* ou
             workspace_->shade_rgb.resize(kNormalCount);
         }
         Shaded* shade_rgb = workspace_->shade_rgb.data();
+        // (r k / 255 + spec, g .., b .., 1) as one vector expression: lane by lane the same
+        // float operations, and 0 k + (0 spec + 1) is exactly 1 in the last lane.
+        const Shaded rgb_v = {rgb[0], rgb[1], rgb[2], 0.0f};
+        const Shaded spec_lanes = {1.0f, 1.0f, 1.0f, 0.0f}, alpha_lane = {0.0f, 0.0f, 0.0f, 1.0f};
+        auto put_rgb_of = [&](int n, float k_lit, float spec) {
+            const float k = k_lit * (1.0f / 255.0f);
+            shade_rgb[n] = rgb_v * k + (spec * spec_lanes + alpha_lane);
+        };
         auto put_rgb = [&](int n) {
-            const float k = shade_table_[2 * static_cast<std::size_t>(n)] * (1.0f / 255.0f);
-            const float spec = shade_table_[2 * static_cast<std::size_t>(n) + 1];
-            shade_rgb[n] = Shaded{rgb[0] * k + spec, rgb[1] * k + spec, rgb[2] * k + spec, 1.0f};
+            put_rgb_of(n, shade_table_[2 * static_cast<std::size_t>(n)],
+                       shade_table_[2 * static_cast<std::size_t>(n) + 1]);
         };
         // Shading table over the quantized normals (shading.hpp's model, two-sided).
         if (!shade_valid_ || !same_lighting(shade_lighting_, params.lighting)) {
@@ -1646,7 +1667,7 @@ void ShearWarp::draw(const ViewSpec& view, const RenderParams& params, float* ou
                         for (int j = 0; j < 4; ++j) {
                             shade_table_[2 * static_cast<std::size_t>(n + j)] = k[j];
                             shade_table_[2 * static_cast<std::size_t>(n + j) + 1] = spec[j];
-                            if (uniform_cl) put_rgb(n + j);
+                            if (uniform_cl) put_rgb_of(n + j, k[j], spec[j]);
                         }
                     }
                 }
