@@ -730,6 +730,11 @@ struct TableCorrection {
         return direct ? direct[alpha] : alpha_lookup(table, alpha);
     }
 };
+// The same when the frame has the direct table (unit_scanline's dispatch): one load.
+struct DirectCorrection {
+    const float* direct;
+    float operator()(std::uint16_t alpha, int) const { return direct[alpha]; }
+};
 
 // Opacity correction, perspective: the slice distance of the ray through voxel u of one voxel
 // scanline, s(u) = sqrt(A u^2 + B u + C) (the ray's direction per unit w, in mm), so
@@ -783,7 +788,8 @@ struct CompositeMode {
     }
 
     // One classified voxel, opacity-corrected and shaded (premultiplied colour).
-    static Row convert(const Frame& fr, const Correction& corr, const Voxel& vx, int u) {
+    template <typename C>
+    static Row convert(const Frame& fr, const C& corr, const Voxel& vx, int u) {
         const float a = corr(vx.alpha, u);
         if constexpr (Uniform) return a * static_cast<const Shaded*>(fr.shade_rgb)[vx.normal];
         const float* s = fr.shade + 2 * vx.normal;
@@ -1018,7 +1024,7 @@ struct RunCursor {
 // and slice that fixed cost was most of the compositing. A voxel is converted when a live
 // pixel reads it (once per run of consecutive live pixels: the right voxels of a pixel are
 // the left ones of the next); a stretch of pixels that reads no stored voxel is jumped over.
-template <typename M>
+template <typename M, bool Direct>
 void unit_scanline(const Frame& fr, int w, int y, double a_v, double b, double c, int x_lo,
                    int x_hi, typename M::Pixel* img, int* links) {
     using Voxel = typename M::Voxel;
@@ -1060,7 +1066,15 @@ void unit_scanline(const Frame& fr, int w, int y, double a_v, double b, double c
     }
     if (x_start >= x_end) return;
 
-    const typename M::Correction corr = M::correction(fr, v0, w);
+    // The opacity correction: the frame's direct table when it has one (parallel, no
+    // gradient opacity), else the mode's (the same floats either way).
+    using Correction = typename std::conditional<Direct, DirectCorrection, typename M::Correction>::type;
+    Correction corr;
+    if constexpr (Direct) {
+        corr = {fr.alpha_direct[fr.half_slice(w) ? 1 : 0]};
+    } else {
+        corr = M::correction(fr, v0, w);
+    }
     const float fu = static_cast<float>(b - ib);
     const float wt[4] = {(1 - fu) * (1 - fv), fu * (1 - fv), (1 - fu) * fv, fu * fv};
     // The converted voxel uu of a scanline whose cursor has been moved to it (0: transparent).
@@ -1355,6 +1369,7 @@ void composite_bands(const Frame& fr, std::vector<Scratch<typename M::Row>>& scr
                 const auto& runs = M::rle(fr).slices[static_cast<std::size_t>(w)].row_runs;
                 no_voxels = vlo > vhi || runs[static_cast<std::size_t>(vlo)] == runs[static_cast<std::size_t>(vhi) + 1];
             }
+            if (x_lo >= x_hi || no_voxels) continue;
             bool any_live = !kLinks;
             for (int y = y0; y < y1; ++y) {
                 int* l = kLinks ? link_base + static_cast<std::size_t>(y) * (iw + 1) : nullptr;
@@ -1367,13 +1382,17 @@ void composite_bands(const Frame& fr, std::vector<Scratch<typename M::Row>>& scr
                     }
                     any_live = true;
                 }
-                if (x_lo >= x_hi || no_voxels) continue;
                 if constexpr (M::kPost) {
                     post_scanline<M>(fr, sc, pl, y, a_u, a_v, b, c, x_lo, x_hi,
                                      img + static_cast<std::size_t>(y) * iw, l);
                 } else if constexpr (Unit && M::kLinks) {
-                    unit_scanline<M>(fr, w, y, a_v, b, c, x_lo, x_hi,
-                                     img + static_cast<std::size_t>(y) * iw, l);
+                    if (fr.alpha_direct[0] != nullptr) {
+                        unit_scanline<M, true>(fr, w, y, a_v, b, c, x_lo, x_hi,
+                                               img + static_cast<std::size_t>(y) * iw, l);
+                    } else {
+                        unit_scanline<M, false>(fr, w, y, a_v, b, c, x_lo, x_hi,
+                                                img + static_cast<std::size_t>(y) * iw, l);
+                    }
                 } else {
                     scanline<M, Unit>(fr, sc, w, y, a_u, a_v, b, c, x_lo, x_hi,
                                       img + static_cast<std::size_t>(y) * iw, l);
