@@ -751,10 +751,12 @@ struct RayCorrection {
 // Front-to-back "over" of premultiplied sample s into pixel x; a pixel whose opacity reaches
 // max_ray_opacity is linked out of every later slice (early ray termination, Lacroute & Levoy
 // 1994 §4.2).
-inline void over(const Frame& fr, Shaded* img, int* links, int x, const Shaded& s) {
+// (max_opacity by value: a float the loops keep in a register, which a load from the frame
+// after every store to the image, a float array it might alias, would not be.)
+inline void over(float max_opacity, Shaded* img, int* links, int x, const Shaded& s) {
     Shaded& p = img[x];
     p += (1.0f - p[3]) * s;
-    if (p[3] >= fr.max_opacity) links[x] = x + 1;
+    if (p[3] >= max_opacity) links[x] = x + 1;
 }
 
 // Compositing modes of the one scanline skeleton below (STYLE §4): what the voxel scanlines
@@ -809,8 +811,8 @@ struct CompositeMode {
     }
     // "Over" of one resampled premultiplied sample; an opaque pixel is linked out of every
     // later slice (early ray termination, Lacroute & Levoy 1994 §4.2).
-    static void fold(const Frame& fr, Pixel* img, int* links, int x, const Shaded& s) {
-        if (s[3] > 0.0f) over(fr, img, links, x, s);
+    static void fold(float max_opacity, Pixel* img, int* links, int x, const Shaded& s) {
+        if (s[3] > 0.0f) over(max_opacity, img, links, x, s);
     }
 };
 
@@ -840,7 +842,7 @@ struct ExtremumMode {
         return wt[0] * static_cast<float>(r0[u]) + wt[1] * static_cast<float>(r0[u + 1]) +
                wt[2] * static_cast<float>(r1[u]) + wt[3] * static_cast<float>(r1[u + 1]);
     }
-    static void fold(const Frame&, Pixel* values, int*, int x, float q) {
+    static void fold(float, Pixel* values, int*, int x, float q) {
         float& m = values[x];
         m = Max ? std::max(m, q) : std::min(m, q);
     }
@@ -950,6 +952,7 @@ void scanline(const Frame& fr, Scratch<typename M::Row>& sc, int w, int y, doubl
     merge_spans(sc.spans[0], sc.spans[1], sc.merged);
 
     // Resample: every live pixel takes the bilinear combination of its 4 voxels around (u, v).
+    const float max_opacity = fr.max_opacity;
     const Row* r0 = sc.row[0].data() + 1;
     const Row* r1 = sc.row[1].data() + 1;
     if (Unit) {
@@ -957,7 +960,7 @@ void scanline(const Frame& fr, Scratch<typename M::Row>& sc, int w, int y, doubl
         const float wt[4] = {(1 - fu) * (1 - fv), fu * (1 - fv), (1 - fu) * fv, fu * fv};
         for (const Span& span : sc.merged) {
             for (int x = M::first(links, span.x0); x < span.x1; x = M::next(links, x)) {
-                M::fold(fr, img, links, x, M::sample(r0, r1, x + ib, wt));
+                M::fold(max_opacity, img, links, x, M::sample(r0, r1, x + ib, wt));
             }
         }
     } else {
@@ -967,7 +970,7 @@ void scanline(const Frame& fr, Scratch<typename M::Row>& sc, int w, int y, doubl
                 float fu;
                 if (!footprint(a_u * x + b, nu, u0, fu)) continue;
                 const float wt[4] = {(1 - fu) * (1 - fv), fu * (1 - fv), (1 - fu) * fv, fu * fv};
-                M::fold(fr, img, links, x, M::sample(r0, r1, u0, wt));
+                M::fold(max_opacity, img, links, x, M::sample(r0, r1, u0, wt));
             }
         }
     }
@@ -1081,38 +1084,35 @@ void unit_scanline(const Frame& fr, int w, int y, double a_v, double b, double c
     auto value = [&](const RunCursor<Voxel>& r, int uu) {
         return uu >= r.us ? M::convert(fr, corr, r.rec[uu], uu) : M::blank(fr);
     };
-    Row l0{}, l1{};
-    bool have_left = false;  // l0, l1 hold the left voxels of pixel x
+    const float max_opacity = fr.max_opacity;
     int x = x_start;
     while (x < x_end) {
-        const int u = x + ib;
-        if (!have_left) {
-            row[0].seek(u);
-            row[1].seek(u);
-            const int next = std::min(row[0].us, row[1].us);
-            if (next > u + 1) {
-                // Pixel x reads no stored voxel: on to the first live pixel that can.
-                if (next >= x_end + 1 + ib) break;
-                x = find_live(links, next - 1 - ib);
-                continue;
-            }
-            l0 = value(row[0], u);
-            l1 = value(row[1], u);
+        // x is live: find the first stored voxel either scanline holds from its left voxel on.
+        int u = x + ib;
+        row[0].seek(u);
+        row[1].seek(u);
+        const int next = std::min(row[0].us, row[1].us);
+        if (next > u + 1) {
+            // Pixel x reads no stored voxel: on to the first live pixel that can.
+            if (next >= x_end + 1 + ib) break;
+            x = find_live(links, next - 1 - ib);
+            continue;
         }
-        row[0].seek(u + 1);
-        row[1].seek(u + 1);
-        const Row r0 = value(row[0], u + 1), r1 = value(row[1], u + 1);
-        M::fold(fr, img, links, x, wt[0] * l0 + wt[1] * r0 + wt[2] * l1 + wt[3] * r1);
-        ++x;
-        if (links[x] == x && std::min(row[0].us, row[1].us) <= u + 2) {
-            // The next pixel is live and reads a stored voxel: its left voxels are these.
+        // Consecutive live pixels that read stored voxels; the right voxels of one are the
+        // left voxels of the next.
+        Row l0 = value(row[0], u), l1 = value(row[1], u);
+        for (;;) {
+            row[0].seek(u + 1);
+            row[1].seek(u + 1);
+            const Row r0 = value(row[0], u + 1), r1 = value(row[1], u + 1);
+            M::fold(max_opacity, img, links, x, wt[0] * l0 + wt[1] * r0 + wt[2] * l1 + wt[3] * r1);
+            ++x;
+            ++u;
+            if (x >= x_end || links[x] != x || std::min(row[0].us, row[1].us) > u + 1) break;
             l0 = r0;
             l1 = r1;
-            have_left = true;
-        } else {
-            x = find_live(links, x);
-            have_left = false;
         }
+        x = find_live(links, x);
     }
 }
 
@@ -1190,7 +1190,7 @@ struct PostCompositeMode {
         }
         const float* sh = fr.shade + 2 * encode_normal(s[1], s[2], s[3]);
         const float k = sh[0] * a, spec = sh[1] * a;
-        over(fr, img, links, x, Shaded{rgba[0] * k + spec, rgba[1] * k + spec, rgba[2] * k + spec, a});
+        over(fr.max_opacity, img, links, x, Shaded{rgba[0] * k + spec, rgba[1] * k + spec, rgba[2] * k + spec, a});
     }
 };
 
