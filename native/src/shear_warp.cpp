@@ -1085,10 +1085,31 @@ void unit_scanline(const Frame& fr, int w, int y, double a_v, double b, double c
         return uu >= r.us ? M::convert(fr, corr, r.rec[uu], uu) : M::blank(fr);
     };
     const float max_opacity = fr.max_opacity;
+    // Pixels [x, xe) whose right voxels are stored (In0, In1) or transparent in each scanline
+    // throughout, so the loop tests neither cursor: l0, l1 are the left voxels of pixel x.
+    // Returns false when it stopped at an opaque pixel, with x the pixel after the last one
+    // composited and l0, l1 its left voxels.
+    auto stretch = [&](auto in0, auto in1, int& x, int xe, Row& l0, Row& l1) {
+        const Voxel* rec0 = row[0].rec + ib + 1;  // rec0[x]: the right voxel of pixel x
+        const Voxel* rec1 = row[1].rec + ib + 1;
+        for (;;) {
+            Row r0{}, r1{};
+            if constexpr (decltype(in0)::value) r0 = M::convert(fr, corr, rec0[x], x + ib + 1);
+            if constexpr (decltype(in1)::value) r1 = M::convert(fr, corr, rec1[x], x + ib + 1);
+            M::fold(max_opacity, img, links, x, wt[0] * l0 + wt[1] * r0 + wt[2] * l1 + wt[3] * r1);
+            ++x;
+            l0 = r0;
+            l1 = r1;
+            if (links[x] != x) return false;
+            if (x >= xe) return true;
+        }
+    };
+    using Yes = std::true_type;
+    using No = std::false_type;
     int x = x_start;
     while (x < x_end) {
         // x is live: find the first stored voxel either scanline holds from its left voxel on.
-        int u = x + ib;
+        const int u = x + ib;
         row[0].seek(u);
         row[1].seek(u);
         const int next = std::min(row[0].us, row[1].us);
@@ -1098,19 +1119,32 @@ void unit_scanline(const Frame& fr, int w, int y, double a_v, double b, double c
             x = find_live(links, next - 1 - ib);
             continue;
         }
-        // Consecutive live pixels that read stored voxels; the right voxels of one are the
-        // left voxels of the next.
+        // Consecutive live pixels that read stored voxels, in stretches over which neither
+        // scanline's right voxel changes from stored to transparent or back; the right voxels
+        // of one pixel are the left voxels of the next.
         Row l0 = value(row[0], u), l1 = value(row[1], u);
         for (;;) {
-            row[0].seek(u + 1);
-            row[1].seek(u + 1);
-            const Row r0 = value(row[0], u + 1), r1 = value(row[1], u + 1);
-            M::fold(max_opacity, img, links, x, wt[0] * l0 + wt[1] * r0 + wt[2] * l1 + wt[3] * r1);
-            ++x;
-            ++u;
-            if (x >= x_end || links[x] != x || std::min(row[0].us, row[1].us) > u + 1) break;
-            l0 = r0;
-            l1 = r1;
+            const int ur = x + ib + 1;  // the right voxels of pixel x
+            row[0].seek(ur);
+            row[1].seek(ur);
+            const bool in0 = ur >= row[0].us, in1 = ur >= row[1].us;
+            // The first voxel from ur on where either scanline changes, and the pixels before
+            // it (at least x: that voxel lies beyond ur).
+            const int change = std::min(in0 ? row[0].ue : row[0].us, in1 ? row[1].ue : row[1].us);
+            const int xe = std::min(x_end, change - 1 - ib);
+            bool live;
+            if (in0 && in1) {
+                live = stretch(Yes{}, Yes{}, x, xe, l0, l1);
+            } else if (in0) {
+                live = stretch(Yes{}, No{}, x, xe, l0, l1);
+            } else if (in1) {
+                live = stretch(No{}, Yes{}, x, xe, l0, l1);
+            } else {
+                // Both right voxels transparent: after pixel x, pixels read nothing stored
+                // until the next stored voxel (`change`), which the outer loop jumps to.
+                live = stretch(No{}, No{}, x, x + 1, l0, l1) && xe == x;
+            }
+            if (!live || x >= x_end) break;
         }
         x = find_live(links, x);
     }
