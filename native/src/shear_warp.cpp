@@ -1090,8 +1090,11 @@ void unit_scanline(const Frame& fr, int w, int y, double a_v, double b, double c
     // Returns false when it stopped at an opaque pixel, with x the pixel after the last one
     // composited and l0, l1 its left voxels.
     auto stretch = [&](auto in0, auto in1, int& x, int xe, Row& l0, Row& l1) {
-        const Voxel* rec0 = row[0].rec + ib + 1;  // rec0[x]: the right voxel of pixel x
-        const Voxel* rec1 = row[1].rec + ib + 1;
+        // rec0[x]: the right voxel of pixel x (only formed for a scanline that has a run here).
+        const Voxel* rec0 = nullptr;
+        const Voxel* rec1 = nullptr;
+        if constexpr (decltype(in0)::value) rec0 = row[0].rec + ib + 1;
+        if constexpr (decltype(in1)::value) rec1 = row[1].rec + ib + 1;
         for (;;) {
             Row r0{}, r1{};
             if constexpr (decltype(in0)::value) r0 = M::convert(fr, corr, rec0[x], x + ib + 1);
