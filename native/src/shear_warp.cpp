@@ -1099,7 +1099,9 @@ void unit_scanline(const Frame& fr, int w, int y, double a_v, double b, double c
             Row r0{}, r1{};
             if constexpr (decltype(in0)::value) r0 = M::convert(fr, corr, rec0[x], x + ib + 1);
             if constexpr (decltype(in1)::value) r1 = M::convert(fr, corr, rec1[x], x + ib + 1);
-            M::fold(max_opacity, img, links, x, wt[0] * l0 + wt[1] * r0 + wt[2] * l1 + wt[3] * r1);
+            // "Over" without the mode's test for an empty sample: these read stored voxels, and
+            // a zero sample (every opacity corrected to 0) leaves the pixel exactly as it is.
+            over(max_opacity, img, links, x, wt[0] * l0 + wt[1] * r0 + wt[2] * l1 + wt[3] * r1);
             ++x;
             l0 = r0;
             l1 = r1;
@@ -1547,7 +1549,12 @@ void ShearWarp::draw(const ViewSpec& view, const RenderParams& params, float* ou
     Frame fr;
     fr.f = factorization(view);
     fr.mode = params.mode;
-    fr.max_opacity = static_cast<float>(params.max_ray_opacity);
+    // At least the smallest positive float (a positive max_ray_opacity below it would round
+    // to 0): every pixel "over" reaches then has a positive opacity, so linking at this
+    // threshold is linking at 0, and a zero sample never links a pixel (the unit scanline's
+    // stretches composite without testing for one).
+    fr.max_opacity = std::max(static_cast<float>(params.max_ray_opacity),
+                              std::numeric_limits<float>::denorm_min());
     const Clip clip(params, grid_);
     fr.clip = &clip;
     const ShearWarpFactorization& f = fr.f;
