@@ -1380,6 +1380,14 @@ void composite_bands(const Frame& fr, std::vector<Scratch<typename M::Row>>& scr
         pixel_range(st.a_u, st.b, nu, iw, st.x_lo, st.x_hi);
     }
     const Step* table = step_table.data();
+    // The links of a scanline with no opaque pixel (l[x] = x), copied into every band's rows
+    // (a memcpy instead of a loop storing one int at a time).
+    thread_local std::vector<int> identity;
+    if (kLinks && identity.size() < static_cast<std::size_t>(iw) + 1) {
+        identity.resize(static_cast<std::size_t>(iw) + 1);
+        for (std::size_t x = 0; x < identity.size(); ++x) identity[x] = static_cast<int>(x);
+    }
+    const int* no_links = identity.data();
     const long bands = (ih + kBand - 1) / kBand;
     parallel_for(bands, threads, [&](long band, int worker) {
         Scratch<typename M::Row>& sc = scratch[static_cast<std::size_t>(worker)];
@@ -1388,8 +1396,8 @@ void composite_bands(const Frame& fr, std::vector<Scratch<typename M::Row>>& scr
                   init);
         if (kLinks) {
             for (int y = y0; y < y1; ++y) {
-                int* l = link_base + static_cast<std::size_t>(y) * (iw + 1);
-                for (int x = 0; x <= iw; ++x) l[x] = x;
+                std::memcpy(link_base + static_cast<std::size_t>(y) * (iw + 1), no_links,
+                            (static_cast<std::size_t>(iw) + 1) * sizeof(int));
             }
         }
         bool done[kBand] = {false, false, false, false};
