@@ -990,13 +990,27 @@ constexpr int kNoRun = std::numeric_limits<int>::max();
 
 template <typename Voxel>
 struct RunCursor {
-    const std::uint16_t* run = nullptr;  // the next (skip, count) pair
-    const std::uint16_t* run_end = nullptr;
-    const Voxel* vox = nullptr;          // the next run's first record
-    const Voxel* rec = nullptr;
-    int u = 0;                           // end of the last run read (unclipped)
+    // Only us and ue are read before start(): a row without a cursor stores nothing.
+    const std::uint16_t* run;  // the next (skip, count) pair
+    const std::uint16_t* run_end;
+    const Voxel* vox;          // the next run's first record
+    const Voxel* rec;
+    int u;                     // end of the last run read (unclipped)
     int us = kNoRun, ue = kNoRun;
-    int ul = 0, uh1 = 0;                 // kept voxels [ul, uh1)
+    int ul, uh1;               // kept voxels [ul, uh1)
+
+    // Start at the first run of a row: its pairs [run, run_end), records from vox, kept
+    // voxels [ul, uh1).
+    void start(const std::uint16_t* r, const std::uint16_t* r_end, const Voxel* v, int lo, int hi1) {
+        run = r;
+        run_end = r_end;
+        vox = v;
+        rec = nullptr;
+        u = 0;
+        ul = lo;
+        uh1 = hi1;
+        advance();
+    }
 
     // The next run that keeps a voxel.
     void advance() {
@@ -1057,13 +1071,8 @@ void unit_scanline(const Frame& fr, int w, int y, double a_v, double b, double c
         if (hx0 >= hx1) continue;
         const int first_live = find_live(links, hx0);
         if (first_live >= hx1) continue;
-        RunCursor<Voxel>& r = row[s];
-        r.run = slice.runs.data() + slice.row_runs[vi];
-        r.run_end = slice.runs.data() + slice.row_runs[vi + 1];
-        r.vox = slice.voxels.data() + slice.row_voxels[vi];
-        r.ul = ul;
-        r.uh1 = uh + 1;
-        r.advance();
+        row[s].start(slice.runs.data() + slice.row_runs[vi], slice.runs.data() + slice.row_runs[vi + 1],
+                     slice.voxels.data() + slice.row_voxels[vi], ul, uh + 1);
         x_start = std::min(x_start, first_live);
         x_end = std::max(x_end, hx1);
     }
