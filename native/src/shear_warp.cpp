@@ -696,6 +696,15 @@ inline bool footprint(double u, int n, int& u0, float& fu) {
     return true;
 }
 
+// The two voxel scanlines v0, v0 + 1 of `slice` that feed an intermediate scanline at v
+// (weight fv of the second); false when v is outside the volume or both store nothing.
+template <typename Voxel>
+inline bool feeding_rows(const RleSlice<Voxel>& slice, double v, int nv, int& v0, float& fv) {
+    if (!footprint(v, nv, v0, fv)) return false;
+    const std::size_t v_end = std::min<std::size_t>(static_cast<std::size_t>(v0) + 2, nv);
+    return slice.row_runs[static_cast<std::size_t>(v0)] != slice.row_runs[v_end];
+}
+
 // Stretches of live pixels of [x0, x1): fn(xs, xe) from a live pixel up to the next opaque one.
 template <typename Fn>
 inline void for_live(int* links, int x0, int x1, Fn&& fn) {
@@ -727,6 +736,11 @@ struct TableCorrection {
         return direct ? direct[alpha] : alpha_lookup(table, alpha);
     }
 };
+// The same when the frame has the direct table (unit_scanline's dispatch): one load.
+struct DirectCorrection {
+    const float* direct;
+    float operator()(std::uint16_t alpha, int) const { return direct[alpha]; }
+};
 
 // Opacity correction, perspective: the slice distance of the ray through voxel u of one voxel
 // scanline, s(u) = sqrt(A u^2 + B u + C) (the ray's direction per unit w, in mm), so
@@ -743,10 +757,12 @@ struct RayCorrection {
 // Front-to-back "over" of premultiplied sample s into pixel x; a pixel whose opacity reaches
 // max_ray_opacity is linked out of every later slice (early ray termination, Lacroute & Levoy
 // 1994 §4.2).
-inline void over(const Frame& fr, Shaded* img, int* links, int x, const Shaded& s) {
+// (max_opacity by value: a float the loops keep in a register, which a load from the frame
+// after every store to the image, a float array it might alias, would not be.)
+inline void over(float max_opacity, Shaded* img, int* links, int x, const Shaded& s) {
     Shaded& p = img[x];
     p += (1.0f - p[3]) * s;
-    if (p[3] >= fr.max_opacity) links[x] = x + 1;
+    if (p[3] >= max_opacity) links[x] = x + 1;
 }
 
 // Compositing modes of the one scanline skeleton below (STYLE §4): what the voxel scanlines
@@ -780,7 +796,8 @@ struct CompositeMode {
     }
 
     // One classified voxel, opacity-corrected and shaded (premultiplied colour).
-    static Row convert(const Frame& fr, const Correction& corr, const Voxel& vx, int u) {
+    template <typename C>
+    static Row convert(const Frame& fr, const C& corr, const Voxel& vx, int u) {
         const float a = corr(vx.alpha, u);
         if constexpr (Uniform) return a * static_cast<const Shaded*>(fr.shade_rgb)[vx.normal];
         const float* s = fr.shade + 2 * vx.normal;
@@ -800,8 +817,8 @@ struct CompositeMode {
     }
     // "Over" of one resampled premultiplied sample; an opaque pixel is linked out of every
     // later slice (early ray termination, Lacroute & Levoy 1994 §4.2).
-    static void fold(const Frame& fr, Pixel* img, int* links, int x, const Shaded& s) {
-        if (s[3] > 0.0f) over(fr, img, links, x, s);
+    static void fold(float max_opacity, Pixel* img, int* links, int x, const Shaded& s) {
+        if (s[3] > 0.0f) over(max_opacity, img, links, x, s);
     }
 };
 
@@ -831,7 +848,7 @@ struct ExtremumMode {
         return wt[0] * static_cast<float>(r0[u]) + wt[1] * static_cast<float>(r0[u + 1]) +
                wt[2] * static_cast<float>(r1[u]) + wt[3] * static_cast<float>(r1[u + 1]);
     }
-    static void fold(const Frame&, Pixel* values, int*, int x, float q) {
+    static void fold(float, Pixel* values, int*, int x, float q) {
         float& m = values[x];
         m = Max ? std::max(m, q) : std::min(m, q);
     }
@@ -849,15 +866,10 @@ void scanline(const Frame& fr, Scratch<typename M::Row>& sc, int w, int y, doubl
     using Voxel = typename M::Voxel;
     const ShearWarpFactorization& f = fr.f;
     const int nu = f.frame.n[0], nv = f.frame.n[1];
-
-    // The two voxel scanlines v0, v0 + 1 of the slice that feed scanline y (weight fv of the
-    // second); nothing to do when both are empty.
+    const RleSlice<Voxel>& slice = M::rle(fr).slices[static_cast<std::size_t>(w)];
     int v0;
     float fv;
-    if (!footprint(a_v * y + c, nv, v0, fv)) return;
-    const RleSlice<Voxel>& slice = M::rle(fr).slices[static_cast<std::size_t>(w)];
-    const std::size_t v_end = std::min<std::size_t>(static_cast<std::size_t>(v0) + 2, nv);
-    if (slice.row_runs[static_cast<std::size_t>(v0)] == slice.row_runs[v_end]) return;
+    if (!feeding_rows(slice, a_v * y + c, nv, v0, fv)) return;
 
     // Gather the runs of both scanlines that reach live pixels: convert the voxels those
     // pixels read into the dense scratch rows and record the pixel spans. Voxels that only
@@ -946,6 +958,7 @@ void scanline(const Frame& fr, Scratch<typename M::Row>& sc, int w, int y, doubl
     merge_spans(sc.spans[0], sc.spans[1], sc.merged);
 
     // Resample: every live pixel takes the bilinear combination of its 4 voxels around (u, v).
+    const float max_opacity = fr.max_opacity;
     const Row* r0 = sc.row[0].data() + 1;
     const Row* r1 = sc.row[1].data() + 1;
     if (Unit) {
@@ -953,7 +966,7 @@ void scanline(const Frame& fr, Scratch<typename M::Row>& sc, int w, int y, doubl
         const float wt[4] = {(1 - fu) * (1 - fv), fu * (1 - fv), (1 - fu) * fv, fu * fv};
         for (const Span& span : sc.merged) {
             for (int x = M::first(links, span.x0); x < span.x1; x = M::next(links, x)) {
-                M::fold(fr, img, links, x, M::sample(r0, r1, x + ib, wt));
+                M::fold(max_opacity, img, links, x, M::sample(r0, r1, x + ib, wt));
             }
         }
     } else {
@@ -963,7 +976,7 @@ void scanline(const Frame& fr, Scratch<typename M::Row>& sc, int w, int y, doubl
                 float fu;
                 if (!footprint(a_u * x + b, nu, u0, fu)) continue;
                 const float wt[4] = {(1 - fu) * (1 - fv), fu * (1 - fv), (1 - fu) * fv, fu * fv};
-                M::fold(fr, img, links, x, M::sample(r0, r1, u0, wt));
+                M::fold(max_opacity, img, links, x, M::sample(r0, r1, u0, wt));
             }
         }
     }
@@ -973,6 +986,187 @@ void scanline(const Frame& fr, Scratch<typename M::Row>& sc, int w, int y, doubl
     for (int s = 0; s < 2; ++s) {
         Row* row = sc.row[s].data() + 1;
         for (const Span& span : sc.spans[s]) std::fill(row + span.u0, row + span.u1, blank);
+    }
+}
+
+// One voxel scanline of a slice read in increasing u (the merged walk of unit_scanline):
+// [us, ue) is the current run of stored voxels clipped to the kept interval, `rec[u]` the
+// record of its voxel u; us = ue = kNoRun once no run is left.
+constexpr int kNoRun = std::numeric_limits<int>::max();
+
+template <typename Voxel>
+struct RunCursor {
+    // Only us and ue are read before start(): a row without a cursor stores nothing.
+    const std::uint16_t* run;  // the next (skip, count) pair
+    const std::uint16_t* run_end;
+    const Voxel* vox;          // the next run's first record
+    const Voxel* rec;
+    int u;                     // end of the last run read (unclipped)
+    int us = kNoRun, ue = kNoRun;
+    int ul, uh1;               // kept voxels [ul, uh1)
+
+    // Start at the first run of a row: its pairs [run, run_end), records from vox, kept
+    // voxels [ul, uh1).
+    void start(const std::uint16_t* r, const std::uint16_t* r_end, const Voxel* v, int lo, int hi1) {
+        run = r;
+        run_end = r_end;
+        vox = v;
+        rec = nullptr;
+        u = 0;
+        ul = lo;
+        uh1 = hi1;
+        advance();
+    }
+
+    // The next run that keeps a voxel.
+    void advance() {
+        while (run != run_end) {
+            const int s = u + run[0], e = s + run[1];
+            rec = vox - s;
+            vox += run[1];
+            run += 2;
+            u = e;
+            if (s >= uh1) break;
+            us = std::max(s, ul);
+            ue = std::min(e, uh1);
+            if (us < ue) return;
+        }
+        us = ue = kNoRun;
+    }
+    // Move to the run holding voxel uu or, when uu is transparent, the next one.
+    void seek(int uu) {
+        while (uu >= ue) advance();
+    }
+};
+
+// The scanline skeleton's unit fast path for composite modes (parallel, S_u = 1): the same
+// pixels, voxels and arithmetic as scanline<M, true>, hence the same image, in one pass
+// that walks both voxel scanlines' runs and the scanline's live pixels together (as VolPack
+// does, Lacroute's thesis §4.2) instead of gathering the voxels into scratch rows, listing
+// and merging pixel spans and restoring the rows: at ~2.6 composited pixels per scanline
+// and slice that fixed cost was most of the compositing. A voxel is converted when a live
+// pixel reads it (once per run of consecutive live pixels: the right voxels of a pixel are
+// the left ones of the next); a stretch of pixels that reads no stored voxel is jumped over.
+template <typename M, bool Direct>
+void unit_scanline(const Frame& fr, int w, int y, double a_v, double b, double c, int x_lo,
+                   int x_hi, typename M::Pixel* img, int* links) {
+    using Voxel = typename M::Voxel;
+    using Row = typename M::Row;
+    const ShearWarpFactorization& f = fr.f;
+    const int nu = f.frame.n[0], nv = f.frame.n[1];
+    const RleSlice<Voxel>& slice = M::rle(fr).slices[static_cast<std::size_t>(w)];
+    int v0;
+    float fv;
+    if (!feeding_rows(slice, a_v * y + c, nv, v0, fv)) return;
+
+    // Pixel x reads voxels x + ib and x + ib + 1 of both scanlines, with the same weights.
+    const int ib = ifloor(b);
+    RunCursor<Voxel> row[2];
+    int x_start = kNoRun, x_end = x_lo;
+    for (int s = 0; s < 2; ++s) {
+        const int v = v0 + s;
+        int ul = 0, uh = nu - 1;
+        if (v >= nv || (fr.clip->active && !fr.clip->row(f.frame, v, w, ul, uh))) continue;
+        // The row's hull: when every pixel its stored voxels can reach is opaque, none of its
+        // runs is walked.
+        const std::size_t vi = static_cast<std::size_t>(v);
+        const int hu0 = std::max<int>(slice.row_hull[2 * vi], ul);
+        const int hu1 = std::min<int>(slice.row_hull[2 * vi + 1], uh + 1);
+        if (hu0 >= hu1) continue;
+        const int hx0 = std::max(x_lo, hu0 - 1 - ib), hx1 = std::min(x_hi, hu1 - ib);
+        if (hx0 >= hx1) continue;
+        const int first_live = find_live(links, hx0);
+        if (first_live >= hx1) continue;
+        row[s].start(slice.runs.data() + slice.row_runs[vi], slice.runs.data() + slice.row_runs[vi + 1],
+                     slice.voxels.data() + slice.row_voxels[vi], ul, uh + 1);
+        x_start = std::min(x_start, first_live);
+        x_end = std::max(x_end, hx1);
+    }
+    if (x_start >= x_end) return;
+
+    // The opacity correction: the frame's direct table when it has one (parallel, no
+    // gradient opacity), else the mode's (the same floats either way).
+    using Correction = typename std::conditional<Direct, DirectCorrection, typename M::Correction>::type;
+    Correction corr;
+    if constexpr (Direct) {
+        corr = {fr.alpha_direct[fr.half_slice(w) ? 1 : 0]};
+    } else {
+        corr = M::correction(fr, v0, w);
+    }
+    const float fu = static_cast<float>(b - ib);
+    const float wt[4] = {(1 - fu) * (1 - fv), fu * (1 - fv), (1 - fu) * fv, fu * fv};
+    // The converted voxel uu of a scanline whose cursor has been moved to it (0: transparent).
+    auto value = [&](const RunCursor<Voxel>& r, int uu) {
+        return uu >= r.us ? M::convert(fr, corr, r.rec[uu], uu) : M::blank(fr);
+    };
+    const float max_opacity = fr.max_opacity;
+    // Pixels [x, xe) whose right voxels are stored (In0, In1) or transparent in each scanline
+    // throughout, so the loop tests neither cursor: l0, l1 are the left voxels of pixel x.
+    // Returns false when it stopped at an opaque pixel, with x the pixel after the last one
+    // composited and l0, l1 its left voxels.
+    auto stretch = [&](auto in0, auto in1, int& x, int xe, Row& l0, Row& l1) {
+        // rec0[x]: the right voxel of pixel x (only formed for a scanline that has a run here).
+        const Voxel* rec0 = nullptr;
+        const Voxel* rec1 = nullptr;
+        if constexpr (decltype(in0)::value) rec0 = row[0].rec + ib + 1;
+        if constexpr (decltype(in1)::value) rec1 = row[1].rec + ib + 1;
+        for (;;) {
+            Row r0{}, r1{};
+            if constexpr (decltype(in0)::value) r0 = M::convert(fr, corr, rec0[x], x + ib + 1);
+            if constexpr (decltype(in1)::value) r1 = M::convert(fr, corr, rec1[x], x + ib + 1);
+            // "Over" without the mode's test for an empty sample: these read stored voxels, and
+            // a zero sample (every opacity corrected to 0) leaves the pixel exactly as it is.
+            over(max_opacity, img, links, x, wt[0] * l0 + wt[1] * r0 + wt[2] * l1 + wt[3] * r1);
+            ++x;
+            l0 = r0;
+            l1 = r1;
+            if (links[x] != x) return false;
+            if (x >= xe) return true;
+        }
+    };
+    using Yes = std::true_type;
+    using No = std::false_type;
+    int x = x_start;
+    while (x < x_end) {
+        // x is live: find the first stored voxel either scanline holds from its left voxel on.
+        const int u = x + ib;
+        row[0].seek(u);
+        row[1].seek(u);
+        const int next = std::min(row[0].us, row[1].us);
+        if (next > u + 1) {
+            // Pixel x reads no stored voxel: on to the first live pixel that can.
+            if (next >= x_end + 1 + ib) break;
+            x = find_live(links, next - 1 - ib);
+            continue;
+        }
+        // Consecutive live pixels that read stored voxels, in stretches over which neither
+        // scanline's right voxel changes from stored to transparent or back; the right voxels
+        // of one pixel are the left voxels of the next.
+        Row l0 = value(row[0], u), l1 = value(row[1], u);
+        for (;;) {
+            const int ur = x + ib + 1;  // the right voxels of pixel x
+            row[0].seek(ur);
+            row[1].seek(ur);
+            const bool in0 = ur >= row[0].us, in1 = ur >= row[1].us;
+            // The first voxel from ur on where either scanline changes, and the pixels before
+            // it (at least x: that voxel lies beyond ur).
+            const int change = std::min(in0 ? row[0].ue : row[0].us, in1 ? row[1].ue : row[1].us);
+            const int xe = std::min(x_end, change - 1 - ib);
+            bool live;
+            if (in0 && in1) {
+                live = stretch(Yes{}, Yes{}, x, xe, l0, l1);
+            } else if (in0) {
+                live = stretch(Yes{}, No{}, x, xe, l0, l1);
+            } else if (in1) {
+                live = stretch(No{}, Yes{}, x, xe, l0, l1);
+            } else {
+                // Both right voxels transparent: after pixel x, pixels read nothing stored
+                // until the next stored voxel (`change`), which the outer loop jumps to.
+                live = stretch(No{}, No{}, x, x + 1, l0, l1) && xe == x;
+            }
+            if (!live || x >= x_end) break;
+        }
+        x = find_live(links, x);
     }
 }
 
@@ -1050,7 +1244,7 @@ struct PostCompositeMode {
         }
         const float* sh = fr.shade + 2 * encode_normal(s[1], s[2], s[3]);
         const float k = sh[0] * a, spec = sh[1] * a;
-        over(fr, img, links, x, Shaded{rgba[0] * k + spec, rgba[1] * k + spec, rgba[2] * k + spec, a});
+        over(fr.max_opacity, img, links, x, Shaded{rgba[0] * k + spec, rgba[1] * k + spec, rgba[2] * k + spec, a});
     }
 };
 
@@ -1181,7 +1375,34 @@ void composite_bands(const Frame& fr, std::vector<Scratch<typename M::Row>>& scr
     const ShearWarpFactorization& f = fr.f;
     const int iw = f.width, ih = f.height, nu = f.frame.n[0], nw = f.frame.n[2];
     constexpr bool kLinks = std::is_same<typename M::Pixel, Shaded>::value;
-    (void)nw;
+    // Pre-classification visits the slices, post-classification the sample planes: each
+    // one's slice map and pixel range, the same for every band, computed once (into the
+    // calling thread's table, grown and never shrunk, which the workers read).
+    struct Step {
+        Frame::Plane pl;
+        int w, x_lo, x_hi;
+        double a_u, a_v, b, c;
+    };
+    const int steps = M::kPost ? fr.planes : nw;
+    thread_local std::vector<Step> step_table;
+    if (step_table.size() < static_cast<std::size_t>(steps)) step_table.resize(static_cast<std::size_t>(steps));
+    for (int step = 0; step < steps; ++step) {
+        Step& st = step_table[static_cast<std::size_t>(step)];
+        st.w = f.forward ? step : nw - 1 - step;
+        st.pl = Frame::Plane{};
+        if constexpr (M::kPost) st.pl = fr.plane(step);
+        f.slice_map(M::kPost ? st.pl.w : static_cast<double>(st.w), st.a_u, st.a_v, st.b, st.c);
+        pixel_range(st.a_u, st.b, nu, iw, st.x_lo, st.x_hi);
+    }
+    const Step* table = step_table.data();
+    // The links of a scanline with no opaque pixel (l[x] = x), copied into every band's rows
+    // (a memcpy instead of a loop storing one int at a time).
+    thread_local std::vector<int> identity;
+    if (kLinks && identity.size() < static_cast<std::size_t>(iw) + 1) {
+        identity.resize(static_cast<std::size_t>(iw) + 1);
+        for (std::size_t x = 0; x < identity.size(); ++x) identity[x] = static_cast<int>(x);
+    }
+    const int* no_links = identity.data();
     const long bands = (ih + kBand - 1) / kBand;
     parallel_for(bands, threads, [&](long band, int worker) {
         Scratch<typename M::Row>& sc = scratch[static_cast<std::size_t>(worker)];
@@ -1190,21 +1411,16 @@ void composite_bands(const Frame& fr, std::vector<Scratch<typename M::Row>>& scr
                   init);
         if (kLinks) {
             for (int y = y0; y < y1; ++y) {
-                int* l = link_base + static_cast<std::size_t>(y) * (iw + 1);
-                for (int x = 0; x <= iw; ++x) l[x] = x;
+                std::memcpy(link_base + static_cast<std::size_t>(y) * (iw + 1), no_links,
+                            (static_cast<std::size_t>(iw) + 1) * sizeof(int));
             }
         }
         bool done[kBand] = {false, false, false, false};
-        // Pre-classification visits the slices, post-classification the sample planes.
-        const int steps = M::kPost ? fr.planes : nw;
         for (int step = 0; step < steps; ++step) {
-            const int w = f.forward ? step : nw - 1 - step;
-            Frame::Plane pl{};
-            if constexpr (M::kPost) pl = fr.plane(step);
-            double a_u, a_v, b, c;
-            f.slice_map(M::kPost ? pl.w : static_cast<double>(w), a_u, a_v, b, c);
-            int x_lo, x_hi;
-            pixel_range(a_u, b, nu, iw, x_lo, x_hi);
+            const Step& st = table[step];
+            const int w = st.w, x_lo = st.x_lo, x_hi = st.x_hi;
+            const double a_u = st.a_u, a_v = st.a_v, b = st.b, c = st.c;
+            const Frame::Plane& pl = st.pl;
             // Pre-classification: the voxel rows the band's scanlines read (v grows with y)
             // store nothing in this slice: no scanline call (the row index is a prefix sum).
             bool no_voxels = false;
@@ -1215,6 +1431,7 @@ void composite_bands(const Frame& fr, std::vector<Scratch<typename M::Row>>& scr
                 const auto& runs = M::rle(fr).slices[static_cast<std::size_t>(w)].row_runs;
                 no_voxels = vlo > vhi || runs[static_cast<std::size_t>(vlo)] == runs[static_cast<std::size_t>(vhi) + 1];
             }
+            if (x_lo >= x_hi || no_voxels) continue;
             bool any_live = !kLinks;
             for (int y = y0; y < y1; ++y) {
                 int* l = kLinks ? link_base + static_cast<std::size_t>(y) * (iw + 1) : nullptr;
@@ -1227,10 +1444,17 @@ void composite_bands(const Frame& fr, std::vector<Scratch<typename M::Row>>& scr
                     }
                     any_live = true;
                 }
-                if (x_lo >= x_hi || no_voxels) continue;
                 if constexpr (M::kPost) {
                     post_scanline<M>(fr, sc, pl, y, a_u, a_v, b, c, x_lo, x_hi,
                                      img + static_cast<std::size_t>(y) * iw, l);
+                } else if constexpr (Unit && M::kLinks) {
+                    if (fr.alpha_direct[0] != nullptr) {
+                        unit_scanline<M, true>(fr, w, y, a_v, b, c, x_lo, x_hi,
+                                               img + static_cast<std::size_t>(y) * iw, l);
+                    } else {
+                        unit_scanline<M, false>(fr, w, y, a_v, b, c, x_lo, x_hi,
+                                                img + static_cast<std::size_t>(y) * iw, l);
+                    }
                 } else {
                     scanline<M, Unit>(fr, sc, w, y, a_u, a_v, b, c, x_lo, x_hi,
                                       img + static_cast<std::size_t>(y) * iw, l);
@@ -1348,7 +1572,12 @@ void ShearWarp::draw(const ViewSpec& view, const RenderParams& params, float* ou
     Frame fr;
     fr.f = factorization(view);
     fr.mode = params.mode;
-    fr.max_opacity = static_cast<float>(params.max_ray_opacity);
+    // At least the smallest positive float (a positive max_ray_opacity below it would round
+    // to 0): every pixel "over" reaches then has a positive opacity, so linking at this
+    // threshold is linking at 0, and a zero sample never links a pixel (the unit scanline's
+    // stretches composite without testing for one).
+    fr.max_opacity = std::max(static_cast<float>(params.max_ray_opacity),
+                              std::numeric_limits<float>::denorm_min());
     const Clip clip(params, grid_);
     fr.clip = &clip;
     const ShearWarpFactorization& f = fr.f;
@@ -1469,10 +1698,17 @@ void ShearWarp::draw(const ViewSpec& view, const RenderParams& params, float* ou
             workspace_->shade_rgb.resize(kNormalCount);
         }
         Shaded* shade_rgb = workspace_->shade_rgb.data();
+        // (r k / 255 + spec, g .., b .., 1) as one vector expression: lane by lane the same
+        // float operations, and 0 k + (0 spec + 1) is exactly 1 in the last lane.
+        const Shaded rgb_v = {rgb[0], rgb[1], rgb[2], 0.0f};
+        const Shaded spec_lanes = {1.0f, 1.0f, 1.0f, 0.0f}, alpha_lane = {0.0f, 0.0f, 0.0f, 1.0f};
+        auto put_rgb_of = [&](int n, float k_lit, float spec) {
+            const float k = k_lit * (1.0f / 255.0f);
+            shade_rgb[n] = rgb_v * k + (spec * spec_lanes + alpha_lane);
+        };
         auto put_rgb = [&](int n) {
-            const float k = shade_table_[2 * static_cast<std::size_t>(n)] * (1.0f / 255.0f);
-            const float spec = shade_table_[2 * static_cast<std::size_t>(n) + 1];
-            shade_rgb[n] = Shaded{rgb[0] * k + spec, rgb[1] * k + spec, rgb[2] * k + spec, 1.0f};
+            put_rgb_of(n, shade_table_[2 * static_cast<std::size_t>(n)],
+                       shade_table_[2 * static_cast<std::size_t>(n) + 1]);
         };
         // Shading table over the quantized normals (shading.hpp's model, two-sided).
         if (!shade_valid_ || !same_lighting(shade_lighting_, params.lighting)) {
@@ -1517,7 +1753,7 @@ void ShearWarp::draw(const ViewSpec& view, const RenderParams& params, float* ou
                         for (int j = 0; j < 4; ++j) {
                             shade_table_[2 * static_cast<std::size_t>(n + j)] = k[j];
                             shade_table_[2 * static_cast<std::size_t>(n + j) + 1] = spec[j];
-                            if (uniform_cl) put_rgb(n + j);
+                            if (uniform_cl) put_rgb_of(n + j, k[j], spec[j]);
                         }
                     }
                 }
