@@ -266,9 +266,7 @@ bool setup_ray(const Frame& f, int px, int py, Ray& ray) {
     return true;
 }
 
-// The block holding sample position p and how many samples from p on (at least 1) stay in
-// the safe region of the cube of blocks within `radius` of it: [(b - radius) * K - 1,
-// (b + radius + 1) * K) per axis, K the block edge along that axis (see raycast.hpp).
+// The block holding sample position p (see raycast.hpp for its safe region).
 SHEARCAST_HOT int block_of(const Frame& f, const float p[3], int b[3]) {
     b[0] = std::min(static_cast<int>(std::max(p[0], 0.0f) * f.inv_block[0]), f.bx - 1);
     b[1] = std::min(static_cast<int>(std::max(p[1], 0.0f) * f.inv_block[1]), f.by - 1);
@@ -276,22 +274,86 @@ SHEARCAST_HOT int block_of(const Frame& f, const float p[3], int b[3]) {
     return (b[2] * f.by + b[1]) * f.bx + b[0];
 }
 
-SHEARCAST_HOT int block_run(const Frame& f, const Ray& r, const float p[3], const int b[3],
-                            int radius, int limit) {
-    float s = static_cast<float>(limit);
-    for (int a = 0; a < 3; ++a) {
-        if (r.d[a] > 0.0f) {
-            const float bound =
-                static_cast<float>((b[a] + radius + 1) * f.block[a]) - kSkipMargin;
-            s = std::min(s, (bound - p[a]) * r.inv_d[a]);
-        } else if (r.d[a] < 0.0f) {
-            const float bound =
-                static_cast<float>((b[a] - radius) * f.block[a] - 1) + kSkipMargin;
-            s = std::min(s, (bound - p[a]) * r.inv_d[a]);
+// Rounding a sample parameter up to a whole sample: ceil for |t| < 2^31 without a libm call
+// (SSE4.1's roundss is not in the baseline).
+SHEARCAST_HOT int ceil_to_int(float t) {
+    const int i = static_cast<int>(t);
+    return i + (static_cast<float>(i) < t ? 1 : 0);
+}
+
+// A ray's walk through the min-max blocks, block by block along the ray (a 3D DDA:
+// Amanatides & Woo 1987, "A Fast Voxel Traversal Algorithm for Ray Tracing"). Per axis it
+// keeps the ray parameter (in samples, from the ray's first sample) at which the ray leaves
+// the safe region of its block along that axis, [b * K - 1, (b + 1) * K) minus kSkipMargin
+// (raycast.hpp); the block after b along the axis the ray leaves first is b +- 1 there, whose
+// safe region reaches a voxel back over that exit, so the samples past it lie inside the next
+// block. Each exit is computed from the block coordinate and the ray's origin, never
+// accumulated, so its rounding stays that of one sample position.
+struct BlockWalk {
+    int b[3] = {0, 0, 0};  // the block's coordinates and linear index
+    int index = 0;
+    float exit[3] = {0.0f, 0.0f, 0.0f};
+    // Per ray: the direction's sign per axis, the index stride of a step, the grid, and the
+    // bound of the safe region of block c as c * edge - origin (infinite along an axis the
+    // ray does not move on).
+    int dir[3], stride[3], blocks[3];
+    float edge[3], origin[3], inv_d[3];
+
+    SHEARCAST_HOT BlockWalk(const Frame& f, const Ray& r) {
+        const int n[3] = {f.bx, f.by, f.bz}, s[3] = {1, f.bx, f.bx * f.by};
+        for (int a = 0; a < 3; ++a) {
+            dir[a] = r.d[a] > 0.0f ? 1 : (r.d[a] < 0.0f ? -1 : 0);
+            stride[a] = dir[a] * s[a];
+            blocks[a] = n[a];
+            edge[a] = static_cast<float>(f.block[a]);
+            const float off = dir[a] > 0 ? edge[a] - kSkipMargin
+                                         : (dir[a] < 0 ? kSkipMargin - 1.0f
+                                                       : std::numeric_limits<float>::infinity());
+            origin[a] = r.o[a] - off;
+            inv_d[a] = r.inv_d[a];
         }
     }
-    return std::max(1, static_cast<int>(std::ceil(s)));
-}
+
+    // Where the ray leaves the safe region of block coordinate c along axis a.
+    SHEARCAST_HOT float exit_at(int a, int c) const {
+        return (static_cast<float>(c) * edge[a] - origin[a]) * inv_d[a];
+    }
+
+    // The first sample (at least lo, at most n) past the exit along any axis of e.
+    static SHEARCAST_HOT int end_of(const float e[3], int lo, int n) {
+        const float t = std::min(std::min(e[0], e[1]), e[2]);
+        if (!(t < static_cast<float>(n))) return n;
+        return std::max(lo, ceil_to_int(t));
+    }
+
+    // The end of the run of samples from lo that stay in the cube of blocks within `radius`
+    // of block coordinates c (the ray moves away from its far faces only).
+    SHEARCAST_HOT int cube_end(const int c[3], int radius, int lo, int n) const {
+        const float e[3] = {exit_at(0, c[0] + dir[0] * radius), exit_at(1, c[1] + dir[1] * radius),
+                            exit_at(2, c[2] + dir[2] * radius)};
+        return end_of(e, lo, n);
+    }
+
+    // Start the walk at block coordinates c (linear index `at`).
+    SHEARCAST_HOT void enter(const int c[3], int at) {
+        for (int a = 0; a < 3; ++a) b[a] = c[a], exit[a] = exit_at(a, c[a]);
+        index = at;
+    }
+
+    // The end of the current block's run of samples from lo.
+    SHEARCAST_HOT int end(int lo, int n) const { return end_of(exit, lo, n); }
+
+    // Step into the next block along the ray; false when that leaves the grid.
+    SHEARCAST_HOT bool step() {
+        int a = exit[1] < exit[0] ? 1 : 0;
+        a = exit[2] < exit[a] ? 2 : a;
+        b[a] += dir[a];
+        if (static_cast<unsigned>(b[a]) >= static_cast<unsigned>(blocks[a])) return false;
+        index += stride[a];
+        exit[a] = exit_at(a, b[a]);
+        return true;
+    }
+};
 
 // Per-mode ray state. Each provides: kRecords (whether a sample is read from the value and
 // gradient records, s = (value, gradient), or from the volume, s = (value)),
@@ -442,17 +504,40 @@ void march(const Frame& f, const Ray& r, float out[4]) {
     int ready = 0;
     State state;
     int m = 0;
+    // Skipping: from a block that must be sampled, the walk steps from block to block along
+    // the ray, sampling or skipping (radius 0) each, and hands back to a visit of the block
+    // of sample m (which can jump a whole cube of blocks) at one that is far from visible
+    // blocks or when it leaves the grid.
+    BlockWalk walk(f, r);
+    bool walking = false;
     while (m < r.n) {
         int end = r.n;
         if constexpr (Skip) {
-            float p[3];
-            position(m, p);
-            int b[3];
-            const int radius = state.skip(f, block_of(f, p, b));
-            end = std::min(r.n, m + block_run(f, r, p, b, std::max(radius, 0), r.n - m));
-            if (radius >= 0) {
-                m = end;
-                continue;
+            if (!walking) {
+                float p[3];
+                position(m, p);
+                int b[3];
+                const int block = block_of(f, p, b);
+                const int radius = state.skip(f, block);
+                // At least one sample per visit, so that every visit makes progress.
+                if (radius >= 0) {
+                    m = walk.cube_end(b, radius, m + 1, r.n);
+                    continue;
+                }
+                walk.enter(b, block);
+                end = walk.end(m + 1, r.n);
+                walking = true;
+            } else {
+                const int radius = walk.step() ? state.skip(f, walk.index) : 1;
+                if (radius > 0) {
+                    walking = false;
+                    continue;
+                }
+                end = walk.end(m, r.n);
+                if (radius == 0) {
+                    m = end;
+                    continue;
+                }
             }
         }
         // Request the cells of the next kPrefetch samples at once (their misses overlap).
