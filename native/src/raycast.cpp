@@ -36,7 +36,15 @@ static_assert((kPrefetch & (kPrefetch - 1)) == 0, "march() keeps the cells in a 
 // A trilinear interpolation cell: the index of its lowest corner and the fractions.
 struct Cell {
     std::ptrdiff_t base;
-    float fx, fy, fz;
+    float f[4];  // along x, y, z; f[3] (0) pads the sampler's 4-wide store
+};
+
+// One ray on its sample lattice: sample m sits at o + m * d (index space), m in [0, n).
+struct Ray {
+    float o[4];  // o[3] = d[3] = 0: the sampler reads the position as one 4-wide vector
+    float d[4];
+    float inv_d[3];  // 1 / d per axis (infinite along an axis the ray does not move on)
+    int n = 0;
 };
 
 // The per-sample helpers must inline into the march (GCC otherwise keeps some out of line).
@@ -63,6 +71,7 @@ struct Sampler {
     int hx = 0, hy = 0, hz = 0;
     std::ptrdiff_t sy = 0, sz = 0;
     std::ptrdiff_t ox = 0, oy = 0, oz = 0;
+    float top[4] = {0.0f, 0.0f, 0.0f, 0.0f};  // (hx, hy, hz, 0)
 
     explicit Sampler(const VolumeGrid& g)
         : q(g.data),
@@ -73,15 +82,46 @@ struct Sampler {
           sz(static_cast<std::ptrdiff_t>(g.stride_z())),
           ox(g.nx > 1 ? 1 : 0),
           oy(g.ny > 1 ? sy : 0),
-          oz(g.nz > 1 ? sz : 0) {}
+          oz(g.nz > 1 ? sz : 0),
+          top{static_cast<float>(hx), static_cast<float>(hy), static_cast<float>(hz), 0.0f} {}
     Sampler() = default;
 
+#if defined(__SSE2__)
+    // The cell of position p = (x, y, z, 0), all three axes in one vector. Clamping the
+    // position to [0, n - 2] before truncating gives the scalar form's clamped truncation
+    // (positions are far inside the int range), so both give the same cell.
+    SHEARCAST_HOT Cell cell(__m128 p) const {
+        const __m128 clamped = _mm_min_ps(_mm_max_ps(p, _mm_setzero_ps()), _mm_loadu_ps(top));
+        const __m128i i = _mm_cvttps_epi32(clamped);
+        Cell c;
+        _mm_storeu_ps(c.f, _mm_sub_ps(p, _mm_cvtepi32_ps(i)));
+        c.base = _mm_cvtsi128_si32(i) + _mm_cvtsi128_si32(_mm_shuffle_epi32(i, 0x55)) * sy +
+                 _mm_cvtsi128_si32(_mm_shuffle_epi32(i, 0xAA)) * sz;
+        return c;
+    }
+#endif
+
     SHEARCAST_HOT Cell cell(float x, float y, float z) const {
+#if defined(__SSE2__)
+        return cell(_mm_setr_ps(x, y, z, 0.0f));
+#else
         const int i = std::min(std::max(static_cast<int>(x), 0), hx);
         const int j = std::min(std::max(static_cast<int>(y), 0), hy);
         const int k = std::min(std::max(static_cast<int>(z), 0), hz);
-        return {i + j * sy + k * sz, x - static_cast<float>(i), y - static_cast<float>(j),
-                z - static_cast<float>(k)};
+        return {i + j * sy + k * sz,
+                {x - static_cast<float>(i), y - static_cast<float>(j), z - static_cast<float>(k),
+                 0.0f}};
+#endif
+    }
+
+    // The cell of sample s of ray r, at o + s * d.
+    SHEARCAST_HOT Cell cell(const Ray& r, int s) const {
+        const float t = static_cast<float>(s);
+#if defined(__SSE2__)
+        return cell(_mm_add_ps(_mm_loadu_ps(r.o), _mm_mul_ps(_mm_set1_ps(t), _mm_loadu_ps(r.d))));
+#else
+        return cell(r.o[0] + t * r.d[0], r.o[1] + t * r.d[1], r.o[2] + t * r.d[2]);
+#endif
     }
 
     // Prefetch the cache lines a cell reads: the (value, gradient) records of vg when Records,
@@ -108,11 +148,11 @@ struct Sampler {
 
     SHEARCAST_HOT float value(const Cell& c) const {
         const std::uint16_t* p = q + c.base;
-        const float c00 = lerp(p[0], p[ox], c.fx);
-        const float c10 = lerp(p[oy], p[oy + ox], c.fx);
-        const float c01 = lerp(p[oz], p[oz + ox], c.fx);
-        const float c11 = lerp(p[oz + oy], p[oz + oy + ox], c.fx);
-        return lerp(lerp(c00, c10, c.fy), lerp(c01, c11, c.fy), c.fz);
+        const float c00 = lerp(p[0], p[ox], c.f[0]);
+        const float c10 = lerp(p[oy], p[oy + ox], c.f[0]);
+        const float c01 = lerp(p[oz], p[oz + ox], c.f[0]);
+        const float c11 = lerp(p[oz + oy], p[oz + oy + ox], c.f[0]);
+        return lerp(lerp(c00, c10, c.f[1]), lerp(c01, c11, c.f[1]), c.f[2]);
     }
 
     // The interpolated value and gradient at once from the (q, gx, gy, gz) records vg:
@@ -127,7 +167,7 @@ struct Sampler {
         if (ox != 0) {
             // Lane 0 holds the value's uint16 bits: zero-extended; lanes 1-3 sign-extended.
             const __m128i low16 = _mm_setr_epi32(0xFFFF, -1, -1, -1);
-            const __m128 fx = _mm_set1_ps(c.fx);
+            const __m128 fx = _mm_set1_ps(c.f[0]);
             auto lerp4 = [](__m128 a, __m128 b, __m128 t) {
                 return _mm_add_ps(a, _mm_mul_ps(t, _mm_sub_ps(b, a)));
             };
@@ -137,10 +177,10 @@ struct Sampler {
                 const __m128i b = _mm_and_si128(_mm_srai_epi32(_mm_unpackhi_epi16(v, v), 16), low16);
                 return lerp4(_mm_cvtepi32_ps(a), _mm_cvtepi32_ps(b), fx);
             };
-            const __m128 fy = _mm_set1_ps(c.fy);
+            const __m128 fy = _mm_set1_ps(c.f[1]);
             const __m128 lo = lerp4(pair(p), pair(p + y), fy);
             const __m128 hi = lerp4(pair(p + z), pair(p + z + y), fy);
-            const __m128 r = lerp4(lo, hi, _mm_set1_ps(c.fz));
+            const __m128 r = lerp4(lo, hi, _mm_set1_ps(c.f[2]));
             _mm_storeu_ps(out, _mm_mul_ps(r, _mm_setr_ps(1.0f, scale, scale, scale)));
             return;
         }
@@ -151,22 +191,14 @@ struct Sampler {
                 return r == 0 ? static_cast<float>(static_cast<std::uint16_t>(p[o]))
                               : static_cast<float>(p[o + r]);
             };
-            const float c00 = lerp(at(0), at(x), c.fx);
-            const float c10 = lerp(at(y), at(y + x), c.fx);
-            const float c01 = lerp(at(z), at(z + x), c.fx);
-            const float c11 = lerp(at(z + y), at(z + y + x), c.fx);
-            const float v = lerp(lerp(c00, c10, c.fy), lerp(c01, c11, c.fy), c.fz);
+            const float c00 = lerp(at(0), at(x), c.f[0]);
+            const float c10 = lerp(at(y), at(y + x), c.f[0]);
+            const float c01 = lerp(at(z), at(z + x), c.f[0]);
+            const float c11 = lerp(at(z + y), at(z + y + x), c.f[0]);
+            const float v = lerp(lerp(c00, c10, c.f[1]), lerp(c01, c11, c.f[1]), c.f[2]);
             out[r] = r == 0 ? v : v * scale;
         }
     }
-};
-
-// One ray on its sample lattice: sample m sits at o + m * d (index space), m in [0, n).
-struct Ray {
-    float o[3];
-    float d[3];
-    float inv_d[3];  // 1 / d per axis (infinite along an axis the ray does not move on)
-    int n = 0;
 };
 
 }  // namespace
@@ -263,6 +295,7 @@ bool setup_ray(const Frame& f, int px, int py, Ray& ray) {
         ray.d[a] = static_cast<float>(delta[a]);
         ray.inv_d[a] = ray.d[a] != 0.0f ? 1.0f / ray.d[a] : std::numeric_limits<float>::infinity();
     }
+    ray.o[3] = ray.d[3] = 0.0f;
     return true;
 }
 
@@ -459,8 +492,7 @@ struct IsoRay {
         Cell hit = cell;
         if (m > 0) {
             const float pm = static_cast<float>(m - 1);
-            const Cell prev_cell = f.sampler.cell(r.o[0] + pm * r.d[0], r.o[1] + pm * r.d[1],
-                                                  r.o[2] + pm * r.d[2]);
+            const Cell prev_cell = f.sampler.cell(r, m - 1);
             const float prev = f.sampler.value(prev_cell);
             const float frac = v > prev ? (f.iso - prev) / (v - prev) : 1.0f;
             const float t = pm + std::min(std::max(frac, 0.0f), 1.0f);
@@ -492,11 +524,7 @@ void march(const Frame& f, const Ray& r, float out[4]) {
         const float ps = static_cast<float>(s);
         p[0] = r.o[0] + ps * r.d[0], p[1] = r.o[1] + ps * r.d[1], p[2] = r.o[2] + ps * r.d[2];
     };
-    auto cell_at = [&](int s) {
-        float p[3];
-        position(s, p);
-        return f.sampler.cell(p[0], p[1], p[2]);
-    };
+    auto cell_at = [&](int s) { return f.sampler.cell(r, s); };
     // The cells of the samples [m, ready), already prefetched; kept across runs that follow
     // each other, dropped by a skip that jumps past them.
     constexpr int kMask = kPrefetch - 1;
