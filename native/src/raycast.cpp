@@ -15,6 +15,16 @@
 #if defined(__SSE2__)
 #include <emmintrin.h>
 #endif
+// Shaded samples interpolate with AVX2 where the CPU has it, chosen at run time once per
+// frame; the default build targets any x86-64. The AVX2 code lives in functions with the
+// target attribute (not a TU compiled with -mavx2), so every inline function of the shared
+// headers keeps one baseline definition whatever inlines it.
+#if defined(__GNUC__) && defined(__SSE2__) && (defined(__x86_64__) || defined(__i386__)) && \
+    !defined(SHEARCAST_NO_AVX2)
+#define SHEARCAST_AVX2_DISPATCH 1
+#include <immintrin.h>
+#define SHEARCAST_AVX2 __attribute__((target("avx2")))
+#endif
 
 namespace shearcast {
 
@@ -55,6 +65,26 @@ struct Ray {
 #endif
 
 SHEARCAST_HOT float lerp(float a, float b, float t) { return a + t * (b - a); }
+
+#if defined(SHEARCAST_AVX2_DISPATCH)
+// The AVX2 helpers of Sampler::value_gradient_avx2 (lerp as lerp() above, 8 lanes; no FMA).
+SHEARCAST_AVX2 SHEARCAST_HOT __m256 lerp8(__m256 a, __m256 b, __m256 t) {
+    return _mm256_add_ps(a, _mm256_mul_ps(t, _mm256_sub_ps(b, a)));
+}
+
+// The records of a corner pair along x, (x0 | x1), as floats: lane 0 of each record holds the
+// value's uint16 bits, zero-extended; the gradient lanes are sign-extended.
+SHEARCAST_AVX2 SHEARCAST_HOT __m256 corner_pair8(const std::int16_t* at) {
+    const __m256i low16 = _mm256_setr_epi32(0xFFFF, -1, -1, -1, 0xFFFF, -1, -1, -1);
+    const __m256i v = _mm256_cvtepi16_epi32(_mm_loadu_si128(reinterpret_cast<const __m128i*>(at)));
+    return _mm256_cvtepi32_ps(_mm256_and_si256(v, low16));
+}
+
+// Interpolate the halves of two vectors (a_lo | b_lo) to (a_hi | b_hi) by t.
+SHEARCAST_AVX2 SHEARCAST_HOT __m256 lerp_halves8(__m256 a, __m256 b, __m256 t) {
+    return lerp8(_mm256_permute2f128_ps(a, b, 0x20), _mm256_permute2f128_ps(a, b, 0x31), t);
+}
+#endif
 
 // The volume box along an axis of n voxels, index space: [0, n - 1] between the voxel
 // centres, and [-0.5, 0.5] for n = 1, so that a single slice is a slab one voxel thick.
@@ -199,6 +229,30 @@ struct Sampler {
             out[r] = r == 0 ? v : v * scale;
         }
     }
+
+#if defined(SHEARCAST_AVX2_DISPATCH)
+    // value_gradient() with AVX2: the two corner pairs along x of each z slice are
+    // interpolated as one 8-wide vector, y as one more, z 4-wide. Every lane computes the
+    // float operations of value_gradient() in the same order, so results are bit-identical.
+    // Not always_inline (default-target code cannot inline it): march_avx2 flattens it in.
+    SHEARCAST_AVX2 void value_gradient_avx2(const Cell& c, const std::int16_t* vg, float scale,
+                                            float out[4]) const {
+        if (ox == 0) {
+            value_gradient(c, vg, scale, out);
+            return;
+        }
+        const std::int16_t* p = vg + 4 * c.base;
+        const std::ptrdiff_t y = 4 * oy, z = 4 * oz;
+        // Along x: (y0 | y1) of the slices z0 and z1; along y: (z0 | z1).
+        const __m256 fx = _mm256_set1_ps(c.f[0]);
+        const __m256 z0 = lerp_halves8(corner_pair8(p), corner_pair8(p + y), fx);
+        const __m256 z1 = lerp_halves8(corner_pair8(p + z), corner_pair8(p + z + y), fx);
+        const __m256 yz = lerp_halves8(z0, z1, _mm256_set1_ps(c.f[1]));
+        const __m128 lo = _mm256_castps256_ps128(yz), hi = _mm256_extractf128_ps(yz, 1);
+        const __m128 r = _mm_add_ps(lo, _mm_mul_ps(_mm_set1_ps(c.f[2]), _mm_sub_ps(hi, lo)));
+        _mm_storeu_ps(out, _mm_mul_ps(r, _mm_setr_ps(1.0f, scale, scale, scale)));
+    }
+#endif
 };
 
 }  // namespace
@@ -517,8 +571,9 @@ struct IsoRay {
 };
 
 // The ray-march skeleton, shared by every mode: walk the lattice, in runs of samples that
-// share a min-max block when skipping; skip whole runs the mode says cannot matter.
-template <typename State, bool Skip>
+// share a min-max block when skipping; skip whole runs the mode says cannot matter. Wide:
+// interpolate with Sampler::value_gradient_avx2 (only inside march_avx2).
+template <typename State, bool Skip, bool Wide>
 void march(const Frame& f, const Ray& r, float out[4]) {
     auto position = [&](int s, float p[3]) {
         const float ps = static_cast<float>(s);
@@ -580,7 +635,11 @@ void march(const Frame& f, const Ray& r, float out[4]) {
             ring[m & kMask] = cell_at(ready);
             f.sampler.prefetch<State::kRecords>(ring[m & kMask], f.vg);
             float s[4];
-            if constexpr (State::kRecords) {
+            if constexpr (Wide) {
+#if defined(SHEARCAST_AVX2_DISPATCH)
+                f.sampler.value_gradient_avx2(cell, f.vg, f.gradient_scale, s);
+#endif
+            } else if constexpr (State::kRecords) {
                 f.sampler.value_gradient(cell, f.vg, f.gradient_scale, s);
             } else {
                 s[0] = f.sampler.value(cell);
@@ -594,17 +653,39 @@ void march(const Frame& f, const Ray& r, float out[4]) {
     state.finish(f, r, out);
 }
 
+#if defined(SHEARCAST_AVX2_DISPATCH)
+// The march compiled for AVX2: flatten inlines the whole march, value_gradient_avx2 included,
+// into this one function, the only code built with AVX2 enabled (no FMA: the float operations
+// stay those of the baseline march).
 template <typename State, bool Skip>
+SHEARCAST_AVX2 __attribute__((flatten)) void march_avx2(const Frame& f, const Ray& r,
+                                                        float out[4]) {
+    march<State, Skip, true>(f, r, out);
+}
+
+bool cpu_has_avx2() {
+    static const bool has = __builtin_cpu_supports("avx2") != 0;
+    return has;
+}
+#endif
+
+template <typename State, bool Skip, bool Wide>
 void trace_pixel(const Frame& f, int px, int py, float out[4]) {
     Ray ray;
     if (!setup_ray(f, px, py, ray)) {
         out[0] = out[1] = out[2] = out[3] = 0.0f;
         return;
     }
-    march<State, Skip>(f, ray, out);
+#if defined(SHEARCAST_AVX2_DISPATCH)
+    if constexpr (Wide) {
+        march_avx2<State, Skip>(f, ray, out);
+        return;
+    }
+#endif
+    march<State, Skip, false>(f, ray, out);
 }
 
-template <typename State, bool Skip>
+template <typename State, bool Skip, bool Wide>
 void render_tiles(const Frame& f, float* image, int threads) {
     const int k = RayCaster::kTile;
     const int tx = (f.width + k - 1) / k, ty = (f.height + k - 1) / k;
@@ -613,7 +694,7 @@ void render_tiles(const Frame& f, float* image, int threads) {
         const int x1 = std::min(x0 + k, f.width), y1 = std::min(y0 + k, f.height);
         for (int y = y0; y < y1; ++y) {
             float* row = image + 4 * (static_cast<std::size_t>(y) * f.width);
-            for (int x = x0; x < x1; ++x) trace_pixel<State, Skip>(f, x, y, row + 4 * x);
+            for (int x = x0; x < x1; ++x) trace_pixel<State, Skip, Wide>(f, x, y, row + 4 * x);
         }
     });
 }
@@ -626,7 +707,12 @@ struct Kernels {
 
 template <typename State, bool Skip>
 Kernels kernels() {
-    return {&render_tiles<State, Skip>, &trace_pixel<State, Skip>};
+#if defined(SHEARCAST_AVX2_DISPATCH)
+    if constexpr (State::kRecords) {
+        if (cpu_has_avx2()) return {&render_tiles<State, Skip, true>, &trace_pixel<State, Skip, true>};
+    }
+#endif
+    return {&render_tiles<State, Skip, false>, &trace_pixel<State, Skip, false>};
 }
 
 template <typename State>

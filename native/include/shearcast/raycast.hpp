@@ -28,6 +28,9 @@
 // each voxel's value beside its gradient, (q, gx, gy, gz) in 8 bytes, so a shaded sample
 // reads one 16-byte corner pair per (y, z) corner and interpolates value and gradient as one
 // 4-wide vector (SSE2, the x86-64 baseline; a scalar loop elsewhere, the same arithmetic).
+// On CPUs with AVX2 (detected at run time; the build itself targets any x86-64) the march of
+// shaded frames interpolates two corner pairs per 8-wide vector: the same float operations
+// lane by lane, no FMA, so the images are bit-identical.
 //
 // Modes (one ray-march skeleton, templated on the mode; dispatched once per frame):
 //   composite   front-to-back "over" in premultiplied colour (Levoy 1988 §4; Porter & Duff
