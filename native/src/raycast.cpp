@@ -186,10 +186,11 @@ struct Sampler {
     }
 
     // The interpolated value and gradient at once from the (q, gx, gy, gz) records vg:
-    // out = (value, gradient in value units per mm with the field's `scale`). The same
+    // out = (value, gradient in value units per mm), scale = (1, s, s, s) with the field's
+    // scale s (a per-frame vector, so no sample builds it). The same
     // arithmetic, lane by lane, as value() and a scalar gradient: the four components of a
     // corner pair along x are one 16-byte load, interpolated as one 4-wide vector.
-    SHEARCAST_HOT void value_gradient(const Cell& c, const std::int16_t* vg, float scale,
+    SHEARCAST_HOT void value_gradient(const Cell& c, const std::int16_t* vg, const float scale[4],
                                       float out[4]) const {
         const std::int16_t* p = vg + 4 * c.base;
         const std::ptrdiff_t y = 4 * oy, z = 4 * oz;
@@ -211,7 +212,7 @@ struct Sampler {
             const __m128 lo = lerp4(pair(p), pair(p + y), fy);
             const __m128 hi = lerp4(pair(p + z), pair(p + z + y), fy);
             const __m128 r = lerp4(lo, hi, _mm_set1_ps(c.f[2]));
-            _mm_storeu_ps(out, _mm_mul_ps(r, _mm_setr_ps(1.0f, scale, scale, scale)));
+            _mm_storeu_ps(out, _mm_mul_ps(r, _mm_loadu_ps(scale)));
             return;
         }
 #endif
@@ -226,7 +227,7 @@ struct Sampler {
             const float c01 = lerp(at(z), at(z + x), c.f[0]);
             const float c11 = lerp(at(z + y), at(z + y + x), c.f[0]);
             const float v = lerp(lerp(c00, c10, c.f[1]), lerp(c01, c11, c.f[1]), c.f[2]);
-            out[r] = r == 0 ? v : v * scale;
+            out[r] = r == 0 ? v : v * scale[r];
         }
     }
 
@@ -235,8 +236,8 @@ struct Sampler {
     // interpolated as one 8-wide vector, y as one more, z 4-wide. Every lane computes the
     // float operations of value_gradient() in the same order, so results are bit-identical.
     // Not always_inline (default-target code cannot inline it): march_avx2 flattens it in.
-    SHEARCAST_AVX2 void value_gradient_avx2(const Cell& c, const std::int16_t* vg, float scale,
-                                            float out[4]) const {
+    SHEARCAST_AVX2 void value_gradient_avx2(const Cell& c, const std::int16_t* vg,
+                                            const float scale[4], float out[4]) const {
         if (ox == 0) {
             value_gradient(c, vg, scale, out);
             return;
@@ -250,7 +251,7 @@ struct Sampler {
         const __m256 yz = lerp_halves8(z0, z1, _mm256_set1_ps(c.f[1]));
         const __m128 lo = _mm256_castps256_ps128(yz), hi = _mm256_extractf128_ps(yz, 1);
         const __m128 r = _mm_add_ps(lo, _mm_mul_ps(_mm_set1_ps(c.f[2]), _mm_sub_ps(hi, lo)));
-        _mm_storeu_ps(out, _mm_mul_ps(r, _mm_setr_ps(1.0f, scale, scale, scale)));
+        _mm_storeu_ps(out, _mm_mul_ps(r, _mm_loadu_ps(scale)));
     }
 #endif
 };
@@ -273,7 +274,7 @@ struct RayCaster::Frame {
     // Sampling and classification.
     Sampler sampler;
     const std::int16_t* vg = nullptr;  // (q, gx, gy, gz) per voxel, when gradients are needed
-    float gradient_scale = 0.0f;
+    float gradient_scale[4] = {1.0f, 0.0f, 0.0f, 0.0f};  // (1, s, s, s): see value_gradient()
     TransferTable corrected;           // alpha per sample (composite)
     const TransferTable* raw = nullptr;  // alpha per reference length (mip, minip, average)
     ShadingSetup shading;
@@ -581,9 +582,10 @@ void march(const Frame& f, const Ray& r, float out[4]) {
     };
     auto cell_at = [&](int s) { return f.sampler.cell(r, s); };
     // The cells of the samples [m, ready), already prefetched; kept across runs that follow
-    // each other, dropped by a skip that jumps past them.
-    constexpr int kMask = kPrefetch - 1;
-    Cell ring[kPrefetch];
+    // each other, dropped by a skip that jumps past them. Twice kPrefetch slots, so that the
+    // cell of sample m is read in place while the one kPrefetch ahead is written.
+    constexpr int kMask = 2 * kPrefetch - 1;
+    Cell ring[2 * kPrefetch];
     int ready = 0;
     State state;
     int m = 0;
@@ -630,10 +632,11 @@ void march(const Frame& f, const Ray& r, float out[4]) {
             f.sampler.prefetch<State::kRecords>(ring[ready & kMask], f.vg);
         }
         for (; m < end; ++m, ++ready) {
-            // Sample m; its slot takes the cell kPrefetch samples ahead, prefetched now.
-            const Cell cell = ring[m & kMask];
-            ring[m & kMask] = cell_at(ready);
-            f.sampler.prefetch<State::kRecords>(ring[m & kMask], f.vg);
+            // Sample m; the cell kPrefetch samples ahead is computed and prefetched now.
+            const Cell& cell = ring[m & kMask];
+            Cell& ahead = ring[ready & kMask];
+            ahead = cell_at(ready);
+            f.sampler.prefetch<State::kRecords>(ahead, f.vg);
             float s[4];
             if constexpr (Wide) {
 #if defined(SHEARCAST_AVX2_DISPATCH)
@@ -907,7 +910,7 @@ void RayCaster::setup_frame(const ViewSpec& view, const RenderParams& params, Fr
     if (needs_gradients(params, table_)) {
         ensure_gradients(params.threads);
         f.vg = gradients_->g.data();
-        f.gradient_scale = gradients_->scale;
+        for (int c = 1; c < 4; ++c) f.gradient_scale[c] = gradients_->scale;
     }
 
     // Min-max blocks: which are visible under this table (or threshold), unless known
