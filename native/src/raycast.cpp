@@ -282,10 +282,11 @@ struct RayCaster::Frame {
     float iso = 0.0f;
 
     // Min-max blocks: the grid, and the edge of a block per axis (voxels, a power of two, so
-    // that p * inv_block is exact and block_of never disagrees with block_run's bounds).
+    // that p * inv_block is exact and block_of never disagrees with the walk's bounds).
     int bx = 0, by = 0, bz = 0;
     int block[3] = {RayCaster::kBlock, RayCaster::kBlock, RayCaster::kBlock};
-    float inv_block[3] = {1.0f, 1.0f, 1.0f};
+    float inv_block[4] = {1.0f, 1.0f, 1.0f, 0.0f};  // lane 3 pads a 4-wide load (as last_block)
+    float last_block[4] = {0.0f, 0.0f, 0.0f, 0.0f};  // bx - 1, by - 1, bz - 1 as floats
     // Chessboard distance (in blocks, capped at 255) to the nearest visible block; 0: visible.
     const std::uint8_t* distance = nullptr;
     const std::uint16_t* block_min = nullptr;
@@ -354,11 +355,24 @@ bool setup_ray(const Frame& f, int px, int py, Ray& ray) {
     return true;
 }
 
-// The block holding sample position p (see raycast.hpp for its safe region).
-SHEARCAST_HOT int block_of(const Frame& f, const float p[3], int b[3]) {
-    b[0] = std::min(static_cast<int>(std::max(p[0], 0.0f) * f.inv_block[0]), f.bx - 1);
-    b[1] = std::min(static_cast<int>(std::max(p[1], 0.0f) * f.inv_block[1]), f.by - 1);
-    b[2] = std::min(static_cast<int>(std::max(p[2], 0.0f) * f.inv_block[2]), f.bz - 1);
+// The block holding sample s of ray r (see raycast.hpp for its safe region): its
+// coordinates into b[0..2] and its index. Clamping the scaled position to the last block
+// before truncating equals clamping the truncation (positions are far inside the int range).
+SHEARCAST_HOT int block_of(const Frame& f, const Ray& r, int s, int b[4]) {
+    const float t = static_cast<float>(s);
+#if defined(__SSE2__)
+    const __m128 p = _mm_add_ps(_mm_loadu_ps(r.o), _mm_mul_ps(_mm_set1_ps(t), _mm_loadu_ps(r.d)));
+    const __m128 scaled = _mm_mul_ps(_mm_max_ps(p, _mm_setzero_ps()), _mm_loadu_ps(f.inv_block));
+    _mm_storeu_si128(reinterpret_cast<__m128i*>(b),
+                     _mm_cvttps_epi32(_mm_min_ps(scaled, _mm_loadu_ps(f.last_block))));
+#else
+    const int last[3] = {f.bx - 1, f.by - 1, f.bz - 1};
+    for (int a = 0; a < 3; ++a) {
+        const float p = r.o[a] + t * r.d[a];
+        b[a] = std::min(static_cast<int>(std::max(p, 0.0f) * f.inv_block[a]), last[a]);
+    }
+    b[3] = 0;
+#endif
     return (b[2] * f.by + b[1]) * f.bx + b[0];
 }
 
@@ -378,28 +392,33 @@ SHEARCAST_HOT int ceil_to_int(float t) {
 // block. Each exit is computed from the block coordinate and the ray's origin, never
 // accumulated, so its rounding stays that of one sample position.
 struct BlockWalk {
-    int b[3] = {0, 0, 0};  // the block's coordinates and linear index
+    int b[4] = {0, 0, 0, 0};  // the block's coordinates (b[3] = 0) and linear index
     int index = 0;
-    float exit[3] = {0.0f, 0.0f, 0.0f};
-    // Per ray: the direction's sign per axis, the index stride of a step, the grid, and the
-    // bound of the safe region of block c as c * edge - origin (infinite along an axis the
-    // ray does not move on).
+    float exit[4] = {0.0f, 0.0f, 0.0f, 0.0f};  // exit[3] = +infinity
+    // Per ray: the direction's sign per axis, the index stride of a step and the grid; the
+    // bound of the safe region of block c as c * edge - origin, infinite along an axis the
+    // ray does not move on (lane 3 likewise, so that 4-wide exits have an infinite lane 3).
     int dir[3], stride[3], blocks[3];
-    float edge[3], origin[3], inv_d[3];
+    float sign[4], edge[4], origin[4], inv_d[4];
 
     SHEARCAST_HOT BlockWalk(const Frame& f, const Ray& r) {
         const int n[3] = {f.bx, f.by, f.bz}, s[3] = {1, f.bx, f.bx * f.by};
+        constexpr float kInf = std::numeric_limits<float>::infinity();
         for (int a = 0; a < 3; ++a) {
-            dir[a] = r.d[a] > 0.0f ? 1 : (r.d[a] < 0.0f ? -1 : 0);
+            // A direction so small that 1 / d overflows never moves a float position.
+            const bool moves = std::fabs(r.inv_d[a]) < kInf;
+            dir[a] = !moves ? 0 : (r.d[a] > 0.0f ? 1 : -1);
             stride[a] = dir[a] * s[a];
             blocks[a] = n[a];
+            sign[a] = static_cast<float>(dir[a]);
             edge[a] = static_cast<float>(f.block[a]);
             const float off = dir[a] > 0 ? edge[a] - kSkipMargin
-                                         : (dir[a] < 0 ? kSkipMargin - 1.0f
-                                                       : std::numeric_limits<float>::infinity());
+                                         : (dir[a] < 0 ? kSkipMargin - 1.0f : kInf);
             origin[a] = r.o[a] - off;
-            inv_d[a] = r.inv_d[a];
+            inv_d[a] = moves ? r.inv_d[a] : kInf;
         }
+        sign[3] = 0.0f, edge[3] = 1.0f, origin[3] = -kInf, inv_d[3] = kInf;
+        exit[3] = kInf;
     }
 
     // Where the ray leaves the safe region of block coordinate c along axis a.
@@ -407,24 +426,47 @@ struct BlockWalk {
         return (static_cast<float>(c) * edge[a] - origin[a]) * inv_d[a];
     }
 
+    // Into e[0..3]: where the ray leaves the cube of blocks within `radius` of block
+    // coordinates c along each axis (through the far faces: the ray moves away from the
+    // others). c + radius * sign is an exact small integer either way, so both forms agree.
+    SHEARCAST_HOT void cube_exits(const int c[4], int radius, float e[4]) const {
+#if defined(__SSE2__)
+        const __m128 far = _mm_add_ps(
+            _mm_cvtepi32_ps(_mm_loadu_si128(reinterpret_cast<const __m128i*>(c))),
+            _mm_mul_ps(_mm_loadu_ps(sign), _mm_set1_ps(static_cast<float>(radius))));
+        const __m128 bound = _mm_sub_ps(_mm_mul_ps(far, _mm_loadu_ps(edge)), _mm_loadu_ps(origin));
+        _mm_storeu_ps(e, _mm_mul_ps(bound, _mm_loadu_ps(inv_d)));
+#else
+        for (int a = 0; a < 3; ++a) e[a] = exit_at(a, c[a] + dir[a] * radius);
+        e[3] = std::numeric_limits<float>::infinity();
+#endif
+    }
+
     // The first sample (at least lo, at most n) past the exit along any axis of e.
-    static SHEARCAST_HOT int end_of(const float e[3], int lo, int n) {
-        const float t = std::min(std::min(e[0], e[1]), e[2]);
+    static SHEARCAST_HOT int end_of(const float e[4], int lo, int n) {
+#if defined(__SSE2__)
+        const __m128 v = _mm_loadu_ps(e);
+        const __m128 pair = _mm_min_ps(v, _mm_movehl_ps(v, v));
+        const float t = _mm_cvtss_f32(_mm_min_ss(pair, _mm_shuffle_ps(pair, pair, 1)));
+#else
+        const float t = std::min(std::min(e[0], e[1]), std::min(e[2], e[3]));
+#endif
         if (!(t < static_cast<float>(n))) return n;
         return std::max(lo, ceil_to_int(t));
     }
 
     // The end of the run of samples from lo that stay in the cube of blocks within `radius`
-    // of block coordinates c (the ray moves away from its far faces only).
-    SHEARCAST_HOT int cube_end(const int c[3], int radius, int lo, int n) const {
-        const float e[3] = {exit_at(0, c[0] + dir[0] * radius), exit_at(1, c[1] + dir[1] * radius),
-                            exit_at(2, c[2] + dir[2] * radius)};
+    // of block coordinates c.
+    SHEARCAST_HOT int cube_end(const int c[4], int radius, int lo, int n) const {
+        float e[4];
+        cube_exits(c, radius, e);
         return end_of(e, lo, n);
     }
 
     // Start the walk at block coordinates c (linear index `at`).
-    SHEARCAST_HOT void enter(const int c[3], int at) {
-        for (int a = 0; a < 3; ++a) b[a] = c[a], exit[a] = exit_at(a, c[a]);
+    SHEARCAST_HOT void enter(const int c[4], int at) {
+        for (int a = 0; a < 4; ++a) b[a] = c[a];
+        cube_exits(c, 0, exit);
         index = at;
     }
 
@@ -576,10 +618,6 @@ struct IsoRay {
 // interpolate with Sampler::value_gradient_avx2 (only inside march_avx2).
 template <typename State, bool Skip, bool Wide>
 void march(const Frame& f, const Ray& r, float out[4]) {
-    auto position = [&](int s, float p[3]) {
-        const float ps = static_cast<float>(s);
-        p[0] = r.o[0] + ps * r.d[0], p[1] = r.o[1] + ps * r.d[1], p[2] = r.o[2] + ps * r.d[2];
-    };
     auto cell_at = [&](int s) { return f.sampler.cell(r, s); };
     // The cells of the samples [m, ready), already prefetched; kept across runs that follow
     // each other, dropped by a skip that jumps past them. Twice kPrefetch slots, so that the
@@ -599,10 +637,8 @@ void march(const Frame& f, const Ray& r, float out[4]) {
         int end = r.n;
         if constexpr (Skip) {
             if (!walking) {
-                float p[3];
-                position(m, p);
-                int b[3];
-                const int block = block_of(f, p, b);
+                int b[4];
+                const int block = block_of(f, r, m, b);
                 const int radius = state.skip(f, block);
                 // At least one sample per visit, so that every visit makes progress.
                 if (radius >= 0) {
@@ -682,10 +718,11 @@ void trace_pixel(const Frame& f, int px, int py, float out[4]) {
 #if defined(SHEARCAST_AVX2_DISPATCH)
     if constexpr (Wide) {
         march_avx2<State, Skip>(f, ray, out);
-        return;
-    }
+    } else
 #endif
-    march<State, Skip, false>(f, ray, out);
+    {
+        march<State, Skip, false>(f, ray, out);
+    }
 }
 
 template <typename State, bool Skip, bool Wide>
@@ -921,6 +958,7 @@ void RayCaster::setup_frame(const ViewSpec& view, const RenderParams& params, Fr
     for (int a = 0; a < 3; ++a) {
         f.block[a] = block_[a];
         f.inv_block[a] = 1.0f / static_cast<float>(block_[a]);
+        f.last_block[a] = static_cast<float>((a == 0 ? bx_ : a == 1 ? by_ : bz_) - 1);
     }
     f.block_min = block_min_.data();
     f.block_max = block_max_.data();
