@@ -236,12 +236,9 @@ struct Sampler {
     // interpolated as one 8-wide vector, y as one more, z 4-wide. Every lane computes the
     // float operations of value_gradient() in the same order, so results are bit-identical.
     // Not always_inline (default-target code cannot inline it): march_avx2 flattens it in.
+    // Reads both x corners: for volumes more than one voxel wide only (wide_interpolation).
     SHEARCAST_AVX2 void value_gradient_avx2(const Cell& c, const std::int16_t* vg,
                                             const float scale[4], float out[4]) const {
-        if (ox == 0) {
-            value_gradient(c, vg, scale, out);
-            return;
-        }
         const std::int16_t* p = vg + 4 * c.base;
         const std::ptrdiff_t y = 4 * oy, z = 4 * oz;
         // Along x: (y0 | y1) of the slices z0 and z1; along y: (z0 | z1).
@@ -708,6 +705,17 @@ bool cpu_has_avx2() {
 }
 #endif
 
+// Whether shaded frames interpolate with value_gradient_avx2: on CPUs with AVX2, for volumes
+// more than one voxel wide (a one-voxel axis has no x neighbour to load).
+bool wide_interpolation(const VolumeGrid& g) {
+#if defined(SHEARCAST_AVX2_DISPATCH)
+    return g.nx > 1 && cpu_has_avx2();
+#else
+    (void)g;
+    return false;
+#endif
+}
+
 template <typename State, bool Skip, bool Wide>
 void trace_pixel(const Frame& f, int px, int py, float out[4]) {
     Ray ray;
@@ -746,34 +754,35 @@ struct Kernels {
 };
 
 template <typename State, bool Skip>
-Kernels kernels() {
+Kernels kernels(bool wide) {
 #if defined(SHEARCAST_AVX2_DISPATCH)
     if constexpr (State::kRecords) {
-        if (cpu_has_avx2()) return {&render_tiles<State, Skip, true>, &trace_pixel<State, Skip, true>};
+        if (wide) return {&render_tiles<State, Skip, true>, &trace_pixel<State, Skip, true>};
     }
 #endif
+    (void)wide;
     return {&render_tiles<State, Skip, false>, &trace_pixel<State, Skip, false>};
 }
 
 template <typename State>
-Kernels kernels(bool skip) {
-    return skip ? kernels<State, true>() : kernels<State, false>();
+Kernels kernels(bool skip, bool wide) {
+    return skip ? kernels<State, true>(wide) : kernels<State, false>(wide);
 }
 
-Kernels select_kernels(Mode mode, bool skip, bool shade, bool gradient_opacity) {
+Kernels select_kernels(Mode mode, bool skip, bool shade, bool gradient_opacity, bool wide) {
     switch (mode) {
         case Mode::composite:
             if (shade) {
-                return gradient_opacity ? kernels<CompositeRay<true, true>>(skip)
-                                        : kernels<CompositeRay<true, false>>(skip);
+                return gradient_opacity ? kernels<CompositeRay<true, true>>(skip, wide)
+                                        : kernels<CompositeRay<true, false>>(skip, wide);
             }
-            return gradient_opacity ? kernels<CompositeRay<false, true>>(skip)
-                                    : kernels<CompositeRay<false, false>>(skip);
-        case Mode::mip: return kernels<ExtremumRay<true>>(skip);
-        case Mode::minip: return kernels<ExtremumRay<false>>(skip);
-        case Mode::average: return kernels<AverageRay, false>();
+            return gradient_opacity ? kernels<CompositeRay<false, true>>(skip, wide)
+                                    : kernels<CompositeRay<false, false>>(skip, wide);
+        case Mode::mip: return kernels<ExtremumRay<true>>(skip, wide);
+        case Mode::minip: return kernels<ExtremumRay<false>>(skip, wide);
+        case Mode::average: return kernels<AverageRay, false>(wide);
         case Mode::isosurface:
-            return shade ? kernels<IsoRay<true>>(skip) : kernels<IsoRay<false>>(skip);
+            return shade ? kernels<IsoRay<true>>(skip, wide) : kernels<IsoRay<false>>(skip, wide);
     }
     throw RenderError("unknown rendering mode");
 }
@@ -995,7 +1004,8 @@ void RayCaster::render(const ViewSpec& view, const RenderParams& params, float* 
         return;
     }
     const Kernels k = select_kernels(params.mode, params.empty_space_skipping,
-                                     params.lighting.enabled, table_.has_gradient_opacity());
+                                     params.lighting.enabled, table_.has_gradient_opacity(),
+                                     wide_interpolation(grid_));
     k.tiles(f, out, params.threads);
 }
 
@@ -1013,7 +1023,8 @@ void RayCaster::render_pixel(const ViewSpec& view, const RenderParams& params, i
         return;
     }
     const Kernels k = select_kernels(params.mode, params.empty_space_skipping,
-                                     params.lighting.enabled, table_.has_gradient_opacity());
+                                     params.lighting.enabled, table_.has_gradient_opacity(),
+                                     wide_interpolation(grid_));
     k.pixel(f, px, py, out);
 }
 
