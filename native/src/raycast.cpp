@@ -500,7 +500,9 @@ struct CompositeRay {
     bool add(const Frame& f, const Ray&, const Cell&, const float* s, int) {
         // Classify the interpolated value (alpha first: most samples are transparent).
         const float v = s[0];
-        float alpha = f.corrected.alpha(v);
+        float t;
+        const int e = f.corrected.segment(v, t);
+        float alpha = f.corrected.alpha_at(e, t);
         if (alpha <= 0.0f) return false;
         float g[3];
         if constexpr (kRecords) g[0] = s[1], g[1] = s[2], g[2] = s[3];
@@ -509,7 +511,7 @@ struct CompositeRay {
             if (alpha <= 0.0f) return false;
         }
         float rgba[4], rgb[3];
-        f.corrected.lookup(v, rgba);
+        f.corrected.lookup_at(e, t, rgba);
         if constexpr (Shade) {
             f.shading.shade(g, rgba, rgb);
         } else {

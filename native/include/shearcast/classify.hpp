@@ -15,6 +15,10 @@
 #include <cstdint>
 #include <vector>
 
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
+
 namespace shearcast {
 
 class TransferTable {
@@ -46,26 +50,44 @@ class TransferTable {
     // Scale from quantized value to fractional table index.
     float index_scale() const { return index_scale_; }
 
-    // Classify a (fractional) quantized value: linear interpolation between entries.
-    inline void lookup(float q, float out[4]) const {
+    // The table segment of a (fractional) quantized value: the entry e in [0, entries - 2]
+    // and the fraction f of the way to entry e + 1, which lookup() and alpha() interpolate
+    // between; a caller that needs alpha first and colour later finds the segment once.
+    inline int segment(float q, float& f) const {
         float x = q * index_scale();
         x = std::min(std::max(x, 0.0f), static_cast<float>(entries_ - 1));
         int e = static_cast<int>(x);
         if (e >= entries_ - 1) e = entries_ - 2;
-        const float f = x - static_cast<float>(e);
+        f = x - static_cast<float>(e);
+        return e;
+    }
+    inline void lookup_at(int e, float f, float out[4]) const {
         const float* a = rgba_.data() + 4 * e;
+#if defined(__SSE2__)
+        // The four channels as one vector: the same operations, lane by lane.
+        const __m128 lo = _mm_loadu_ps(a), hi = _mm_loadu_ps(a + 4);
+        _mm_storeu_ps(out, _mm_add_ps(lo, _mm_mul_ps(_mm_set1_ps(f), _mm_sub_ps(hi, lo))));
+#else
         for (int c = 0; c < 4; ++c) out[c] = a[c] + f * (a[c + 4] - a[c]);
+#endif
+    }
+    inline float alpha_at(int e, float f) const {
+        const float* a = rgba_.data() + 4 * e + 3;
+        return a[0] + f * (a[4] - a[0]);
+    }
+
+    // Classify a (fractional) quantized value: linear interpolation between entries.
+    inline void lookup(float q, float out[4]) const {
+        float f;
+        const int e = segment(q, f);
+        lookup_at(e, f, out);
     }
 
     // Alpha only (the early-out test before colour and shading are needed).
     inline float alpha(float q) const {
-        float x = q * index_scale();
-        x = std::min(std::max(x, 0.0f), static_cast<float>(entries_ - 1));
-        int e = static_cast<int>(x);
-        if (e >= entries_ - 1) e = entries_ - 2;
-        const float f = x - static_cast<float>(e);
-        const float* a = rgba_.data() + 4 * e + 3;
-        return a[0] + f * (a[4] - a[0]);
+        float f;
+        const int e = segment(q, f);
+        return alpha_at(e, f);
     }
 
     // Gradient-opacity factor for a gradient magnitude in value units per mm.
