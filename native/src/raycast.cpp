@@ -448,8 +448,9 @@ struct BlockWalk {
 #else
         const float t = std::min(std::min(e[0], e[1]), std::min(e[2], e[3]));
 #endif
+        // float(n) rounds for n >= 2^24: clamp the rounded-up sample to n as well.
         if (!(t < static_cast<float>(n))) return n;
-        return std::max(lo, ceil_to_int(t));
+        return std::min(n, std::max(lo, ceil_to_int(t)));
     }
 
     // The end of the run of samples from lo that stay in the cube of blocks within `radius`
