@@ -627,10 +627,10 @@ void march(const Frame& f, const Ray& r, float out[4]) {
     int ready = 0;
     State state;
     int m = 0;
-    // Skipping: from a block that must be sampled, the walk steps from block to block along
-    // the ray, sampling or skipping (radius 0) each, and hands back to a visit of the block
-    // of sample m (which can jump a whole cube of blocks) at one that is far from visible
-    // blocks or when it leaves the grid.
+    // Skipping: from a block that must be sampled or is next to one, the walk steps from
+    // block to block along the ray, sampling or skipping (radius 0) each, and hands back to
+    // a visit of the block of sample m (which can jump a whole cube of blocks) at one that is
+    // far from visible blocks or when it leaves the grid.
     BlockWalk walk(f, r);
     bool walking = false;
     while (m < r.n) {
@@ -640,14 +640,20 @@ void march(const Frame& f, const Ray& r, float out[4]) {
                 int b[4];
                 const int block = block_of(f, r, m, b);
                 const int radius = state.skip(f, block);
-                // At least one sample per visit, so that every visit makes progress.
-                if (radius >= 0) {
+                // At least one sample per visit, so that every visit makes progress. A block
+                // next to visible ones starts a walk as well: the walk's steps form a shorter
+                // dependency chain than a visit's (position, block, distance, cube exits).
+                if (radius > 0) {
                     m = walk.cube_end(b, radius, m + 1, r.n);
                     continue;
                 }
                 walk.enter(b, block);
                 end = walk.end(m + 1, r.n);
                 walking = true;
+                if (radius == 0) {
+                    m = end;
+                    continue;
+                }
             } else {
                 const int radius = walk.step() ? state.skip(f, walk.index) : 1;
                 if (radius > 0) {

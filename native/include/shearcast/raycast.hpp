@@ -59,9 +59,9 @@
 // distance to the nearest visible block is computed; both are kept across frames until the
 // table, the mode or the iso value changes (a few ms per frame on 512^3). The march jumps over
 // invisible blocks by whole steps of the sample lattice, so skipping changes speed, never the
-// picture. From a block it samples, it walks on block by block along the ray (a 3D DDA,
-// Amanatides & Woo 1987), sampling or skipping each, until a block far from visible ones
-// (distance >= 2) hands it back to a cube jump. MIP (MinIP) skips blocks whose max (min) cannot beat the running extremum, which
+// picture. From a block it samples or one next to a visible block, it walks on block by
+// block along the ray (a 3D DDA, Amanatides & Woo 1987), sampling or skipping each, until a
+// block far from visible ones (distance >= 2) hands it back to a cube jump. MIP (MinIP) skips blocks whose max (min) cannot beat the running extremum, which
 // again never changes the result; average never skips.
 //
 // Threads. The image is cut into kTile x kTile tiles handed out by parallel_for; each pixel
