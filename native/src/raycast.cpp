@@ -273,6 +273,10 @@ struct RayCaster::Frame {
     const std::int16_t* vg = nullptr;  // (q, gx, gy, gz) per voxel, when gradients are needed
     float gradient_scale[4] = {1.0f, 0.0f, 0.0f, 0.0f};  // (1, s, s, s): see value_gradient()
     TransferTable corrected;           // alpha per sample (composite)
+    // Per segment e of `corrected` (entries e, e + 1): 0 when both alphas are 0, so that every
+    // value in it is transparent; a transparent sample then skips the alpha interpolation,
+    // which shortens the dependency chain of most samples.
+    std::vector<std::uint8_t> segment_visible;
     const TransferTable* raw = nullptr;  // alpha per reference length (mip, minip, average)
     ShadingSetup shading;
     float max_ray_opacity = 0.95f;
@@ -503,6 +507,7 @@ struct CompositeRay {
         const float v = s[0];
         float t;
         const int e = f.corrected.segment(v, t);
+        if (!f.segment_visible[e]) return false;
         float alpha = f.corrected.alpha_at(e, t);
         if (alpha <= 0.0f) return false;
         float g[3];
@@ -958,6 +963,11 @@ void RayCaster::setup_frame(const ViewSpec& view, const RenderParams& params, Fr
     // Classification, shading and the kernels' flags.
     f.sampler = Sampler(grid_);
     f.corrected = table_.corrected(params.step);
+    const float* rgba = f.corrected.rgba();
+    f.segment_visible.resize(static_cast<std::size_t>(f.corrected.entries()) - 1);
+    for (std::size_t e = 0; e < f.segment_visible.size(); ++e) {
+        f.segment_visible[e] = rgba[4 * e + 3] > 0.0f || rgba[4 * e + 7] > 0.0f;
+    }
     f.raw = &table_;
     f.shading = ShadingSetup(params.lighting);
     f.max_ray_opacity = static_cast<float>(params.max_ray_opacity);
