@@ -443,15 +443,8 @@ struct BlockWalk {
 #endif
     }
 
-    // The first sample (at least lo, at most n) past the exit along any axis of e.
-    static SHEARCAST_HOT int end_of(const float e[4], int lo, int n) {
-#if defined(__SSE2__)
-        const __m128 v = _mm_loadu_ps(e);
-        const __m128 pair = _mm_min_ps(v, _mm_movehl_ps(v, v));
-        const float t = _mm_cvtss_f32(_mm_min_ss(pair, _mm_shuffle_ps(pair, pair, 1)));
-#else
-        const float t = std::min(std::min(e[0], e[1]), std::min(e[2], e[3]));
-#endif
+    // The first sample (at least lo, at most n) past the exit t.
+    static SHEARCAST_HOT int end_at(float t, int lo, int n) {
         // float(n) rounds for n >= 2^24: clamp the rounded-up sample to n as well.
         if (!(t < static_cast<float>(n))) return n;
         return std::min(n, std::max(lo, ceil_to_int(t)));
@@ -462,7 +455,14 @@ struct BlockWalk {
     SHEARCAST_HOT int cube_end(const int c[4], int radius, int lo, int n) const {
         float e[4];
         cube_exits(c, radius, e);
-        return end_of(e, lo, n);
+#if defined(__SSE2__)
+        const __m128 v = _mm_loadu_ps(e);
+        const __m128 pair = _mm_min_ps(v, _mm_movehl_ps(v, v));
+        const float t = _mm_cvtss_f32(_mm_min_ss(pair, _mm_shuffle_ps(pair, pair, 1)));
+#else
+        const float t = std::min(std::min(e[0], e[1]), e[2]);
+#endif
+        return end_at(t, lo, n);
     }
 
     // Start the walk at block coordinates c (linear index `at`).
@@ -472,8 +472,11 @@ struct BlockWalk {
         index = at;
     }
 
-    // The end of the current block's run of samples from lo.
-    SHEARCAST_HOT int end(int lo, int n) const { return end_of(exit, lo, n); }
+    // The end of the current block's run of samples from lo. Scalar: step() has just stored
+    // one exit, which a 4-wide load could not take from the store buffer.
+    SHEARCAST_HOT int end(int lo, int n) const {
+        return end_at(std::min(std::min(exit[0], exit[1]), exit[2]), lo, n);
+    }
 
     // Step into the next block along the ray; false when that leaves the grid.
     SHEARCAST_HOT bool step() {
