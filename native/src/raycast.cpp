@@ -277,6 +277,10 @@ struct RayCaster::Frame {
     // value in it is transparent; a transparent sample then skips the alpha interpolation,
     // which shortens the dependency chain of most samples.
     std::vector<std::uint8_t> segment_visible;
+    // The first segment with a visible end, as a float (-infinity when it is segment 0,
+    // +infinity when there is none): a sample whose scaled value lies below it is transparent,
+    // told by one comparison (most transparent samples are air, below every visible entry).
+    float transparent_below = 0.0f;
     const TransferTable* raw = nullptr;  // alpha per reference length (mip, minip, average)
     ShadingSetup shading;
     float max_ray_opacity = 0.95f;
@@ -508,6 +512,7 @@ struct CompositeRay {
     bool add(const Frame& f, const Ray&, const Cell&, const float* s, int) {
         // Classify the interpolated value (alpha first: most samples are transparent).
         const float v = s[0];
+        if (v * f.corrected.index_scale() < f.transparent_below) return false;
         float t;
         const int e = f.corrected.segment(v, t);
         if (!f.segment_visible[e]) return false;
@@ -968,9 +973,13 @@ void RayCaster::setup_frame(const ViewSpec& view, const RenderParams& params, Fr
     f.corrected = table_.corrected(params.step);
     const float* rgba = f.corrected.rgba();
     f.segment_visible.resize(static_cast<std::size_t>(f.corrected.entries()) - 1);
-    for (std::size_t e = 0; e < f.segment_visible.size(); ++e) {
+    f.transparent_below = std::numeric_limits<float>::infinity();
+    for (std::size_t e = f.segment_visible.size(); e-- > 0;) {
         f.segment_visible[e] = rgba[4 * e + 3] > 0.0f || rgba[4 * e + 7] > 0.0f;
+        if (f.segment_visible[e]) f.transparent_below = static_cast<float>(e);
     }
+    // Clamping maps scaled values below 0 to segment 0, so segment 0 allows no shortcut.
+    if (f.transparent_below == 0.0f) f.transparent_below = -std::numeric_limits<float>::infinity();
     f.raw = &table_;
     f.shading = ShadingSetup(params.lighting);
     f.max_ray_opacity = static_cast<float>(params.max_ray_opacity);
