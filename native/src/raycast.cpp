@@ -15,6 +15,16 @@
 #if defined(__SSE2__)
 #include <emmintrin.h>
 #endif
+// Shaded samples interpolate with AVX2 where the CPU has it, chosen at run time once per
+// frame; the default build targets any x86-64. The AVX2 code lives in functions with the
+// target attribute (not a TU compiled with -mavx2), so every inline function of the shared
+// headers keeps one baseline definition whatever inlines it.
+#if defined(__GNUC__) && defined(__SSE2__) && (defined(__x86_64__) || defined(__i386__)) && \
+    !defined(SHEARCAST_NO_AVX2)
+#define SHEARCAST_AVX2_DISPATCH 1
+#include <immintrin.h>
+#define SHEARCAST_AVX2 __attribute__((target("avx2")))
+#endif
 
 namespace shearcast {
 
@@ -36,7 +46,15 @@ static_assert((kPrefetch & (kPrefetch - 1)) == 0, "march() keeps the cells in a 
 // A trilinear interpolation cell: the index of its lowest corner and the fractions.
 struct Cell {
     std::ptrdiff_t base;
-    float fx, fy, fz;
+    float f[4];  // along x, y, z; f[3] (0) pads the sampler's 4-wide store
+};
+
+// One ray on its sample lattice: sample m sits at o + m * d (index space), m in [0, n).
+struct Ray {
+    float o[4];  // o[3] = d[3] = 0: the sampler reads the position as one 4-wide vector
+    float d[4];
+    float inv_d[3];  // 1 / d per axis (infinite along an axis the ray does not move on)
+    int n = 0;
 };
 
 // The per-sample helpers must inline into the march (GCC otherwise keeps some out of line).
@@ -47,6 +65,26 @@ struct Cell {
 #endif
 
 SHEARCAST_HOT float lerp(float a, float b, float t) { return a + t * (b - a); }
+
+#if defined(SHEARCAST_AVX2_DISPATCH)
+// The AVX2 helpers of Sampler::value_gradient_avx2 (lerp as lerp() above, 8 lanes; no FMA).
+SHEARCAST_AVX2 SHEARCAST_HOT __m256 lerp8(__m256 a, __m256 b, __m256 t) {
+    return _mm256_add_ps(a, _mm256_mul_ps(t, _mm256_sub_ps(b, a)));
+}
+
+// The records of a corner pair along x, (x0 | x1), as floats: lane 0 of each record holds the
+// value's uint16 bits, zero-extended; the gradient lanes are sign-extended.
+SHEARCAST_AVX2 SHEARCAST_HOT __m256 corner_pair8(const std::int16_t* at) {
+    const __m256i low16 = _mm256_setr_epi32(0xFFFF, -1, -1, -1, 0xFFFF, -1, -1, -1);
+    const __m256i v = _mm256_cvtepi16_epi32(_mm_loadu_si128(reinterpret_cast<const __m128i*>(at)));
+    return _mm256_cvtepi32_ps(_mm256_and_si256(v, low16));
+}
+
+// Interpolate the halves of two vectors (a_lo | b_lo) to (a_hi | b_hi) by t.
+SHEARCAST_AVX2 SHEARCAST_HOT __m256 lerp_halves8(__m256 a, __m256 b, __m256 t) {
+    return lerp8(_mm256_permute2f128_ps(a, b, 0x20), _mm256_permute2f128_ps(a, b, 0x31), t);
+}
+#endif
 
 // The volume box along an axis of n voxels, index space: [0, n - 1] between the voxel
 // centres, and [-0.5, 0.5] for n = 1, so that a single slice is a slab one voxel thick.
@@ -63,6 +101,7 @@ struct Sampler {
     int hx = 0, hy = 0, hz = 0;
     std::ptrdiff_t sy = 0, sz = 0;
     std::ptrdiff_t ox = 0, oy = 0, oz = 0;
+    float top[4] = {0.0f, 0.0f, 0.0f, 0.0f};  // (hx, hy, hz, 0)
 
     explicit Sampler(const VolumeGrid& g)
         : q(g.data),
@@ -73,15 +112,46 @@ struct Sampler {
           sz(static_cast<std::ptrdiff_t>(g.stride_z())),
           ox(g.nx > 1 ? 1 : 0),
           oy(g.ny > 1 ? sy : 0),
-          oz(g.nz > 1 ? sz : 0) {}
+          oz(g.nz > 1 ? sz : 0),
+          top{static_cast<float>(hx), static_cast<float>(hy), static_cast<float>(hz), 0.0f} {}
     Sampler() = default;
 
+#if defined(__SSE2__)
+    // The cell of position p = (x, y, z, 0), all three axes in one vector. Clamping the
+    // position to [0, n - 2] before truncating gives the scalar form's clamped truncation
+    // (positions are far inside the int range), so both give the same cell.
+    SHEARCAST_HOT Cell cell(__m128 p) const {
+        const __m128 clamped = _mm_min_ps(_mm_max_ps(p, _mm_setzero_ps()), _mm_loadu_ps(top));
+        const __m128i i = _mm_cvttps_epi32(clamped);
+        Cell c;
+        _mm_storeu_ps(c.f, _mm_sub_ps(p, _mm_cvtepi32_ps(i)));
+        c.base = _mm_cvtsi128_si32(i) + _mm_cvtsi128_si32(_mm_shuffle_epi32(i, 0x55)) * sy +
+                 _mm_cvtsi128_si32(_mm_shuffle_epi32(i, 0xAA)) * sz;
+        return c;
+    }
+#endif
+
     SHEARCAST_HOT Cell cell(float x, float y, float z) const {
+#if defined(__SSE2__)
+        return cell(_mm_setr_ps(x, y, z, 0.0f));
+#else
         const int i = std::min(std::max(static_cast<int>(x), 0), hx);
         const int j = std::min(std::max(static_cast<int>(y), 0), hy);
         const int k = std::min(std::max(static_cast<int>(z), 0), hz);
-        return {i + j * sy + k * sz, x - static_cast<float>(i), y - static_cast<float>(j),
-                z - static_cast<float>(k)};
+        return {i + j * sy + k * sz,
+                {x - static_cast<float>(i), y - static_cast<float>(j), z - static_cast<float>(k),
+                 0.0f}};
+#endif
+    }
+
+    // The cell of sample s of ray r, at o + s * d.
+    SHEARCAST_HOT Cell cell(const Ray& r, int s) const {
+        const float t = static_cast<float>(s);
+#if defined(__SSE2__)
+        return cell(_mm_add_ps(_mm_loadu_ps(r.o), _mm_mul_ps(_mm_set1_ps(t), _mm_loadu_ps(r.d))));
+#else
+        return cell(r.o[0] + t * r.d[0], r.o[1] + t * r.d[1], r.o[2] + t * r.d[2]);
+#endif
     }
 
     // Prefetch the cache lines a cell reads: the (value, gradient) records of vg when Records,
@@ -108,18 +178,19 @@ struct Sampler {
 
     SHEARCAST_HOT float value(const Cell& c) const {
         const std::uint16_t* p = q + c.base;
-        const float c00 = lerp(p[0], p[ox], c.fx);
-        const float c10 = lerp(p[oy], p[oy + ox], c.fx);
-        const float c01 = lerp(p[oz], p[oz + ox], c.fx);
-        const float c11 = lerp(p[oz + oy], p[oz + oy + ox], c.fx);
-        return lerp(lerp(c00, c10, c.fy), lerp(c01, c11, c.fy), c.fz);
+        const float c00 = lerp(p[0], p[ox], c.f[0]);
+        const float c10 = lerp(p[oy], p[oy + ox], c.f[0]);
+        const float c01 = lerp(p[oz], p[oz + ox], c.f[0]);
+        const float c11 = lerp(p[oz + oy], p[oz + oy + ox], c.f[0]);
+        return lerp(lerp(c00, c10, c.f[1]), lerp(c01, c11, c.f[1]), c.f[2]);
     }
 
     // The interpolated value and gradient at once from the (q, gx, gy, gz) records vg:
-    // out = (value, gradient in value units per mm with the field's `scale`). The same
+    // out = (value, gradient in value units per mm), scale = (1, s, s, s) with the field's
+    // scale s (a per-frame vector, so no sample builds it). The same
     // arithmetic, lane by lane, as value() and a scalar gradient: the four components of a
     // corner pair along x are one 16-byte load, interpolated as one 4-wide vector.
-    SHEARCAST_HOT void value_gradient(const Cell& c, const std::int16_t* vg, float scale,
+    SHEARCAST_HOT void value_gradient(const Cell& c, const std::int16_t* vg, const float scale[4],
                                       float out[4]) const {
         const std::int16_t* p = vg + 4 * c.base;
         const std::ptrdiff_t y = 4 * oy, z = 4 * oz;
@@ -127,7 +198,7 @@ struct Sampler {
         if (ox != 0) {
             // Lane 0 holds the value's uint16 bits: zero-extended; lanes 1-3 sign-extended.
             const __m128i low16 = _mm_setr_epi32(0xFFFF, -1, -1, -1);
-            const __m128 fx = _mm_set1_ps(c.fx);
+            const __m128 fx = _mm_set1_ps(c.f[0]);
             auto lerp4 = [](__m128 a, __m128 b, __m128 t) {
                 return _mm_add_ps(a, _mm_mul_ps(t, _mm_sub_ps(b, a)));
             };
@@ -137,11 +208,11 @@ struct Sampler {
                 const __m128i b = _mm_and_si128(_mm_srai_epi32(_mm_unpackhi_epi16(v, v), 16), low16);
                 return lerp4(_mm_cvtepi32_ps(a), _mm_cvtepi32_ps(b), fx);
             };
-            const __m128 fy = _mm_set1_ps(c.fy);
+            const __m128 fy = _mm_set1_ps(c.f[1]);
             const __m128 lo = lerp4(pair(p), pair(p + y), fy);
             const __m128 hi = lerp4(pair(p + z), pair(p + z + y), fy);
-            const __m128 r = lerp4(lo, hi, _mm_set1_ps(c.fz));
-            _mm_storeu_ps(out, _mm_mul_ps(r, _mm_setr_ps(1.0f, scale, scale, scale)));
+            const __m128 r = lerp4(lo, hi, _mm_set1_ps(c.f[2]));
+            _mm_storeu_ps(out, _mm_mul_ps(r, _mm_loadu_ps(scale)));
             return;
         }
 #endif
@@ -151,22 +222,35 @@ struct Sampler {
                 return r == 0 ? static_cast<float>(static_cast<std::uint16_t>(p[o]))
                               : static_cast<float>(p[o + r]);
             };
-            const float c00 = lerp(at(0), at(x), c.fx);
-            const float c10 = lerp(at(y), at(y + x), c.fx);
-            const float c01 = lerp(at(z), at(z + x), c.fx);
-            const float c11 = lerp(at(z + y), at(z + y + x), c.fx);
-            const float v = lerp(lerp(c00, c10, c.fy), lerp(c01, c11, c.fy), c.fz);
-            out[r] = r == 0 ? v : v * scale;
+            const float c00 = lerp(at(0), at(x), c.f[0]);
+            const float c10 = lerp(at(y), at(y + x), c.f[0]);
+            const float c01 = lerp(at(z), at(z + x), c.f[0]);
+            const float c11 = lerp(at(z + y), at(z + y + x), c.f[0]);
+            const float v = lerp(lerp(c00, c10, c.f[1]), lerp(c01, c11, c.f[1]), c.f[2]);
+            out[r] = r == 0 ? v : v * scale[r];
         }
     }
-};
 
-// One ray on its sample lattice: sample m sits at o + m * d (index space), m in [0, n).
-struct Ray {
-    float o[3];
-    float d[3];
-    float inv_d[3];  // 1 / d per axis (infinite along an axis the ray does not move on)
-    int n = 0;
+#if defined(SHEARCAST_AVX2_DISPATCH)
+    // value_gradient() with AVX2: the two corner pairs along x of each z slice are
+    // interpolated as one 8-wide vector, y as one more, z 4-wide. Every lane computes the
+    // float operations of value_gradient() in the same order, so results are bit-identical.
+    // Not always_inline (default-target code cannot inline it): march_avx2 flattens it in.
+    // Reads both x corners: for volumes more than one voxel wide only (wide_interpolation).
+    SHEARCAST_AVX2 void value_gradient_avx2(const Cell& c, const std::int16_t* vg,
+                                            const float scale[4], float out[4]) const {
+        const std::int16_t* p = vg + 4 * c.base;
+        const std::ptrdiff_t y = 4 * oy, z = 4 * oz;
+        // Along x: (y0 | y1) of the slices z0 and z1; along y: (z0 | z1).
+        const __m256 fx = _mm256_set1_ps(c.f[0]);
+        const __m256 z0 = lerp_halves8(corner_pair8(p), corner_pair8(p + y), fx);
+        const __m256 z1 = lerp_halves8(corner_pair8(p + z), corner_pair8(p + z + y), fx);
+        const __m256 yz = lerp_halves8(z0, z1, _mm256_set1_ps(c.f[1]));
+        const __m128 lo = _mm256_castps256_ps128(yz), hi = _mm256_extractf128_ps(yz, 1);
+        const __m128 r = _mm_add_ps(lo, _mm_mul_ps(_mm_set1_ps(c.f[2]), _mm_sub_ps(hi, lo)));
+        _mm_storeu_ps(out, _mm_mul_ps(r, _mm_loadu_ps(scale)));
+    }
+#endif
 };
 
 }  // namespace
@@ -187,18 +271,27 @@ struct RayCaster::Frame {
     // Sampling and classification.
     Sampler sampler;
     const std::int16_t* vg = nullptr;  // (q, gx, gy, gz) per voxel, when gradients are needed
-    float gradient_scale = 0.0f;
+    float gradient_scale[4] = {1.0f, 0.0f, 0.0f, 0.0f};  // (1, s, s, s): see value_gradient()
     TransferTable corrected;           // alpha per sample (composite)
+    // Per segment e of `corrected` (entries e, e + 1): 0 when both alphas are 0, so that every
+    // value in it is transparent; a transparent sample then skips the alpha interpolation,
+    // which shortens the dependency chain of most samples.
+    std::vector<std::uint8_t> segment_visible;
+    // The first segment with a visible end, as a float (-infinity when it is segment 0,
+    // +infinity when there is none): a sample whose scaled value lies below it is transparent,
+    // told by one comparison (most transparent samples are air, below every visible entry).
+    float transparent_below = 0.0f;
     const TransferTable* raw = nullptr;  // alpha per reference length (mip, minip, average)
     ShadingSetup shading;
     float max_ray_opacity = 0.95f;
     float iso = 0.0f;
 
     // Min-max blocks: the grid, and the edge of a block per axis (voxels, a power of two, so
-    // that p * inv_block is exact and block_of never disagrees with block_run's bounds).
+    // that p * inv_block is exact and block_of never disagrees with the walk's bounds).
     int bx = 0, by = 0, bz = 0;
     int block[3] = {RayCaster::kBlock, RayCaster::kBlock, RayCaster::kBlock};
-    float inv_block[3] = {1.0f, 1.0f, 1.0f};
+    float inv_block[4] = {1.0f, 1.0f, 1.0f, 0.0f};  // lane 3 pads a 4-wide load (as last_block)
+    float last_block[4] = {0.0f, 0.0f, 0.0f, 0.0f};  // bx - 1, by - 1, bz - 1 as floats
     // Chessboard distance (in blocks, capped at 255) to the nearest visible block; 0: visible.
     const std::uint8_t* distance = nullptr;
     const std::uint16_t* block_min = nullptr;
@@ -263,35 +356,143 @@ bool setup_ray(const Frame& f, int px, int py, Ray& ray) {
         ray.d[a] = static_cast<float>(delta[a]);
         ray.inv_d[a] = ray.d[a] != 0.0f ? 1.0f / ray.d[a] : std::numeric_limits<float>::infinity();
     }
+    ray.o[3] = ray.d[3] = 0.0f;
     return true;
 }
 
-// The block holding sample position p and how many samples from p on (at least 1) stay in
-// the safe region of the cube of blocks within `radius` of it: [(b - radius) * K - 1,
-// (b + radius + 1) * K) per axis, K the block edge along that axis (see raycast.hpp).
-SHEARCAST_HOT int block_of(const Frame& f, const float p[3], int b[3]) {
-    b[0] = std::min(static_cast<int>(std::max(p[0], 0.0f) * f.inv_block[0]), f.bx - 1);
-    b[1] = std::min(static_cast<int>(std::max(p[1], 0.0f) * f.inv_block[1]), f.by - 1);
-    b[2] = std::min(static_cast<int>(std::max(p[2], 0.0f) * f.inv_block[2]), f.bz - 1);
+// The block holding sample s of ray r (see raycast.hpp for its safe region): its
+// coordinates into b[0..2] and its index. Clamping the scaled position to the last block
+// before truncating equals clamping the truncation (positions are far inside the int range).
+SHEARCAST_HOT int block_of(const Frame& f, const Ray& r, int s, int b[4]) {
+    const float t = static_cast<float>(s);
+#if defined(__SSE2__)
+    const __m128 p = _mm_add_ps(_mm_loadu_ps(r.o), _mm_mul_ps(_mm_set1_ps(t), _mm_loadu_ps(r.d)));
+    const __m128 scaled = _mm_mul_ps(_mm_max_ps(p, _mm_setzero_ps()), _mm_loadu_ps(f.inv_block));
+    _mm_storeu_si128(reinterpret_cast<__m128i*>(b),
+                     _mm_cvttps_epi32(_mm_min_ps(scaled, _mm_loadu_ps(f.last_block))));
+#else
+    const int last[3] = {f.bx - 1, f.by - 1, f.bz - 1};
+    for (int a = 0; a < 3; ++a) {
+        const float p = r.o[a] + t * r.d[a];
+        b[a] = std::min(static_cast<int>(std::max(p, 0.0f) * f.inv_block[a]), last[a]);
+    }
+    b[3] = 0;
+#endif
     return (b[2] * f.by + b[1]) * f.bx + b[0];
 }
 
-SHEARCAST_HOT int block_run(const Frame& f, const Ray& r, const float p[3], const int b[3],
-                            int radius, int limit) {
-    float s = static_cast<float>(limit);
-    for (int a = 0; a < 3; ++a) {
-        if (r.d[a] > 0.0f) {
-            const float bound =
-                static_cast<float>((b[a] + radius + 1) * f.block[a]) - kSkipMargin;
-            s = std::min(s, (bound - p[a]) * r.inv_d[a]);
-        } else if (r.d[a] < 0.0f) {
-            const float bound =
-                static_cast<float>((b[a] - radius) * f.block[a] - 1) + kSkipMargin;
-            s = std::min(s, (bound - p[a]) * r.inv_d[a]);
-        }
-    }
-    return std::max(1, static_cast<int>(std::ceil(s)));
+// Rounding a sample parameter up to a whole sample: ceil for |t| < 2^31 without a libm call
+// (SSE4.1's roundss is not in the baseline).
+SHEARCAST_HOT int ceil_to_int(float t) {
+    const int i = static_cast<int>(t);
+    return i + (static_cast<float>(i) < t ? 1 : 0);
 }
+
+// A ray's walk through the min-max blocks, block by block along the ray (a 3D DDA:
+// Amanatides & Woo 1987, "A Fast Voxel Traversal Algorithm for Ray Tracing"). Per axis it
+// keeps the ray parameter (in samples, from the ray's first sample) at which the ray leaves
+// the safe region of its block along that axis, [b * K - 1, (b + 1) * K) minus kSkipMargin
+// (raycast.hpp); the block after b along the axis the ray leaves first is b +- 1 there, whose
+// safe region reaches a voxel back over that exit, so the samples past it lie inside the next
+// block. Each exit is computed from the block coordinate and the ray's origin, never
+// accumulated, so its rounding stays that of one sample position.
+struct BlockWalk {
+    int b[4] = {0, 0, 0, 0};  // the block's coordinates (b[3] = 0) and linear index
+    int index = 0;
+    float exit[4] = {0.0f, 0.0f, 0.0f, 0.0f};  // exit[3] = +infinity
+    // Per ray: the direction's sign per axis, the index stride of a step and the grid; the
+    // bound of the safe region of block c as c * edge - origin, infinite along an axis the
+    // ray does not move on (lane 3 likewise, so that 4-wide exits have an infinite lane 3).
+    int dir[3], stride[3], blocks[3];
+    float sign[4], edge[4], origin[4], inv_d[4];
+
+    SHEARCAST_HOT BlockWalk(const Frame& f, const Ray& r) {
+        const int n[3] = {f.bx, f.by, f.bz}, s[3] = {1, f.bx, f.bx * f.by};
+        constexpr float kInf = std::numeric_limits<float>::infinity();
+        for (int a = 0; a < 3; ++a) {
+            // A direction so small that 1 / d overflows never moves a float position.
+            const bool moves = std::fabs(r.inv_d[a]) < kInf;
+            dir[a] = !moves ? 0 : (r.d[a] > 0.0f ? 1 : -1);
+            stride[a] = dir[a] * s[a];
+            blocks[a] = n[a];
+            sign[a] = static_cast<float>(dir[a]);
+            edge[a] = static_cast<float>(f.block[a]);
+            const float off = dir[a] > 0 ? edge[a] - kSkipMargin
+                                         : (dir[a] < 0 ? kSkipMargin - 1.0f : kInf);
+            origin[a] = r.o[a] - off;
+            inv_d[a] = moves ? r.inv_d[a] : kInf;
+        }
+        sign[3] = 0.0f, edge[3] = 1.0f, origin[3] = -kInf, inv_d[3] = kInf;
+        exit[3] = kInf;
+    }
+
+    // Where the ray leaves the safe region of block coordinate c along axis a.
+    SHEARCAST_HOT float exit_at(int a, int c) const {
+        return (static_cast<float>(c) * edge[a] - origin[a]) * inv_d[a];
+    }
+
+    // Into e[0..3]: where the ray leaves the cube of blocks within `radius` of block
+    // coordinates c along each axis (through the far faces: the ray moves away from the
+    // others). c + radius * sign is an exact small integer either way, so both forms agree.
+    SHEARCAST_HOT void cube_exits(const int c[4], int radius, float e[4]) const {
+#if defined(__SSE2__)
+        const __m128 far = _mm_add_ps(
+            _mm_cvtepi32_ps(_mm_loadu_si128(reinterpret_cast<const __m128i*>(c))),
+            _mm_mul_ps(_mm_loadu_ps(sign), _mm_set1_ps(static_cast<float>(radius))));
+        const __m128 bound = _mm_sub_ps(_mm_mul_ps(far, _mm_loadu_ps(edge)), _mm_loadu_ps(origin));
+        _mm_storeu_ps(e, _mm_mul_ps(bound, _mm_loadu_ps(inv_d)));
+#else
+        for (int a = 0; a < 3; ++a) e[a] = exit_at(a, c[a] + dir[a] * radius);
+        e[3] = std::numeric_limits<float>::infinity();
+#endif
+    }
+
+    // The first sample (at least lo, at most n) past the exit t.
+    static SHEARCAST_HOT int end_at(float t, int lo, int n) {
+        // float(n) rounds for n >= 2^24: clamp the rounded-up sample to n as well.
+        if (!(t < static_cast<float>(n))) return n;
+        return std::min(n, std::max(lo, ceil_to_int(t)));
+    }
+
+    // The end of the run of samples from lo that stay in the cube of blocks within `radius`
+    // of block coordinates c.
+    SHEARCAST_HOT int cube_end(const int c[4], int radius, int lo, int n) const {
+        float e[4];
+        cube_exits(c, radius, e);
+#if defined(__SSE2__)
+        const __m128 v = _mm_loadu_ps(e);
+        const __m128 pair = _mm_min_ps(v, _mm_movehl_ps(v, v));
+        const float t = _mm_cvtss_f32(_mm_min_ss(pair, _mm_shuffle_ps(pair, pair, 1)));
+#else
+        const float t = std::min(std::min(e[0], e[1]), e[2]);
+#endif
+        return end_at(t, lo, n);
+    }
+
+    // Start the walk at block coordinates c (linear index `at`).
+    SHEARCAST_HOT void enter(const int c[4], int at) {
+        for (int a = 0; a < 4; ++a) b[a] = c[a];
+        cube_exits(c, 0, exit);
+        index = at;
+    }
+
+    // The end of the current block's run of samples from lo. Scalar: step() has just stored
+    // one exit, which a 4-wide load could not take from the store buffer.
+    SHEARCAST_HOT int end(int lo, int n) const {
+        return end_at(std::min(std::min(exit[0], exit[1]), exit[2]), lo, n);
+    }
+
+    // Step into the next block along the ray; false when that leaves the grid.
+    SHEARCAST_HOT bool step() {
+        int a = exit[1] < exit[0] ? 1 : 0;
+        a = exit[2] < exit[a] ? 2 : a;
+        b[a] += dir[a];
+        if (static_cast<unsigned>(b[a]) >= static_cast<unsigned>(blocks[a])) return false;
+        index += stride[a];
+        exit[a] = exit_at(a, b[a]);
+        return true;
+    }
+};
 
 // Per-mode ray state. Each provides: kRecords (whether a sample is read from the value and
 // gradient records, s = (value, gradient), or from the volume, s = (value)),
@@ -311,7 +512,11 @@ struct CompositeRay {
     bool add(const Frame& f, const Ray&, const Cell&, const float* s, int) {
         // Classify the interpolated value (alpha first: most samples are transparent).
         const float v = s[0];
-        float alpha = f.corrected.alpha(v);
+        if (v * f.corrected.index_scale() < f.transparent_below) return false;
+        float t;
+        const int e = f.corrected.segment(v, t);
+        if (!f.segment_visible[e]) return false;
+        float alpha = f.corrected.alpha_at(e, t);
         if (alpha <= 0.0f) return false;
         float g[3];
         if constexpr (kRecords) g[0] = s[1], g[1] = s[2], g[2] = s[3];
@@ -320,7 +525,7 @@ struct CompositeRay {
             if (alpha <= 0.0f) return false;
         }
         float rgba[4], rgb[3];
-        f.corrected.lookup(v, rgba);
+        f.corrected.lookup_at(e, t, rgba);
         if constexpr (Shade) {
             f.shading.shade(g, rgba, rgb);
         } else {
@@ -397,8 +602,7 @@ struct IsoRay {
         Cell hit = cell;
         if (m > 0) {
             const float pm = static_cast<float>(m - 1);
-            const Cell prev_cell = f.sampler.cell(r.o[0] + pm * r.d[0], r.o[1] + pm * r.d[1],
-                                                  r.o[2] + pm * r.d[2]);
+            const Cell prev_cell = f.sampler.cell(r, m - 1);
             const float prev = f.sampler.value(prev_cell);
             const float frac = v > prev ? (f.iso - prev) / (v - prev) : 1.0f;
             const float t = pm + std::min(std::max(frac, 0.0f), 1.0f);
@@ -423,36 +627,57 @@ struct IsoRay {
 };
 
 // The ray-march skeleton, shared by every mode: walk the lattice, in runs of samples that
-// share a min-max block when skipping; skip whole runs the mode says cannot matter.
-template <typename State, bool Skip>
+// share a min-max block when skipping; skip whole runs the mode says cannot matter. Wide:
+// interpolate with Sampler::value_gradient_avx2 (only inside march_avx2).
+template <typename State, bool Skip, bool Wide>
 void march(const Frame& f, const Ray& r, float out[4]) {
-    auto position = [&](int s, float p[3]) {
-        const float ps = static_cast<float>(s);
-        p[0] = r.o[0] + ps * r.d[0], p[1] = r.o[1] + ps * r.d[1], p[2] = r.o[2] + ps * r.d[2];
-    };
-    auto cell_at = [&](int s) {
-        float p[3];
-        position(s, p);
-        return f.sampler.cell(p[0], p[1], p[2]);
-    };
+    auto cell_at = [&](int s) { return f.sampler.cell(r, s); };
     // The cells of the samples [m, ready), already prefetched; kept across runs that follow
-    // each other, dropped by a skip that jumps past them.
-    constexpr int kMask = kPrefetch - 1;
-    Cell ring[kPrefetch];
+    // each other, dropped by a skip that jumps past them. Twice kPrefetch slots, so that the
+    // cell of sample m is read in place while the one kPrefetch ahead is written.
+    constexpr int kMask = 2 * kPrefetch - 1;
+    Cell ring[2 * kPrefetch];
     int ready = 0;
     State state;
     int m = 0;
+    // Skipping: from a block that must be sampled or is next to one, the walk steps from
+    // block to block along the ray, sampling or skipping (radius 0) each, and hands back to
+    // a visit of the block of sample m (which can jump a whole cube of blocks) at one that is
+    // far from visible blocks or when it leaves the grid.
+    BlockWalk walk(f, r);
+    bool walking = false;
     while (m < r.n) {
         int end = r.n;
         if constexpr (Skip) {
-            float p[3];
-            position(m, p);
-            int b[3];
-            const int radius = state.skip(f, block_of(f, p, b));
-            end = std::min(r.n, m + block_run(f, r, p, b, std::max(radius, 0), r.n - m));
-            if (radius >= 0) {
-                m = end;
-                continue;
+            if (!walking) {
+                int b[4];
+                const int block = block_of(f, r, m, b);
+                const int radius = state.skip(f, block);
+                // At least one sample per visit, so that every visit makes progress. A block
+                // next to visible ones starts a walk as well: the walk's steps form a shorter
+                // dependency chain than a visit's (position, block, distance, cube exits).
+                if (radius > 0) {
+                    m = walk.cube_end(b, radius, m + 1, r.n);
+                    continue;
+                }
+                walk.enter(b, block);
+                end = walk.end(m + 1, r.n);
+                walking = true;
+                if (radius == 0) {
+                    m = end;
+                    continue;
+                }
+            } else {
+                const int radius = walk.step() ? state.skip(f, walk.index) : 1;
+                if (radius > 0) {
+                    walking = false;
+                    continue;
+                }
+                end = walk.end(m, r.n);
+                if (radius == 0) {
+                    m = end;
+                    continue;
+                }
             }
         }
         // Request the cells of the next kPrefetch samples at once (their misses overlap).
@@ -462,12 +687,17 @@ void march(const Frame& f, const Ray& r, float out[4]) {
             f.sampler.prefetch<State::kRecords>(ring[ready & kMask], f.vg);
         }
         for (; m < end; ++m, ++ready) {
-            // Sample m; its slot takes the cell kPrefetch samples ahead, prefetched now.
-            const Cell cell = ring[m & kMask];
-            ring[m & kMask] = cell_at(ready);
-            f.sampler.prefetch<State::kRecords>(ring[m & kMask], f.vg);
+            // Sample m; the cell kPrefetch samples ahead is computed and prefetched now.
+            const Cell& cell = ring[m & kMask];
+            Cell& ahead = ring[ready & kMask];
+            ahead = cell_at(ready);
+            f.sampler.prefetch<State::kRecords>(ahead, f.vg);
             float s[4];
-            if constexpr (State::kRecords) {
+            if constexpr (Wide) {
+#if defined(SHEARCAST_AVX2_DISPATCH)
+                f.sampler.value_gradient_avx2(cell, f.vg, f.gradient_scale, s);
+#endif
+            } else if constexpr (State::kRecords) {
                 f.sampler.value_gradient(cell, f.vg, f.gradient_scale, s);
             } else {
                 s[0] = f.sampler.value(cell);
@@ -481,17 +711,51 @@ void march(const Frame& f, const Ray& r, float out[4]) {
     state.finish(f, r, out);
 }
 
+#if defined(SHEARCAST_AVX2_DISPATCH)
+// The march compiled for AVX2: flatten inlines the whole march, value_gradient_avx2 included,
+// into this one function, the only code built with AVX2 enabled (no FMA: the float operations
+// stay those of the baseline march).
 template <typename State, bool Skip>
+SHEARCAST_AVX2 __attribute__((flatten)) void march_avx2(const Frame& f, const Ray& r,
+                                                        float out[4]) {
+    march<State, Skip, true>(f, r, out);
+}
+
+bool cpu_has_avx2() {
+    static const bool has = __builtin_cpu_supports("avx2") != 0;
+    return has;
+}
+#endif
+
+// Whether shaded frames interpolate with value_gradient_avx2: on CPUs with AVX2, for volumes
+// more than one voxel wide (a one-voxel axis has no x neighbour to load).
+bool wide_interpolation(const VolumeGrid& g) {
+#if defined(SHEARCAST_AVX2_DISPATCH)
+    return g.nx > 1 && cpu_has_avx2();
+#else
+    (void)g;
+    return false;
+#endif
+}
+
+template <typename State, bool Skip, bool Wide>
 void trace_pixel(const Frame& f, int px, int py, float out[4]) {
     Ray ray;
     if (!setup_ray(f, px, py, ray)) {
         out[0] = out[1] = out[2] = out[3] = 0.0f;
         return;
     }
-    march<State, Skip>(f, ray, out);
+#if defined(SHEARCAST_AVX2_DISPATCH)
+    if constexpr (Wide) {
+        march_avx2<State, Skip>(f, ray, out);
+    } else
+#endif
+    {
+        march<State, Skip, false>(f, ray, out);
+    }
 }
 
-template <typename State, bool Skip>
+template <typename State, bool Skip, bool Wide>
 void render_tiles(const Frame& f, float* image, int threads) {
     const int k = RayCaster::kTile;
     const int tx = (f.width + k - 1) / k, ty = (f.height + k - 1) / k;
@@ -500,7 +764,7 @@ void render_tiles(const Frame& f, float* image, int threads) {
         const int x1 = std::min(x0 + k, f.width), y1 = std::min(y0 + k, f.height);
         for (int y = y0; y < y1; ++y) {
             float* row = image + 4 * (static_cast<std::size_t>(y) * f.width);
-            for (int x = x0; x < x1; ++x) trace_pixel<State, Skip>(f, x, y, row + 4 * x);
+            for (int x = x0; x < x1; ++x) trace_pixel<State, Skip, Wide>(f, x, y, row + 4 * x);
         }
     });
 }
@@ -512,29 +776,35 @@ struct Kernels {
 };
 
 template <typename State, bool Skip>
-Kernels kernels() {
-    return {&render_tiles<State, Skip>, &trace_pixel<State, Skip>};
+Kernels kernels(bool wide) {
+#if defined(SHEARCAST_AVX2_DISPATCH)
+    if constexpr (State::kRecords) {
+        if (wide) return {&render_tiles<State, Skip, true>, &trace_pixel<State, Skip, true>};
+    }
+#endif
+    (void)wide;
+    return {&render_tiles<State, Skip, false>, &trace_pixel<State, Skip, false>};
 }
 
 template <typename State>
-Kernels kernels(bool skip) {
-    return skip ? kernels<State, true>() : kernels<State, false>();
+Kernels kernels(bool skip, bool wide) {
+    return skip ? kernels<State, true>(wide) : kernels<State, false>(wide);
 }
 
-Kernels select_kernels(Mode mode, bool skip, bool shade, bool gradient_opacity) {
+Kernels select_kernels(Mode mode, bool skip, bool shade, bool gradient_opacity, bool wide) {
     switch (mode) {
         case Mode::composite:
             if (shade) {
-                return gradient_opacity ? kernels<CompositeRay<true, true>>(skip)
-                                        : kernels<CompositeRay<true, false>>(skip);
+                return gradient_opacity ? kernels<CompositeRay<true, true>>(skip, wide)
+                                        : kernels<CompositeRay<true, false>>(skip, wide);
             }
-            return gradient_opacity ? kernels<CompositeRay<false, true>>(skip)
-                                    : kernels<CompositeRay<false, false>>(skip);
-        case Mode::mip: return kernels<ExtremumRay<true>>(skip);
-        case Mode::minip: return kernels<ExtremumRay<false>>(skip);
-        case Mode::average: return kernels<AverageRay, false>();
+            return gradient_opacity ? kernels<CompositeRay<false, true>>(skip, wide)
+                                    : kernels<CompositeRay<false, false>>(skip, wide);
+        case Mode::mip: return kernels<ExtremumRay<true>>(skip, wide);
+        case Mode::minip: return kernels<ExtremumRay<false>>(skip, wide);
+        case Mode::average: return kernels<AverageRay, false>(wide);
         case Mode::isosurface:
-            return shade ? kernels<IsoRay<true>>(skip) : kernels<IsoRay<false>>(skip);
+            return shade ? kernels<IsoRay<true>>(skip, wide) : kernels<IsoRay<false>>(skip, wide);
     }
     throw RenderError("unknown rendering mode");
 }
@@ -701,6 +971,15 @@ void RayCaster::setup_frame(const ViewSpec& view, const RenderParams& params, Fr
     // Classification, shading and the kernels' flags.
     f.sampler = Sampler(grid_);
     f.corrected = table_.corrected(params.step);
+    const float* rgba = f.corrected.rgba();
+    f.segment_visible.resize(static_cast<std::size_t>(f.corrected.entries()) - 1);
+    f.transparent_below = std::numeric_limits<float>::infinity();
+    for (std::size_t e = f.segment_visible.size(); e-- > 0;) {
+        f.segment_visible[e] = rgba[4 * e + 3] > 0.0f || rgba[4 * e + 7] > 0.0f;
+        if (f.segment_visible[e]) f.transparent_below = static_cast<float>(e);
+    }
+    // Clamping maps scaled values below 0 to segment 0, so segment 0 allows no shortcut.
+    if (f.transparent_below == 0.0f) f.transparent_below = -std::numeric_limits<float>::infinity();
     f.raw = &table_;
     f.shading = ShadingSetup(params.lighting);
     f.max_ray_opacity = static_cast<float>(params.max_ray_opacity);
@@ -708,7 +987,7 @@ void RayCaster::setup_frame(const ViewSpec& view, const RenderParams& params, Fr
     if (needs_gradients(params, table_)) {
         ensure_gradients(params.threads);
         f.vg = gradients_->g.data();
-        f.gradient_scale = gradients_->scale;
+        for (int c = 1; c < 4; ++c) f.gradient_scale[c] = gradients_->scale;
     }
 
     // Min-max blocks: which are visible under this table (or threshold), unless known
@@ -719,6 +998,7 @@ void RayCaster::setup_frame(const ViewSpec& view, const RenderParams& params, Fr
     for (int a = 0; a < 3; ++a) {
         f.block[a] = block_[a];
         f.inv_block[a] = 1.0f / static_cast<float>(block_[a]);
+        f.last_block[a] = static_cast<float>((a == 0 ? bx_ : a == 1 ? by_ : bz_) - 1);
     }
     f.block_min = block_min_.data();
     f.block_max = block_max_.data();
@@ -755,7 +1035,8 @@ void RayCaster::render(const ViewSpec& view, const RenderParams& params, float* 
         return;
     }
     const Kernels k = select_kernels(params.mode, params.empty_space_skipping,
-                                     params.lighting.enabled, table_.has_gradient_opacity());
+                                     params.lighting.enabled, table_.has_gradient_opacity(),
+                                     wide_interpolation(grid_));
     k.tiles(f, out, params.threads);
 }
 
@@ -773,7 +1054,8 @@ void RayCaster::render_pixel(const ViewSpec& view, const RenderParams& params, i
         return;
     }
     const Kernels k = select_kernels(params.mode, params.empty_space_skipping,
-                                     params.lighting.enabled, table_.has_gradient_opacity());
+                                     params.lighting.enabled, table_.has_gradient_opacity(),
+                                     wide_interpolation(grid_));
     k.pixel(f, px, py, out);
 }
 

@@ -28,6 +28,9 @@
 // each voxel's value beside its gradient, (q, gx, gy, gz) in 8 bytes, so a shaded sample
 // reads one 16-byte corner pair per (y, z) corner and interpolates value and gradient as one
 // 4-wide vector (SSE2, the x86-64 baseline; a scalar loop elsewhere, the same arithmetic).
+// On CPUs with AVX2 (detected at run time; the build itself targets any x86-64) the march of
+// shaded frames interpolates two corner pairs per 8-wide vector: the same float operations
+// lane by lane, no FMA, so the images are bit-identical.
 //
 // Modes (one ray-march skeleton, templated on the mode; dispatched once per frame):
 //   composite   front-to-back "over" in premultiplied colour (Levoy 1988 §4; Porter & Duff
@@ -56,7 +59,9 @@
 // distance to the nearest visible block is computed; both are kept across frames until the
 // table, the mode or the iso value changes (a few ms per frame on 512^3). The march jumps over
 // invisible blocks by whole steps of the sample lattice, so skipping changes speed, never the
-// picture. MIP (MinIP) skips blocks whose max (min) cannot beat the running extremum, which
+// picture. From a block it samples or one next to a visible block, it walks on block by
+// block along the ray (a 3D DDA, Amanatides & Woo 1987), sampling or skipping each, until a
+// block far from visible ones (distance >= 2) hands it back to a cube jump. MIP (MinIP) skips blocks whose max (min) cannot beat the running extremum, which
 // again never changes the result; average never skips.
 //
 // Threads. The image is cut into kTile x kTile tiles handed out by parallel_for; each pixel
