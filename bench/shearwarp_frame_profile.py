@@ -42,7 +42,7 @@ HERE = Path(__file__).resolve().parent
 SHAPES = {128: (84, 128, 128), 256: (168, 256, 256), 512: (336, 512, 512)}
 
 
-def build(shape_key: int, ramp: str):  # noqa: ANN201 - the bench's renderer
+def build(shape_key: int, ramp: str):
     sys.path.insert(0, str(HERE))
     import _common as common
     import bench_volpack as bv
@@ -53,7 +53,7 @@ def build(shape_key: int, ramp: str):  # noqa: ANN201 - the bench's renderer
     return ours, renderer
 
 
-def frame(ours, renderer, azimuth: float, size: int, threads: int):  # noqa: ANN001, ANN201
+def frame(ours, renderer, azimuth: float, size: int, threads: int):
     import bench_volpack as bv
 
     cam = ours.sc.Camera(azimuth=azimuth, elevation=bv.ELEVATION)
