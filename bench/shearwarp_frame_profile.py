@@ -188,7 +188,9 @@ def main(argv: list[str] | None = None) -> int:
         sys.meta_path[:] = [f for f in sys.meta_path if "editable" not in type(f).__module__.lower()
                             and "scikit_build" not in type(f).__module__.lower()]
         sys.path.insert(0, site)
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--shape", type=int, default=128, choices=sorted(SHAPES))
     p.add_argument("--size", type=int, default=256)
     p.add_argument("--ramp", default="opaque", choices=["opaque", "translucent"])
