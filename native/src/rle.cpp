@@ -280,15 +280,18 @@ RleVolume<Voxel> encode_z(const VolumeGrid& grid, int threads, Store&& store) {
         }
         s.runs.assign(w.runs.begin(), w.runs.end());
         s.voxels.assign(w.voxels.begin(), w.voxels.end());
+        s.own_rows();
     });
     for (const auto& s : rle.slices) rle.stored += s.voxels.size();
     return rle;
 }
 
 // Axis 1 (slices y, voxel scanlines along x, rows z) from the z encoding: row z of slice y is
-// row y of z slice z, runs and records as they are, so slices are regrouped rows.
+// row y of z slice z, runs, records and hull as they are, so a y slice only points at the z
+// slices' rows (and copies their hulls and counts).
 template <typename Voxel>
-RleVolume<Voxel> regroup_y(const RleVolume<Voxel>& zr, int threads) {
+RleVolume<Voxel> borrow_y(const std::shared_ptr<const RleVolume<Voxel>>& base, int threads) {
+    const RleVolume<Voxel>& zr = *base;
     RleVolume<Voxel> out;
     const int nx = zr.frame.n[0], ny = zr.frame.n[1], nz = zr.frame.n[2];
     out.frame = zr.frame;
@@ -303,6 +306,8 @@ RleVolume<Voxel> regroup_y(const RleVolume<Voxel>& zr, int threads) {
         s.row_runs.resize(static_cast<std::size_t>(nz) + 1);
         s.row_voxels.resize(static_cast<std::size_t>(nz) + 1);
         s.row_hull.resize(2 * static_cast<std::size_t>(nz));
+        s.row_run_data.resize(static_cast<std::size_t>(nz));
+        s.row_voxel_data.resize(static_cast<std::size_t>(nz));
         s.row_runs[0] = s.row_voxels[0] = 0;
         for (int k = 0; k < nz; ++k) {
             const RleSlice<Voxel>& src = zr.slices[static_cast<std::size_t>(k)];
@@ -310,19 +315,12 @@ RleVolume<Voxel> regroup_y(const RleVolume<Voxel>& zr, int threads) {
             s.row_voxels[k + 1u] = s.row_voxels[k] + (src.row_voxels[j + 1] - src.row_voxels[j]);
             s.row_hull[2u * k] = src.row_hull[2 * j];
             s.row_hull[2u * k + 1] = src.row_hull[2 * j + 1];
-        }
-        s.runs.resize(s.row_runs[static_cast<std::size_t>(nz)]);
-        s.voxels.resize(s.row_voxels[static_cast<std::size_t>(nz)]);
-        for (int k = 0; k < nz; ++k) {
-            const RleSlice<Voxel>& src = zr.slices[static_cast<std::size_t>(k)];
-            std::copy(src.runs.begin() + src.row_runs[j], src.runs.begin() + src.row_runs[j + 1],
-                      s.runs.begin() + s.row_runs[static_cast<std::size_t>(k)]);
-            std::copy(src.voxels.begin() + src.row_voxels[j],
-                      src.voxels.begin() + src.row_voxels[j + 1],
-                      s.voxels.begin() + s.row_voxels[static_cast<std::size_t>(k)]);
+            s.row_run_data[k] = src.row_run_data[j];
+            s.row_voxel_data[k] = src.row_voxel_data[j];
         }
     });
     out.stored = zr.stored;
+    out.base = base;
     return out;
 }
 
@@ -351,11 +349,12 @@ RleVolume<Voxel> transpose_x(const RleVolume<Voxel>& zr, int threads) {
             const RleSlice<Voxel>& src = zr.slices[static_cast<std::size_t>(k)];
             for (int j = 0; j < ny; ++j) {
                 if (src.row_hull[2u * j + 1] <= x0 || src.row_hull[2u * j] >= x1) continue;
+                const std::uint16_t* runs = src.row_run_data[j];
                 int x = 0;
-                for (std::uint32_t p = src.row_runs[j]; p < src.row_runs[j + 1u]; p += 2) {
-                    x += src.runs[p];
-                    const int a = std::max(x, x0), b = std::min(x + src.runs[p + 1u], x1);
-                    x += src.runs[p + 1u];
+                for (int p = 0; p < src.row_pairs(j); p += 2) {
+                    x += runs[p];
+                    const int a = std::max(x, x0), b = std::min(x + runs[p + 1], x1);
+                    x += runs[p + 1];
                     if (a < b) ++count[a - x0], --count[b - x0];
                 }
             }
@@ -374,11 +373,12 @@ RleVolume<Voxel> transpose_x(const RleVolume<Voxel>& zr, int threads) {
             for (int b = 0; b < nb; ++b) start[b] = length[b] = end[b] = 0;
             for (int j = 0; j < ny; ++j) {
                 if (src.row_hull[2u * j + 1] <= x0 || src.row_hull[2u * j] >= x1) continue;
-                const Voxel* rec = src.voxels.data() + src.row_voxels[j];
+                const std::uint16_t* runs = src.row_run_data[j];
+                const Voxel* rec = src.row_voxel_data[j];
                 int x = 0;
-                for (std::uint32_t p = src.row_runs[j]; p < src.row_runs[j + 1u]; p += 2) {
-                    x += src.runs[p];
-                    const int n = src.runs[p + 1u];
+                for (int p = 0; p < src.row_pairs(j); p += 2) {
+                    x += runs[p];
+                    const int n = runs[p + 1];
                     const int a = std::max(x, x0), e = std::min(x + n, x1);
                     for (int i = a; i < e; ++i) {
                         const int b = i - x0;
@@ -414,6 +414,7 @@ RleVolume<Voxel> transpose_x(const RleVolume<Voxel>& zr, int threads) {
             RleSlice<Voxel>& s = out.slices[static_cast<std::size_t>(x0 + b)];
             s.runs.shrink_to_fit();
             fill_row_hulls(s, nz);
+            s.own_rows();
         }
     });
     out.stored = zr.stored;
@@ -429,12 +430,13 @@ void for_each_stored(const RleVolume<Voxel>& rle, const VolumeGrid& grid, Fn&& f
     for (int w = 0; w < f.n[2]; ++w) {
         const RleSlice<Voxel>& s = rle.slices[static_cast<std::size_t>(w)];
         for (int v = 0; v < f.n[1]; ++v) {
-            const Voxel* vox = s.voxels.data() + s.row_voxels[static_cast<std::size_t>(v)];
+            const std::size_t vi = static_cast<std::size_t>(v);
+            const std::uint16_t* runs = s.row_run_data[vi];
+            const Voxel* vox = s.row_voxel_data[vi];
             int u = 0;
-            for (std::uint32_t p = s.row_runs[static_cast<std::size_t>(v)];
-                 p < s.row_runs[static_cast<std::size_t>(v) + 1]; p += 2) {
-                u += s.runs[p];
-                for (int c = 0; c < s.runs[p + 1]; ++c, ++u) {
+            for (int p = 0; p < s.row_pairs(vi); p += 2) {
+                u += runs[p];
+                for (int c = 0; c < runs[p + 1]; ++c, ++u) {
                     fn(static_cast<std::size_t>(w) * sw + static_cast<std::size_t>(v) * sv +
                            static_cast<std::size_t>(u) * su,
                        *vox++);
@@ -467,14 +469,15 @@ ValueRle encode_values(const VolumeGrid& grid, const std::vector<std::uint8_t>& 
 }
 
 template <typename Voxel>
-RleVolume<Voxel> derive_encoding(const RleVolume<Voxel>& z, int axis, int threads) {
-    if (z.frame.axis != 2) throw RenderError("derive_encoding needs the z encoding");
-    if (axis == 1) return regroup_y(z, threads);
-    if (axis == 0) return transpose_x(z, threads);
+RleVolume<Voxel> derive_encoding(const std::shared_ptr<const RleVolume<Voxel>>& z, int axis,
+                                 int threads) {
+    if (!z || z->frame.axis != 2) throw RenderError("derive_encoding needs the z encoding");
+    if (axis == 1) return borrow_y(z, threads);
+    if (axis == 0) return transpose_x(*z, threads);
     throw ParameterError("derive_encoding: axis must be 0 or 1, got " + std::to_string(axis));
 }
-template ClassifiedRle derive_encoding(const ClassifiedRle&, int, int);
-template ValueRle derive_encoding(const ValueRle&, int, int);
+template ClassifiedRle derive_encoding(const std::shared_ptr<const ClassifiedRle>&, int, int);
+template ValueRle derive_encoding(const std::shared_ptr<const ValueRle>&, int, int);
 
 std::vector<std::uint8_t> hot_mask(const VolumeGrid& grid, const VisibleRange& range, bool max,
                                    int threads) {

@@ -515,9 +515,10 @@ const ClassifiedRle& ShearWarp::classified(int axis, int threads) {
         const Classifier& c = classifier();
         const double t0 = now_ms();
         auto& z = classified_[2];
-        if (!z) z = std::make_unique<ClassifiedRle>(encode_classified(grid_, c, threads));
+        if (!z) z = std::make_shared<ClassifiedRle>(encode_classified(grid_, c, threads));
         if (axis != 2) {
-            classified_[axis] = std::make_unique<ClassifiedRle>(derive_encoding(*z, axis, threads));
+            classified_[axis] = std::make_shared<ClassifiedRle>(derive_encoding(
+                std::shared_ptr<const ClassifiedRle>(z), axis, threads));
         }
         encode_ms_ += now_ms() - t0;
     }
@@ -532,10 +533,13 @@ const ValueRle& ShearWarp::values(int axis, bool max, int threads) {
         auto& z = side[2];
         // The hot mask is needed only for z (the other axes are derived), so it is not kept.
         if (!z) {
-            z = std::make_unique<ValueRle>(
+            z = std::make_shared<ValueRle>(
                 encode_values(grid_, hot_mask(grid_, visible_range(table_), max, threads), threads));
         }
-        if (axis != 2) side[axis] = std::make_unique<ValueRle>(derive_encoding(*z, axis, threads));
+        if (axis != 2) {
+            side[axis] = std::make_shared<ValueRle>(
+                derive_encoding(std::shared_ptr<const ValueRle>(z), axis, threads));
+        }
         encode_ms_ += now_ms() - t0;
     }
     return *side[axis];
@@ -884,8 +888,8 @@ void scanline(const Frame& fr, Scratch<typename M::Row>& sc, int w, int y, doubl
         if (v >= nv || (fr.clip->active && !fr.clip->row(f.frame, v, w, ul, uh))) continue;
         Row* row = sc.row[s].data() + 1;  // row[u], u in [-1, nu]
         const typename M::Correction corr = M::correction(fr, v, w);
-        const std::uint16_t* runs = slice.runs.data();
-        const Voxel* vox = slice.voxels.data() + slice.row_voxels[static_cast<std::size_t>(v)];
+        const std::uint16_t* runs = slice.row_run_data[static_cast<std::size_t>(v)];
+        const Voxel* vox = slice.row_voxel_data[static_cast<std::size_t>(v)];
         int cq = -1, cur = -2;  // no link answer yet (see below)
         if constexpr (M::kLinks) {
             // The whole row: when every pixel its stored voxels can reach is opaque, none of
@@ -901,8 +905,8 @@ void scanline(const Frame& fr, Scratch<typename M::Row>& sc, int w, int y, doubl
             if (cur >= hx1) continue;
         }
         int u = 0;
-        const std::uint32_t p_end = slice.row_runs[static_cast<std::size_t>(v) + 1];
-        for (std::uint32_t p = slice.row_runs[static_cast<std::size_t>(v)]; p < p_end; p += 2) {
+        const int p_end = slice.row_pairs(static_cast<std::size_t>(v));
+        for (int p = 0; p < p_end; p += 2) {
             u += runs[p];
             const int count = runs[p + 1];
             const Voxel* first = vox - u;  // first[uu] is the record of voxel uu
@@ -1077,8 +1081,8 @@ void unit_scanline(const Frame& fr, int w, int y, double a_v, double b, double c
         if (hx0 >= hx1) continue;
         const int first_live = find_live(links, hx0);
         if (first_live >= hx1) continue;
-        row[s].start(slice.runs.data() + slice.row_runs[vi], slice.runs.data() + slice.row_runs[vi + 1],
-                     slice.voxels.data() + slice.row_voxels[vi], ul, uh + 1);
+        row[s].start(slice.row_run_data[vi], slice.row_run_data[vi] + slice.row_pairs(vi),
+                     slice.row_voxel_data[vi], ul, uh + 1);
         x_start = std::min(x_start, first_live);
         x_end = std::max(x_end, hx1);
     }

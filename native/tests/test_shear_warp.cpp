@@ -92,11 +92,13 @@ void test_round_trip() {
         std::uint16_t q_top = 0;
         for (std::uint16_t v : q) q_top = std::max(q_top, v);
         const Classifier classifier(t, normals, q_top);
-        const ClassifiedRle z = encode_classified(g, classifier, 2);
+        auto z = std::make_shared<const ClassifiedRle>(encode_classified(g, classifier, 2));
         for (int axis = 0; axis < 3; ++axis) {
             const ClassifiedRle rle = axis == 2 ? encode_classified(g, classifier, 1)
                                                 : derive_encoding(z, axis, 2);
             assert(rle.stored == stored);
+            // The y encoding borrows z's rows: its own structures are the row tables only.
+            if (axis == 1) assert(rle.base == z && rle.bytes() < z->bytes() / 2);
             const AxisFrame expect = AxisFrame::of(g, axis);
             for (int a = 0; a < 3; ++a) {
                 assert(rle.frame.axes[a] == expect.axes[a] && rle.frame.n[a] == expect.n[a]);

@@ -27,6 +27,7 @@
 #include <cmath>
 #include <cstddef>
 #include <cstdint>
+#include <memory>
 #include <vector>
 
 #include "shearcast/buffer.hpp"
@@ -87,17 +88,35 @@ struct AxisFrame {
 
 template <typename Voxel>
 struct RleSlice {
-    std::vector<std::uint32_t> row_runs;    // nv + 1: index of each row's first pair in runs
+    std::vector<std::uint32_t> row_runs;    // nv + 1: index of each row's first pair (a prefix sum)
     std::vector<std::uint32_t> row_voxels;  // nv + 1: index of each row's first stored voxel
-    std::vector<std::uint16_t> runs;        // (skip, count) pairs
-    std::vector<Voxel> voxels;
+    std::vector<std::uint16_t> runs;        // (skip, count) pairs (empty when borrowed)
+    std::vector<Voxel> voxels;              // stored records (empty when borrowed)
     // 2 nv: per row [first stored voxel, one past the last stored voxel), (0, 0) when the
     // row stores none: the renderer skips a row whose pixels there are all opaque.
     std::vector<std::uint16_t> row_hull;
+    // nv: where each row's pairs and records are, in runs / voxels or, for a slice whose
+    // rows are another encoding's (the y encoding borrows the z encoding's), in that one's.
+    // The renderer reads rows only through these.
+    std::vector<const std::uint16_t*> row_run_data;
+    std::vector<const Voxel*> row_voxel_data;
 
+    int row_pairs(std::size_t v) const { return static_cast<int>(row_runs[v + 1] - row_runs[v]); }
+    // Point row_run_data / row_voxel_data into this slice's own runs and voxels (once they
+    // are final: no later change may reallocate them).
+    void own_rows() {
+        const std::size_t nv = row_runs.size() - 1;
+        row_run_data.resize(nv);
+        row_voxel_data.resize(nv);
+        for (std::size_t v = 0; v < nv; ++v) {
+            row_run_data[v] = runs.data() + row_runs[v];
+            row_voxel_data[v] = voxels.data() + row_voxels[v];
+        }
+    }
     std::size_t bytes() const {
         return row_runs.size() * 4 + row_voxels.size() * 4 + runs.size() * 2 +
-               voxels.size() * sizeof(Voxel) + row_hull.size() * 2;
+               voxels.size() * sizeof(Voxel) + row_hull.size() * 2 +
+               (row_run_data.size() + row_voxel_data.size()) * sizeof(void*);
     }
 };
 
@@ -106,7 +125,10 @@ struct RleVolume {
     AxisFrame frame;
     std::vector<RleSlice<Voxel>> slices;  // nw slices
     std::size_t stored = 0;               // number of stored voxels
+    // The encoding whose rows this one's slices borrow (kept alive with it), or null.
+    std::shared_ptr<const RleVolume> base;
 
+    // Bytes of this encoding's own structures (a borrowed encoding's rows are its base's).
     std::size_t bytes() const {
         std::size_t b = 0;
         for (const auto& s : slices) b += s.bytes();
@@ -233,10 +255,12 @@ ValueRle encode_values(const VolumeGrid& grid, const std::vector<std::uint8_t>& 
                        int threads);
 
 // The encoding of axis 0 or 1 from the axis-2 encoding `z`: the same stored voxels and
-// records in the other axis's order (axis 1 regroups z's scanlines, axis 0 transposes each z
-// slice), without classifying again. Equal to encoding that axis from the volume.
+// records in the other axis's order, without classifying again. Axis 1 borrows z's rows (a y
+// slice's row z is z slice z's row y: no copy; the result keeps `z` alive), axis 0 transposes
+// each z slice into storage of its own. Equal to encoding that axis from the volume.
 template <typename Voxel>
-RleVolume<Voxel> derive_encoding(const RleVolume<Voxel>& z, int axis, int threads);
+RleVolume<Voxel> derive_encoding(const std::shared_ptr<const RleVolume<Voxel>>& z, int axis,
+                                 int threads);
 
 // The 3x3x3 dilation of {q > range.lo} (max = true) or {q < range.hi} (max = false).
 std::vector<std::uint8_t> hot_mask(const VolumeGrid& grid, const VisibleRange& range, bool max,

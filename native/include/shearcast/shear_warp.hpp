@@ -246,8 +246,9 @@ class ShearWarp {
     TransferTable table_;
     bool has_table_ = false;
     std::unique_ptr<Classifier> classifier_;
-    std::unique_ptr<ClassifiedRle> classified_[3];
-    std::unique_ptr<ValueRle> values_[2][3];          // [minip, mip][axis]
+    // shared: the y encodings borrow the z encodings' rows (derive_encoding)
+    std::shared_ptr<ClassifiedRle> classified_[3];
+    std::shared_ptr<ValueRle> values_[2][3];          // [minip, mip][axis]
     std::unique_ptr<CellRuns> cells_[3][3];           // [CellKind][axis] (post-classification)
     Classification classification_ = Classification::automatic;
     int slice_samples_ = 0;
