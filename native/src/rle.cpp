@@ -8,7 +8,9 @@
 #include "shearcast/error.hpp"
 #include "shearcast/parallel.hpp"
 
-#if defined(__SSE__)
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#elif defined(__SSE__)
 #include <xmmintrin.h>
 #endif
 
@@ -115,10 +117,22 @@ NormalField compute_normals(const VolumeGrid& grid, const Mat3& index_to_world, 
             const I4 index = zero ? I4{} + kZeroNormal : iy * kNormalSide + ix;
             const F4 sm = len * inv_scale + 0.5f;
             const F4 sc = sm > 65535.0f ? F4{} + 65535.0f : sm;
+#if defined(__SSE2__)
+            // Four 16-bit stores each: the index (<= kZeroNormal) packs as int16 directly;
+            // the truncated magnitude (0 .. 65535) is biased by -32768 to pack without
+            // saturation and unbiased with the sign bit (the same values as the casts below).
+            const __m128i idx = reinterpret_cast<__m128i>(index);
+            const __m128i bias = _mm_set1_epi32(32768), flip = _mm_set1_epi16(-32768);
+            const __m128i m32 = _mm_sub_epi32(_mm_cvttps_epi32(reinterpret_cast<__m128>(sc)), bias);
+            _mm_storel_epi64(reinterpret_cast<__m128i*>(nrm + i), _mm_packs_epi32(idx, idx));
+            _mm_storel_epi64(reinterpret_cast<__m128i*>(mag + i),
+                             _mm_xor_si128(_mm_packs_epi32(m32, m32), flip));
+#else
             for (int j = 0; j < 4; ++j) {
                 nrm[i + j] = static_cast<std::uint16_t>(index[j]);
                 mag[i + j] = static_cast<std::uint16_t>(sc[j]);
             }
+#endif
         }
         for (int j = 0; j < 4; ++j) mx = std::max(mx, mx4[j]);
         for (; i < nx; ++i) {

@@ -89,6 +89,24 @@ void test_round_trip() {
     // dense classification (0, 0 for a row that stores none).
     {
         const NormalField normals = compute_normals(g, affine.linear, 1.0, 1);
+        // The field's vector lanes give what the scalar formulas give for every voxel: the
+        // index encode_normal() computes and the rounded, clamped magnitude.
+        {
+            const GradientSetup setup = gradient_setup(g, affine.linear, 1.0, 1);
+            const float inv_scale = 1.0f / normals.magnitude_scale;
+            std::size_t checked = 0;
+            for_each_gradient(g, setup.m, 1, [&](int, std::size_t first, const float* gx,
+                                                 const float* gy, const float* gz) {
+                for (int i = 0; i < nx; ++i, ++checked) {
+                    const float len = std::sqrt(gx[i] * gx[i] + gy[i] * gy[i] + gz[i] * gz[i]);
+                    const float m = len * inv_scale + 0.5f;
+                    assert(normals.normal[first + i] == encode_normal(gx[i], gy[i], gz[i]));
+                    assert(normals.magnitude[first + i] ==
+                           static_cast<std::uint16_t>(m > 65535.0f ? 65535.0f : m));
+                }
+            });
+            assert(checked == q.size());
+        }
         std::uint16_t q_top = 0;
         for (std::uint16_t v : q) q_top = std::max(q_top, v);
         const Classifier classifier(t, normals, q_top);
