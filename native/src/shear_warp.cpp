@@ -1533,6 +1533,19 @@ const std::vector<double>& log_transmittance() {
     return table;
 }
 
+// f(std::integral_constant<int, n>) for n in [N, 16], f(std::integral_constant<int, -1>)
+// for any other n (the shading table's exponent, unrolled when small).
+template <int N, typename F>
+void with_exponent(int n, F&& f) {
+    if constexpr (N > 16) {
+        f(std::integral_constant<int, -1>{});
+    } else if (n == N) {
+        f(std::integral_constant<int, N>{});
+    } else {
+        with_exponent<N + 1>(n, f);
+    }
+}
+
 // x^n for a small non-negative integer n, by squaring.
 inline float ipow(float x, int n) {
     float r = 1.0f;
@@ -1729,37 +1742,65 @@ void ShearWarp::draw(const ViewSpec& view, const RenderParams& params, float* ou
             const int shininess_n = integer_shininess ? static_cast<int>(sh.shininess) : 0;
             shade_table_.resize(2 * static_cast<std::size_t>(kNormalCount));
             const NormalsSoA& soa = normal_directions_soa();
+            // Four normals at a time (the same float operations as the scalar loop below,
+            // lane by lane; x^n by squaring with the same steps, unrolled for exponents up
+            // to 16): k and spec interleaved into the table by two shuffles, and the
+            // uniform-colour entries as four (r, g, b, 1) rows transposed from four lanes.
+            // (Copies in the lambda: the stores to the tables would make every captured
+            // reference a reload.)
+            typedef int Int4 __attribute__((vector_size(16)));
+            const float ka = sh.ka, kd = sh.kd, ks = sh.ks, cut = spec_cut;
+            const Shaded lx = Shaded{} + sh.l[0], ly = Shaded{} + sh.l[1], lz = Shaded{} + sh.l[2];
+            const Shaded hx = Shaded{} + sh.h[0], hy = Shaded{} + sh.h[1], hz = Shaded{} + sh.h[2];
+            const float *sx = soa.x.data(), *sy = soa.y.data(), *sz = soa.z.data();
+            float* table = shade_table_.data();
+            const bool uniform = uniform_cl != nullptr;
+            const float r0 = rgb[0], g0 = rgb[1], b0 = rgb[2];
+            auto shade_four = [=](auto exponent, int n) {
+                constexpr int kExponent = decltype(exponent)::value;  // < 0: shininess_n
+                const Int4 abs_mask = Int4{} + 0x7fffffff;
+                Shaded x, y, z;
+                std::memcpy(&x, sx + n, sizeof x);
+                std::memcpy(&y, sy + n, sizeof y);
+                std::memcpy(&z, sz + n, sizeof z);
+                const Shaded ndotl = reinterpret_cast<Shaded>(reinterpret_cast<Int4>(x * lx + y * ly + z * lz) & abs_mask);
+                const Shaded ndoth = reinterpret_cast<Shaded>(reinterpret_cast<Int4>(x * hx + y * hy + z * hz) & abs_mask);
+                const Shaded k = ka + kd * ndotl;
+                Shaded r = Shaded{} + 1.0f, b = ndoth;
+                for (int e = kExponent >= 0 ? kExponent : shininess_n; e > 0; e >>= 1) {
+                    if (e & 1) r *= b;
+                    b *= b;
+                }
+                const Shaded spec = ks > 0.0f ? (ndoth >= cut ? ks * r : Shaded{}) : Shaded{};
+                const Shaded ks01 = __builtin_shuffle(k, spec, Int4{0, 4, 1, 5});
+                const Shaded ks23 = __builtin_shuffle(k, spec, Int4{2, 6, 3, 7});
+                std::memcpy(table + 2 * static_cast<std::size_t>(n), &ks01, sizeof ks01);
+                std::memcpy(table + 2 * static_cast<std::size_t>(n) + 4, &ks23, sizeof ks23);
+                if (uniform) {
+                    // Lane c of put_rgb_of: rgb[c] (k / 255) + (spec 1 + 0); the last lane
+                    // 0 k + (spec 0 + 1) is exactly 1.
+                    const Shaded kk = k * (1.0f / 255.0f), sp = spec * 1.0f + 0.0f, one = Shaded{} + 1.0f;
+                    const Shaded cr = r0 * kk + sp, cg = g0 * kk + sp, cb = b0 * kk + sp;
+                    const Shaded rg01 = __builtin_shuffle(cr, cg, Int4{0, 4, 1, 5});
+                    const Shaded b101 = __builtin_shuffle(cb, one, Int4{0, 4, 1, 5});
+                    const Shaded rg23 = __builtin_shuffle(cr, cg, Int4{2, 6, 3, 7});
+                    const Shaded b123 = __builtin_shuffle(cb, one, Int4{2, 6, 3, 7});
+                    shade_rgb[n] = __builtin_shuffle(rg01, b101, Int4{0, 1, 4, 5});
+                    shade_rgb[n + 1] = __builtin_shuffle(rg01, b101, Int4{2, 3, 6, 7});
+                    shade_rgb[n + 2] = __builtin_shuffle(rg23, b123, Int4{0, 1, 4, 5});
+                    shade_rgb[n + 3] = __builtin_shuffle(rg23, b123, Int4{2, 3, 6, 7});
+                }
+            };
             parallel_for((kNormalCount + 1023) / 1024, threads, [&](long item, int) {
                 const int n0 = static_cast<int>(item) * 1024;
                 const int n1 = std::min<int>(kNormalCount, n0 + 1024);
                 int n = n0;
                 if (sh.enabled && integer_shininess) {
-                    // Four normals at a time (the same float operations as the scalar loop
-                    // below, lane by lane; x^n by squaring with the same steps).
-                    typedef int Int4 __attribute__((vector_size(16)));
-                    const Shaded lx = Shaded{} + sh.l[0], ly = Shaded{} + sh.l[1], lz = Shaded{} + sh.l[2];
-                    const Shaded hx = Shaded{} + sh.h[0], hy = Shaded{} + sh.h[1], hz = Shaded{} + sh.h[2];
-                    const Int4 abs_mask = Int4{} + 0x7fffffff;
-                    for (; n + 4 <= std::min(n1, kZeroNormal); n += 4) {
-                        Shaded x, y, z;
-                        std::memcpy(&x, soa.x.data() + n, sizeof x);
-                        std::memcpy(&y, soa.y.data() + n, sizeof y);
-                        std::memcpy(&z, soa.z.data() + n, sizeof z);
-                        const Shaded ndotl = reinterpret_cast<Shaded>(reinterpret_cast<Int4>(x * lx + y * ly + z * lz) & abs_mask);
-                        const Shaded ndoth = reinterpret_cast<Shaded>(reinterpret_cast<Int4>(x * hx + y * hy + z * hz) & abs_mask);
-                        const Shaded k = sh.ka + sh.kd * ndotl;
-                        Shaded r = Shaded{} + 1.0f, b = ndoth;
-                        for (int e = shininess_n; e > 0; e >>= 1) {
-                            if (e & 1) r *= b;
-                            b *= b;
-                        }
-                        const Shaded spec = sh.ks > 0.0f ? (ndoth >= spec_cut ? sh.ks * r : Shaded{}) : Shaded{};
-                        for (int j = 0; j < 4; ++j) {
-                            shade_table_[2 * static_cast<std::size_t>(n + j)] = k[j];
-                            shade_table_[2 * static_cast<std::size_t>(n + j) + 1] = spec[j];
-                            if (uniform_cl) put_rgb_of(n + j, k[j], spec[j]);
-                        }
-                    }
+                    const int end = n0 + (std::min(n1, kZeroNormal) - n0) / 4 * 4;
+                    with_exponent<0>(shininess_n, [=](auto exponent) {
+                        for (int m = n0; m < end; m += 4) shade_four(exponent, m);
+                    });
+                    n = std::max(n0, end);
                 }
                 for (; n < n1; ++n) {
                     float k = 1.0f, spec = 0.0f;
