@@ -628,70 +628,42 @@ struct IsoRay {
 
 // The ray-march skeleton, shared by every mode: walk the lattice, in runs of samples that
 // share a min-max block when skipping; skip whole runs the mode says cannot matter. Wide:
-// interpolate with Sampler::value_gradient_avx2 (only inside march_avx2).
+// interpolate with Sampler::value_gradient_avx2 (only inside march_avx2). Resumable: each
+// advance() takes one step (one sample, or one decision of the next run), so that two rays
+// can march interleaved (march2) and their dependency chains overlap; a ray's arithmetic is
+// the same either way.
 template <typename State, bool Skip, bool Wide>
-void march(const Frame& f, const Ray& r, float out[4]) {
-    auto cell_at = [&](int s) { return f.sampler.cell(r, s); };
+struct Marcher {
     // The cells of the samples [m, ready), already prefetched; kept across runs that follow
     // each other, dropped by a skip that jumps past them. Twice kPrefetch slots, so that the
     // cell of sample m is read in place while the one kPrefetch ahead is written.
-    constexpr int kMask = 2 * kPrefetch - 1;
+    static constexpr int kMask = 2 * kPrefetch - 1;
+    const Frame& f;
+    const Ray& r;
     Cell ring[2 * kPrefetch];
     int ready = 0;
     State state;
     int m = 0;
+    int end = 0;  // the current run of samples is [m, end)
     // Skipping: from a block that must be sampled or is next to one, the walk steps from
     // block to block along the ray, sampling or skipping (radius 0) each, and hands back to
     // a visit of the block of sample m (which can jump a whole cube of blocks) at one that is
     // far from visible blocks or when it leaves the grid.
-    BlockWalk walk(f, r);
+    BlockWalk walk;
     bool walking = false;
-    while (m < r.n) {
-        int end = r.n;
-        if constexpr (Skip) {
-            if (!walking) {
-                int b[4];
-                const int block = block_of(f, r, m, b);
-                const int radius = state.skip(f, block);
-                // At least one sample per visit, so that every visit makes progress. A block
-                // next to visible ones starts a walk as well: the walk's steps form a shorter
-                // dependency chain than a visit's (position, block, distance, cube exits).
-                if (radius > 0) {
-                    m = walk.cube_end(b, radius, m + 1, r.n);
-                    continue;
-                }
-                walk.enter(b, block);
-                end = walk.end(m + 1, r.n);
-                walking = true;
-                if (radius == 0) {
-                    m = end;
-                    continue;
-                }
-            } else {
-                const int radius = walk.step() ? state.skip(f, walk.index) : 1;
-                if (radius > 0) {
-                    walking = false;
-                    continue;
-                }
-                end = walk.end(m, r.n);
-                if (radius == 0) {
-                    m = end;
-                    continue;
-                }
-            }
-        }
-        // Request the cells of the next kPrefetch samples at once (their misses overlap).
-        ready = std::max(ready, m);
-        for (; ready < m + kPrefetch; ++ready) {
-            ring[ready & kMask] = cell_at(ready);
-            f.sampler.prefetch<State::kRecords>(ring[ready & kMask], f.vg);
-        }
-        for (; m < end; ++m, ++ready) {
+
+    SHEARCAST_HOT Marcher(const Frame& frame, const Ray& ray) : f(frame), r(ray), walk(frame, ray) {}
+
+    SHEARCAST_HOT Cell cell_at(int s) const { return f.sampler.cell(r, s); }
+
+    // One step; false once the ray is finished (into out).
+    SHEARCAST_HOT bool advance(float out[4]) {
+        if (m < end) {
             // Sample m; the cell kPrefetch samples ahead is computed and prefetched now.
             const Cell& cell = ring[m & kMask];
             Cell& ahead = ring[ready & kMask];
             ahead = cell_at(ready);
-            f.sampler.prefetch<State::kRecords>(ahead, f.vg);
+            f.sampler.template prefetch<State::kRecords>(ahead, f.vg);
             float s[4];
             if constexpr (Wide) {
 #if defined(SHEARCAST_AVX2_DISPATCH)
@@ -704,11 +676,86 @@ void march(const Frame& f, const Ray& r, float out[4]) {
             }
             if (state.add(f, r, cell, s, m)) {
                 state.finish(f, r, out);
-                return;
+                return false;
+            }
+            ++m, ++ready;
+            return true;
+        }
+        if (m >= r.n) {
+            state.finish(f, r, out);
+            return false;
+        }
+        int next = r.n;
+        if constexpr (Skip) {
+            if (!walking) {
+                int b[4];
+                const int block = block_of(f, r, m, b);
+                const int radius = state.skip(f, block);
+                // At least one sample per visit, so that every visit makes progress. A block
+                // next to visible ones starts a walk as well: the walk's steps form a shorter
+                // dependency chain than a visit's (position, block, distance, cube exits).
+                if (radius > 0) {
+                    m = walk.cube_end(b, radius, m + 1, r.n);
+                    return true;
+                }
+                walk.enter(b, block);
+                next = walk.end(m + 1, r.n);
+                walking = true;
+                if (radius == 0) {
+                    m = next;
+                    return true;
+                }
+            } else {
+                const int radius = walk.step() ? state.skip(f, walk.index) : 1;
+                if (radius > 0) {
+                    walking = false;
+                    return true;
+                }
+                next = walk.end(m, r.n);
+                if (radius == 0) {
+                    m = next;
+                    return true;
+                }
             }
         }
+        // Request the cells of the next kPrefetch samples at once (their misses overlap).
+        ready = std::max(ready, m);
+        for (; ready < m + kPrefetch; ++ready) {
+            ring[ready & kMask] = cell_at(ready);
+            f.sampler.template prefetch<State::kRecords>(ring[ready & kMask], f.vg);
+        }
+        end = next;
+        return true;
     }
-    state.finish(f, r, out);
+};
+
+template <typename State, bool Skip, bool Wide>
+void march(const Frame& f, const Ray& r, float out[4]) {
+    Marcher<State, Skip, Wide> a(f, r);
+    while (a.advance(out)) {
+    }
+}
+
+// Two rays marched interleaved, one step of each per iteration while both last.
+template <typename State, bool Skip, bool Wide>
+void march2(const Frame& f, const Ray& r0, float out0[4], const Ray& r1, float out1[4]) {
+    Marcher<State, Skip, Wide> a(f, r0), b(f, r1);
+    for (;;) {
+        const bool more_a = a.advance(out0);
+        const bool more_b = b.advance(out1);
+        if (!more_a) {
+            if (more_b) {
+                while (b.advance(out1)) {
+                }
+            }
+            return;
+        }
+        if (!more_b) {
+            while (a.advance(out0)) {
+            }
+            return;
+        }
+    }
 }
 
 #if defined(SHEARCAST_AVX2_DISPATCH)
@@ -719,6 +766,13 @@ template <typename State, bool Skip>
 SHEARCAST_AVX2 __attribute__((flatten)) void march_avx2(const Frame& f, const Ray& r,
                                                         float out[4]) {
     march<State, Skip, true>(f, r, out);
+}
+
+template <typename State, bool Skip>
+SHEARCAST_AVX2 __attribute__((flatten)) void march2_avx2(const Frame& f, const Ray& r0,
+                                                         float out0[4], const Ray& r1,
+                                                         float out1[4]) {
+    march2<State, Skip, true>(f, r0, out0, r1, out1);
 }
 
 bool cpu_has_avx2() {
@@ -755,6 +809,39 @@ void trace_pixel(const Frame& f, int px, int py, float out[4]) {
     }
 }
 
+// Pixels (px, py) and (px + 1, py), their rays marched interleaved when both hit.
+template <typename State, bool Skip, bool Wide>
+void trace_pixel_pair(const Frame& f, int px, int py, float out[8]) {
+    Ray r0, r1;
+    const bool hit0 = setup_ray(f, px, py, r0), hit1 = setup_ray(f, px + 1, py, r1);
+    if (!hit0 || !hit1) {
+        float* outs[2] = {out, out + 4};
+        const bool hits[2] = {hit0, hit1};
+        const Ray* rays[2] = {&r0, &r1};
+        for (int i = 0; i < 2; ++i) {
+            if (!hits[i]) {
+                outs[i][0] = outs[i][1] = outs[i][2] = outs[i][3] = 0.0f;
+                continue;
+            }
+#if defined(SHEARCAST_AVX2_DISPATCH)
+            if constexpr (Wide) {
+                march_avx2<State, Skip>(f, *rays[i], outs[i]);
+                continue;
+            }
+#endif
+            march<State, Skip, false>(f, *rays[i], outs[i]);
+        }
+        return;
+    }
+#if defined(SHEARCAST_AVX2_DISPATCH)
+    if constexpr (Wide) {
+        march2_avx2<State, Skip>(f, r0, out, r1, out + 4);
+        return;
+    }
+#endif
+    march2<State, Skip, false>(f, r0, out, r1, out + 4);
+}
+
 template <typename State, bool Skip, bool Wide>
 void render_tiles(const Frame& f, float* image, int threads) {
     const int k = RayCaster::kTile;
@@ -764,7 +851,9 @@ void render_tiles(const Frame& f, float* image, int threads) {
         const int x1 = std::min(x0 + k, f.width), y1 = std::min(y0 + k, f.height);
         for (int y = y0; y < y1; ++y) {
             float* row = image + 4 * (static_cast<std::size_t>(y) * f.width);
-            for (int x = x0; x < x1; ++x) trace_pixel<State, Skip, Wide>(f, x, y, row + 4 * x);
+            int x = x0;
+            for (; x + 1 < x1; x += 2) trace_pixel_pair<State, Skip, Wide>(f, x, y, row + 4 * x);
+            if (x < x1) trace_pixel<State, Skip, Wide>(f, x, y, row + 4 * x);
         }
     });
 }
