@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <limits>
 #include <string>
 
@@ -178,6 +179,30 @@ struct Sampler {
 
     SHEARCAST_HOT float value(const Cell& c) const {
         const std::uint16_t* p = q + c.base;
+#if defined(__SSE2__)
+        if (ox != 0) {
+            // The four corner pairs along x, each one 32-bit load (x0 low, x1 high), lerped
+            // as one vector (c00, c10, c01, c11), then y and z: value()'s operations, lane by
+            // lane, in the same order.
+            auto pair = [](const std::uint16_t* at) {
+                std::uint32_t v;
+                std::memcpy(&v, at, sizeof v);
+                return _mm_cvtsi32_si128(static_cast<int>(v));
+            };
+            const __m128i v = _mm_unpacklo_epi64(_mm_unpacklo_epi32(pair(p), pair(p + oy)),
+                                                 _mm_unpacklo_epi32(pair(p + oz), pair(p + oz + oy)));
+            const __m128 a = _mm_cvtepi32_ps(_mm_and_si128(v, _mm_set1_epi32(0xFFFF)));
+            const __m128 b = _mm_cvtepi32_ps(_mm_srli_epi32(v, 16));
+            const __m128 x = _mm_add_ps(a, _mm_mul_ps(_mm_set1_ps(c.f[0]), _mm_sub_ps(b, a)));
+            // (c00, c01) against (c10, c11) along y.
+            const __m128 y0 = _mm_shuffle_ps(x, x, _MM_SHUFFLE(2, 0, 2, 0));
+            const __m128 y1 = _mm_shuffle_ps(x, x, _MM_SHUFFLE(3, 1, 3, 1));
+            const __m128 y = _mm_add_ps(y0, _mm_mul_ps(_mm_set1_ps(c.f[1]), _mm_sub_ps(y1, y0)));
+            const float lo = _mm_cvtss_f32(y);
+            const float hi = _mm_cvtss_f32(_mm_shuffle_ps(y, y, _MM_SHUFFLE(1, 1, 1, 1)));
+            return lerp(lo, hi, c.f[2]);
+        }
+#endif
         const float c00 = lerp(p[0], p[ox], c.f[0]);
         const float c10 = lerp(p[oy], p[oy + ox], c.f[0]);
         const float c01 = lerp(p[oz], p[oz + ox], c.f[0]);
