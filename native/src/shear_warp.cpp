@@ -1037,9 +1037,14 @@ struct RunCursor {
         }
         us = ue = kNoRun;
     }
-    // Move to the run holding voxel uu or, when uu is transparent, the next one.
+    // Move to the run holding voxel uu or, when uu is transparent, the next one (the run walk
+    // out of line: the compositing loop keeps its registers).
     void seek(int uu) {
-        while (uu >= ue) advance();
+        if (uu >= ue) walk(uu);
+    }
+    __attribute__((noinline)) void walk(int uu) {
+        do advance();
+        while (uu >= ue);
     }
 };
 
