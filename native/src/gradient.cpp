@@ -37,6 +37,7 @@ GradientSetup gradient_setup(const VolumeGrid& grid, const Mat3& index_to_world,
         slice_max[static_cast<std::size_t>(k)] = *std::max_element(p, p + grid.stride_z());
     });
     const std::uint16_t qmax = *std::max_element(slice_max.begin(), slice_max.end());
+    setup.q_max = qmax;
     double bound = 0.0;
     for (int r = 0; r < 3; ++r) {
         bound = std::max(bound, std::fabs(m.m[r][0]) + std::fabs(m.m[r][1]) + std::fabs(m.m[r][2]));

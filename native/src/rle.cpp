@@ -58,6 +58,7 @@ NormalField compute_normals(const VolumeGrid& grid, const Mat3& index_to_world, 
     const std::size_t count = grid.voxel_count();
 
     NormalField field;
+    field.q_top = setup.q_max;
     field.magnitude_scale = static_cast<float>(bound / 65535.0);
     const float inv_scale = 1.0f / field.magnitude_scale;
     // Not zero-filled: the parallel pass below writes every voxel first (buffer.hpp).
@@ -221,7 +222,7 @@ void fill_row_hulls(RleSlice<Voxel>& s, int nv) {
 template <typename Voxel>
 struct ZScratch {
     std::vector<Voxel> records;          // one voxel row's records (store() writes every one)
-    std::vector<std::uint64_t> stored;   // its stored voxels as bits, plus a zero sentinel word
+    std::vector<std::uint64_t> stored;   // its stored voxels as bits
     std::vector<std::uint16_t> runs;     // the slice's runs and stored records so far, copied
     std::vector<Voxel> voxels;           // into the slice at exactly their size at its end
 };
@@ -236,6 +237,27 @@ inline int next_bit(const std::uint64_t* bits, int i, int n, bool want) {
         i = (i | 63) + 1;
     }
     return n;
+}
+
+// bits[i] = on(i) for i in [0, n), 64 to a word (no branch per element).
+template <typename On>
+inline void fill_bits(std::uint64_t* bits, int n, On&& on) {
+    for (int i0 = 0; i0 < n; i0 += 64) {
+        const int i1 = std::min(n, i0 + 64);
+        std::uint64_t word = 0;
+        for (int i = i0; i < i1; ++i) word |= static_cast<std::uint64_t>(on(i) ? 1 : 0) << (i - i0);
+        bits[i0 >> 6] = word;
+    }
+}
+
+// fn(a, e) for every maximal run [a, e) of set bits among the first n, in order.
+template <typename Fn>
+inline void for_each_set_run(const std::uint64_t* bits, int n, Fn&& fn) {
+    for (int a = next_bit(bits, 0, n, true); a < n;) {
+        const int e = next_bit(bits, a, n, false);
+        fn(a, e);
+        a = next_bit(bits, e, n, true);
+    }
 }
 
 // The z encoding (axis 2: slices z, voxel scanlines along x), the one built from the volume;
@@ -256,7 +278,7 @@ RleVolume<Voxel> encode_z(const VolumeGrid& grid, int threads, Store&& store) {
     parallel_for(nz, threads, [&](long k, int worker) {
         ZScratch<Voxel>& w = scratch[static_cast<std::size_t>(worker)];
         w.records.resize(static_cast<std::size_t>(nx));
-        w.stored.assign(static_cast<std::size_t>(nx + 63) / 64 + 1, 0);
+        w.stored.resize(static_cast<std::size_t>(nx + 63) / 64);
         w.runs.clear();
         w.voxels.clear();
         RleSlice<Voxel>& s = rle.slices[static_cast<std::size_t>(k)];
@@ -268,18 +290,9 @@ RleVolume<Voxel> encode_z(const VolumeGrid& grid, int threads, Store&& store) {
             const std::uint16_t* q = grid.data + first;
             Voxel* rec = w.records.data();
             std::uint64_t* bits = w.stored.data();
-            for (int i0 = 0; i0 < nx; i0 += 64) {
-                const int i1 = std::min(nx, i0 + 64);
-                std::uint64_t word = 0;
-                for (int i = i0; i < i1; ++i) {
-                    word |= static_cast<std::uint64_t>(store(q[i], first + i, rec[i]) ? 1 : 0)
-                            << (i - i0);
-                }
-                bits[i0 >> 6] = word;
-            }
+            fill_bits(bits, nx, [&](int i) { return store(q[i], first + i, rec[i]); });
             int end = 0;  // one past the last run emitted
-            for (int a = next_bit(bits, 0, nx, true); a < nx; a = next_bit(bits, end, nx, true)) {
-                const int b = next_bit(bits, a, nx, false);
+            for_each_set_run(bits, nx, [&](int a, int b) {
                 if (end == 0) {  // the row's first run
                     s.row_hull[2 * static_cast<std::size_t>(j)] = static_cast<std::uint16_t>(a);
                 }
@@ -287,7 +300,7 @@ RleVolume<Voxel> encode_z(const VolumeGrid& grid, int threads, Store&& store) {
                 w.runs.push_back(static_cast<std::uint16_t>(b - a));
                 w.voxels.insert(w.voxels.end(), rec + a, rec + b);
                 end = b;
-            }
+            });
             if (end > 0) s.row_hull[2 * static_cast<std::size_t>(j) + 1] = static_cast<std::uint16_t>(end);
             s.row_runs[static_cast<std::size_t>(j) + 1] = static_cast<std::uint32_t>(w.runs.size());
             s.row_voxels[static_cast<std::size_t>(j) + 1] = static_cast<std::uint32_t>(w.voxels.size());
@@ -601,22 +614,14 @@ void encode_cell_slab(const VolumeGrid& grid, const CellQuery& query, int k, Cel
             hi[i] = std::max(std::max(r[0][i], r[1][i]), std::max(r[2][i], r[3][i]));
         }
         std::uint64_t* bits = w.bits.data();
-        for (int i0 = 0; i0 < cx; i0 += 64) {
-            const int i1 = std::min(cx, i0 + 64);
-            std::uint64_t word = 0;
-            for (int i = i0; i < i1; ++i) {
-                const int n = nx > 1 ? i + 1 : i;
-                const bool on = query.visible<K>(std::min(lo[i], lo[n]), std::max(hi[i], hi[n]));
-                word |= static_cast<std::uint64_t>(on ? 1 : 0) << (i - i0);
-            }
-            bits[i0 >> 6] = word;
-        }
-        for (int a = next_bit(bits, 0, cx, true); a < cx;) {
-            const int e = next_bit(bits, a, cx, false);
+        fill_bits(bits, cx, [&](int i) {
+            const int n = nx > 1 ? i + 1 : i;
+            return query.visible<K>(std::min(lo[i], lo[n]), std::max(hi[i], hi[n]));
+        });
+        for_each_set_run(bits, cx, [&](int a, int e) {
             w.runs.push_back(static_cast<std::uint16_t>(a));
             w.runs.push_back(static_cast<std::uint16_t>(e));
-            a = next_bit(bits, e, cx, true);
-        }
+        });
         s.row_runs[static_cast<std::size_t>(j) + 1] = static_cast<std::uint32_t>(w.runs.size());
     }
     s.runs.assign(w.runs.begin(), w.runs.end());

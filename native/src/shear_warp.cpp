@@ -411,15 +411,8 @@ ShearWarp::ShearWarp(VolumeGrid grid, Affine3 index_to_world, double value_scale
         throw VolumeError("the volume's affine is singular");
     }
     const double t0 = now_ms();
-    const std::size_t count = grid_.voxel_count();
-    std::vector<std::uint16_t> part(static_cast<std::size_t>(grid_.nz), 0);
-    parallel_for(grid_.nz, threads, [&](long k, int) {
-        const std::uint16_t* p = grid_.data + static_cast<std::size_t>(k) * grid_.stride_z();
-        part[static_cast<std::size_t>(k)] = *std::max_element(p, p + grid_.stride_z());
-    });
-    q_top_ = *std::max_element(part.begin(), part.end());
-    (void)count;
     normals_ = compute_normals(grid_, index_to_world_.linear, value_scale_, threads);
+    q_top_ = normals_.q_top;  // found by the gradient bound's scan of the volume
     gradient_ms_ = now_ms() - t0;
     // Spacings: the lengths of the affine's columns (mm per index step).
     double lo = std::numeric_limits<double>::infinity(), hi = 0.0;
@@ -709,6 +702,36 @@ inline bool feeding_rows(const RleSlice<Voxel>& slice, double v, int nv, int& v0
     return slice.row_runs[static_cast<std::size_t>(v0)] != slice.row_runs[v_end];
 }
 
+// Slice w and its two voxel scanlines feeding intermediate scanline y (feeding_rows), or
+// null when they store nothing for it.
+template <typename M>
+inline const RleSlice<typename M::Voxel>* feeding_slice(const Frame& fr, int w, double v,
+                                                        int& v0, float& fv) {
+    const auto& slice = M::rle(fr).slices[static_cast<std::size_t>(w)];
+    return feeding_rows(slice, v, fr.f.frame.n[1], v0, fv) ? &slice : nullptr;
+}
+
+// Row v's stored voxels [hu0, hu1) (its hull) cut to the kept interval [ul, uh]; false when
+// none is left.
+template <typename Voxel>
+inline bool kept_hull(const RleSlice<Voxel>& slice, std::size_t v, int ul, int uh, int& hu0,
+                      int& hu1) {
+    hu0 = std::max<int>(slice.row_hull[2 * v], ul);
+    hu1 = std::min<int>(slice.row_hull[2 * v + 1], uh + 1);
+    return hu0 < hu1;
+}
+
+// The pixels [x0, x1) of [x_lo, x_hi) whose footprint [floor(u), floor(u) + 1] touches voxels
+// [u0, u1): with S_u = 1 (Unit) pixel x samples u = x + ib (+ the fraction), else
+// u = a x + b, inv_a = 1 / a. False when there are none.
+template <bool Unit>
+inline bool touching_pixels(int u0, int u1, int ib, double b, double inv_a, int x_lo, int x_hi,
+                            int& x0, int& x1) {
+    x0 = std::max(x_lo, Unit ? u0 - 1 - ib : ifloor((u0 - 1 - b) * inv_a));
+    x1 = std::min(x_hi, Unit ? u1 - ib : ifloor((u1 - b) * inv_a) + 1);
+    return x0 < x1;
+}
+
 // Stretches of live pixels of [x0, x1): fn(xs, xe) from a live pixel up to the next opaque one.
 template <typename Fn>
 inline void for_live(int* links, int x0, int x1, Fn&& fn) {
@@ -870,10 +893,11 @@ void scanline(const Frame& fr, Scratch<typename M::Row>& sc, int w, int y, doubl
     using Voxel = typename M::Voxel;
     const ShearWarpFactorization& f = fr.f;
     const int nu = f.frame.n[0], nv = f.frame.n[1];
-    const RleSlice<Voxel>& slice = M::rle(fr).slices[static_cast<std::size_t>(w)];
     int v0;
     float fv;
-    if (!feeding_rows(slice, a_v * y + c, nv, v0, fv)) return;
+    const RleSlice<Voxel>* feeding = feeding_slice<M>(fr, w, a_v * y + c, v0, fv);
+    if (feeding == nullptr) return;
+    const RleSlice<Voxel>& slice = *feeding;
 
     // Gather the runs of both scanlines that reach live pixels: convert the voxels those
     // pixels read into the dense scratch rows and record the pixel spans. Voxels that only
@@ -894,12 +918,9 @@ void scanline(const Frame& fr, Scratch<typename M::Row>& sc, int w, int y, doubl
         if constexpr (M::kLinks) {
             // The whole row: when every pixel its stored voxels can reach is opaque, none of
             // its runs is walked.
-            const int hu0 = std::max<int>(slice.row_hull[2 * static_cast<std::size_t>(v)], ul);
-            const int hu1 = std::min<int>(slice.row_hull[2 * static_cast<std::size_t>(v) + 1], uh + 1);
-            if (hu0 >= hu1) continue;
-            const int hx0 = std::max(x_lo, Unit ? hu0 - 1 - ib : ifloor((hu0 - 1 - b) * inv_a));
-            const int hx1 = std::min(x_hi, Unit ? hu1 - ib : ifloor((hu1 - b) * inv_a) + 1);
-            if (hx0 >= hx1) continue;
+            int hu0, hu1, hx0, hx1;
+            if (!kept_hull(slice, static_cast<std::size_t>(v), ul, uh, hu0, hu1)) continue;
+            if (!touching_pixels<Unit>(hu0, hu1, ib, b, inv_a, x_lo, x_hi, hx0, hx1)) continue;
             cq = hx0;
             cur = find_live(links, hx0);
             if (cur >= hx1) continue;
@@ -916,10 +937,9 @@ void scanline(const Frame& fr, Scratch<typename M::Row>& sc, int w, int y, doubl
             const int u0 = std::max(u, ul), u1 = std::min(run_end, uh + 1);
             u = run_end;
             if (u0 >= u1) continue;
-            // Pixels whose footprint [floor(u), floor(u) + 1] touches the run.
-            const int x0 = std::max(x_lo, Unit ? u0 - 1 - ib : ifloor((u0 - 1 - b) * inv_a));
-            const int x1 = std::min(x_hi, Unit ? u1 - ib : ifloor((u1 - b) * inv_a) + 1);
-            if (x0 >= x1) continue;
+            // Pixels whose footprint touches the run.
+            int x0, x1;
+            if (!touching_pixels<Unit>(u0, u1, ib, b, inv_a, x_lo, x_hi, x0, x1)) continue;
             auto gather = [&](int xs, int xe) {
                 // Voxels read by pixels [xs, xe): floor(u(xs)) .. floor(u(xe - 1)) + 1.
                 const int ua = std::max(u0, Unit ? xs + ib : ifloor(a_u * xs + b));
@@ -1063,10 +1083,11 @@ void unit_scanline(const Frame& fr, int w, int y, double a_v, double b, double c
     using Row = typename M::Row;
     const ShearWarpFactorization& f = fr.f;
     const int nu = f.frame.n[0], nv = f.frame.n[1];
-    const RleSlice<Voxel>& slice = M::rle(fr).slices[static_cast<std::size_t>(w)];
     int v0;
     float fv;
-    if (!feeding_rows(slice, a_v * y + c, nv, v0, fv)) return;
+    const RleSlice<Voxel>* feeding = feeding_slice<M>(fr, w, a_v * y + c, v0, fv);
+    if (feeding == nullptr) return;
+    const RleSlice<Voxel>& slice = *feeding;
 
     // Pixel x reads voxels x + ib and x + ib + 1 of both scanlines, with the same weights.
     const int ib = ifloor(b);
@@ -1079,11 +1100,9 @@ void unit_scanline(const Frame& fr, int w, int y, double a_v, double b, double c
         // The row's hull: when every pixel its stored voxels can reach is opaque, none of its
         // runs is walked.
         const std::size_t vi = static_cast<std::size_t>(v);
-        const int hu0 = std::max<int>(slice.row_hull[2 * vi], ul);
-        const int hu1 = std::min<int>(slice.row_hull[2 * vi + 1], uh + 1);
-        if (hu0 >= hu1) continue;
-        const int hx0 = std::max(x_lo, hu0 - 1 - ib), hx1 = std::min(x_hi, hu1 - ib);
-        if (hx0 >= hx1) continue;
+        int hu0, hu1, hx0, hx1;
+        if (!kept_hull(slice, vi, ul, uh, hu0, hu1)) continue;
+        if (!touching_pixels<true>(hu0, hu1, ib, 0.0, 0.0, x_lo, x_hi, hx0, hx1)) continue;
         const int first_live = find_live(links, hx0);
         if (first_live >= hx1) continue;
         row[s].start(slice.row_run_data[vi], slice.row_run_data[vi] + slice.row_pairs(vi),

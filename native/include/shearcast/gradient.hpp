@@ -43,6 +43,7 @@ GradientField compute_gradients(const VolumeGrid& grid, const Mat3& index_to_wor
 struct GradientSetup {
     float m[3][3] = {};
     double bound = 0.0;
+    std::uint16_t q_max = 0;  // the largest quantized value of the volume (the bound's scan)
 };
 GradientSetup gradient_setup(const VolumeGrid& grid, const Mat3& index_to_world,
                              double value_scale, int threads);

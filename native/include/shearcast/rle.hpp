@@ -148,6 +148,7 @@ struct NormalField {
     VoxelBuffer<std::uint16_t> magnitude;  // |gradient| / magnitude_scale, rounded
     float magnitude_scale = 0.0f;          // value units per mm per count
     float max_magnitude = 0.0f;            // largest |gradient| that occurs
+    std::uint16_t q_top = 0;               // largest quantized value of the volume
 
     std::size_t bytes() const { return normal.size() * 2 + magnitude.size() * 2; }
 };
