@@ -202,83 +202,12 @@ inline void tap_interval(double x0, double gx, double y0, double gy, double lowe
     }
 }
 
-// The pixels px in [p0, p1) whose tap (x0 + px gx, y0 + px gy) may be non-zero lie in the
-// returned [qa, qb) (qa >= qb: none). A tap that reads a non-zero pixel has floor(y) = r in
-// [-1, h - 1] and floor(x) in [first - 1, last] of row pair max(r, 0) (its ext entry covers
-// both rows, the last row alone): from the start of the row's path, source row by source row
-// (an empty row pair costs a comparison), the first pixel that satisfies this with the bounds
-// widened by eps (far above the float rounding of a tap) and rounded outwards; likewise from
-// the end. So every pixel left out is one the taps would make 0 (the row's zero ends).
-std::pair<int, int> content_span(double x0, double gx, double y0, double gy, int p0, int p1,
-                                 int src_w, int src_h, const RowExtents& ext) {
-    if (p0 >= p1) return {p0, p0};
-    const double eps = 1e-3 + 1e-6 * (static_cast<double>(src_w) + src_h);
-    const double ya = y0 + p0 * gy, yb = y0 + (p1 - 1) * gy;
-    const int r_lo = std::max(-1, static_cast<int>(std::floor(std::min(ya, yb) - eps)) - 1);
-    const int r_hi = std::min(src_h - 1, static_cast<int>(std::floor(std::max(ya, yb) + eps)));
-    if (r_lo > r_hi) return {p0, p0};
-    const double inv_gx = gx != 0.0 ? 1.0 / gx : 0.0, inv_gy = gy != 0.0 ? 1.0 / gy : 0.0;
-    // The real px interval [lo, hi] of row r's candidates within [p0, p1 - 1] (lo > hi: none)
-    // and where the path is within row r (widened): [start, end].
-    auto candidates = [&](int r, double& lo, double& hi, double& start, double& end) {
-        lo = p0;
-        hi = p1 - 1;
-        start = -1e300;  // gy = 0: every row meets the whole path
-        end = 1e300;
-        if (gy != 0.0) {
-            const double t0 = (r - eps - y0) * inv_gy, t1 = (r + 1 + eps - y0) * inv_gy;
-            start = std::min(t0, t1);
-            end = std::max(t0, t1);
-            lo = std::max(lo, start);
-            hi = std::min(hi, end);
-        } else if (!(y0 >= r - eps && y0 <= r + 1 + eps)) {
-            hi = lo - 1.0;
-        }
-        const std::size_t e = static_cast<std::size_t>(std::max(r, 0));
-        const int first = ext.first[e], last = ext.last[e];
-        if (first > last) {
-            hi = lo - 1.0;
-            return;
-        }
-        const double xa = first - 1 - eps, xb = last + 1 + eps;
-        if (gx != 0.0) {
-            const double u0 = (xa - x0) * inv_gx, u1 = (xb - x0) * inv_gx;
-            lo = std::max(lo, std::min(u0, u1));
-            hi = std::min(hi, std::max(u0, u1));
-        } else if (!(x0 >= xa && x0 <= xb)) {
-            hi = lo - 1.0;
-        }
-    };
-    // Rows in the order the path meets them (y grows with px when gy > 0): from the start
-    // until a row begins past the first candidate, from the end until one ends before the
-    // last.
-    const bool down = gy >= 0.0;
-    const int rows = r_hi - r_lo + 1;
-    double best_lo = p1, best_hi = p0 - 1.0;
-    for (int i = 0; i < rows; ++i) {
-        double lo, hi, start, end;
-        candidates(down ? r_lo + i : r_hi - i, lo, hi, start, end);
-        if (start > best_lo) break;
-        if (lo <= hi) best_lo = std::min(best_lo, lo);
-    }
-    if (best_lo > p1 - 1) return {p0, p0};
-    for (int i = 0; i < rows; ++i) {
-        double lo, hi, start, end;
-        candidates(down ? r_hi - i : r_lo + i, lo, hi, start, end);
-        if (end < best_hi) break;
-        if (lo <= hi) best_hi = std::max(best_hi, hi);
-    }
-    const int qa = std::max(p0, static_cast<int>(std::floor(best_lo)));
-    const int qb = std::min(p1, static_cast<int>(std::ceil(best_hi)) + 1);
-    return {qa, std::max(qa, qb)};
-}
-
 // One tap per pixel of an affine map at offset (ox, oy) from the pixel centres of row py
 // (warp_row's tap positions): pixels whose tap has all four neighbours take
 // bilinear_interior() with no checks; the few at the volume's outline go through bilinear().
 // `first`: the row's first tap, written (zero where it misses, unless `zero_outside` is false:
 // then only the returned span is written) so the row need not be cleared; otherwise added, as
-// bilinear() does. Returns the span of pixels this tap may have made non-zero.
+// bilinear() does. Returns the span [p0, p1) of pixels this tap may have made non-zero.
 std::pair<int, int> affine_taps(const float* src, int src_w, int src_h, const Homography& g,
                                 double ox, double oy, Rgba* out, int dst_w, bool first,
                                 bool zero_outside, const RowExtents& ext) {
@@ -312,11 +241,6 @@ std::pair<int, int> affine_taps(const float* src, int src_w, int src_h, const Ho
         p1 = std::max(p0, std::min(dst_w, static_cast<int>(std::ceil(chi)) + 1));
         pa = pb = p1;
     }
-    // Pixels outside the row's content span [q0, q1) are zero without a test: the first tap
-    // leaves them out of its span (zero there, as bilinear() and the interior loop below
-    // would make them), later taps skip them in the interior (which they would skip anyway).
-    const std::pair<int, int> q = content_span(x0, gx, y0, gy, p0, p1, src_w, src_h, ext);
-    const int q0 = q.first, q1 = q.second;
     if (first) {
         auto checked = [&](int px) {
             Rgba v{};
@@ -324,31 +248,31 @@ std::pair<int, int> affine_taps(const float* src, int src_w, int src_h, const Ho
             out[px] = v;
         };
         if (zero_outside) {
-            for (int px = 0; px < q0; ++px) out[px] = Rgba{};
+            for (int px = 0; px < p0; ++px) out[px] = Rgba{};
         }
-        for (int px = q0; px < std::min(pa, q1); ++px) checked(px);
-        for (int px = std::max(pa, q0); px < std::min(pb, q1); ++px) {
+        for (int px = p0; px < pa; ++px) checked(px);
+        for (int px = pa; px < pb; ++px) {
             const float x = tap_x(px), y = tap_y(px);
             const int x0 = static_cast<int>(x + 1.0f) - 1, y0 = static_cast<int>(y + 1.0f) - 1;
             const std::size_t r = static_cast<std::size_t>(y0);
             // All four neighbours zero: the tap is 0 (= 0 * 4 neighbours, as computed).
             out[px] = x0 + 1 < ext.first[r] || x0 > ext.last[r] ? Rgba{} : bilinear_interior(src, src_w, x, y);
         }
-        for (int px = std::max(pb, q0); px < q1; ++px) checked(px);
+        for (int px = pb; px < p1; ++px) checked(px);
         if (zero_outside) {
-            for (int px = q1; px < dst_w; ++px) out[px] = Rgba{};
+            for (int px = p1; px < dst_w; ++px) out[px] = Rgba{};
         }
-        return {q0, q1};
+    } else {
+        for (int px = p0; px < pa; ++px) bilinear(src, src_w, src_h, tap_x(px), tap_y(px), out[px]);
+        for (int px = pa; px < pb; ++px) {
+            const float x = tap_x(px), y = tap_y(px);
+            const int x0 = static_cast<int>(x + 1.0f) - 1, y0 = static_cast<int>(y + 1.0f) - 1;
+            const std::size_t r = static_cast<std::size_t>(y0);
+            if (x0 + 1 < ext.first[r] || x0 > ext.last[r]) continue;
+            out[px] += bilinear_interior(src, src_w, x, y);
+        }
+        for (int px = pb; px < p1; ++px) bilinear(src, src_w, src_h, tap_x(px), tap_y(px), out[px]);
     }
-    for (int px = p0; px < pa; ++px) bilinear(src, src_w, src_h, tap_x(px), tap_y(px), out[px]);
-    for (int px = std::max(pa, q0); px < std::min(pb, q1); ++px) {
-        const float x = tap_x(px), y = tap_y(px);
-        const int x0 = static_cast<int>(x + 1.0f) - 1, y0 = static_cast<int>(y + 1.0f) - 1;
-        const std::size_t r = static_cast<std::size_t>(y0);
-        if (x0 + 1 < ext.first[r] || x0 > ext.last[r]) continue;
-        out[px] += bilinear_interior(src, src_w, x, y);
-    }
-    for (int px = pb; px < p1; ++px) bilinear(src, src_w, src_h, tap_x(px), tap_y(px), out[px]);
     return {p0, p1};
 }
 
