@@ -7,7 +7,12 @@
 
 #include <pybind11/stl.h>
 
+#include <array>
+#include <cmath>
+
 #include "common.hpp"
+#include "shearcast/compose.hpp"
+#include "shearcast/warp.hpp"
 
 namespace py = pybind11;
 using namespace shearcast;
@@ -50,6 +55,38 @@ bool value_kind(const std::string& mode) {
     if (mode == "mip") return true;
     if (mode == "minip") return false;
     throw ParameterError("mode must be one of mip, minip; got '" + mode + "'");
+}
+
+// The warp's inputs from Python, checked: a premultiplied float32 (h, w, 4) source, a
+// finite 3x3 homography from output pixel centres to the source's sample grid, an output
+// size within the views' limits.
+struct WarpArgs {
+    const float* src;
+    int src_w, src_h;
+    Homography g;
+    int dst_w, dst_h;
+};
+
+WarpArgs warp_args(const py::array& src, const py::array& out_to_src,
+                   const std::array<int, 2>& size, int threads) {
+    if (threads < 0) throw ParameterError("threads must be >= 0 (0: all cores)");
+    const CArray<float> img = require_array<float>(src, "src", {-1, -1, 4});
+    const CArray<double> m = require_array<double>(out_to_src, "out_to_src", {3, 3});
+    WarpArgs a{img.data(), static_cast<int>(img.shape(1)), static_cast<int>(img.shape(0)), {},
+               size[0], size[1]};
+    if (a.src_w < 1 || a.src_h < 1) throw ParameterError("src must not be empty");
+    constexpr int kMaxSide = 16384;
+    if (a.src_w > kMaxSide || a.src_h > kMaxSide || a.dst_w < 1 || a.dst_h < 1 ||
+        a.dst_w > kMaxSide || a.dst_h > kMaxSide) {
+        throw ParameterError("warp sizes must be within 1..16384 pixels per side");
+    }
+    for (int r = 0; r < 3; ++r) {
+        for (int c = 0; c < 3; ++c) {
+            a.g.m[r][c] = m.data()[3 * r + c];
+            if (!std::isfinite(a.g.m[r][c])) throw ParameterError("out_to_src must be finite");
+        }
+    }
+    return a;
 }
 
 }  // namespace
@@ -208,7 +245,52 @@ void bind_shear_warp(py::module_& m) {
                 d["supersample"] = py::make_tuple(f.supersample_u, f.supersample_v);
                 d["classification"] = self.post_classified() ? "post" : "pre";
                 d["slice_samples"] = self.slice_samples_for(f);
+                py::array_t<double> warp({py::ssize_t{3}, py::ssize_t{3}});
+                for (int r = 0; r < 3; ++r) {
+                    for (int c = 0; c < 3; ++c) warp.mutable_data()[3 * r + c] = f.out_to_intermediate.m[r][c];
+                }
+                d["warp"] = warp;
                 return d;
             },
-            py::arg("view"), "The factorization of `view` (principal axis, shear, sizes).");
+            py::arg("view"),
+            "The factorization of `view` (principal axis, shear, sizes; 'warp': the 3x3 map "
+            "from output pixel centres to the intermediate image).");
+
+    // The warp alone (warp.hpp), so tests can hold it against an independent reference.
+    m.def(
+        "warp_image",
+        [](const py::array& src, const py::array& out_to_src, const std::array<int, 2>& size,
+           bool prefilter, int threads) {
+            const WarpArgs a = warp_args(src, out_to_src, size, threads);
+            py::array_t<float> out({py::ssize_t{a.dst_h}, py::ssize_t{a.dst_w}, py::ssize_t{4}});
+            float* dst = out.mutable_data();
+            {
+                py::gil_scoped_release release;
+                warp_image(a.src, a.src_w, a.src_h, a.g, dst, a.dst_w, a.dst_h, prefilter, threads);
+            }
+            return out;
+        },
+        py::arg("src").noconvert(), py::arg("out_to_src").noconvert(), py::arg("size"),
+        py::arg("prefilter") = true, py::arg("threads") = 1,
+        "Warp a premultiplied float32 (h, w, 4) image to size (width, height) with the 3x3 "
+        "homography from output pixel centres to the source: the shear-warp's warp.");
+    m.def(
+        "warp_image_rgba8",
+        [](const py::array& src, const py::array& out_to_src, const std::array<int, 2>& size,
+           const std::array<float, 4>& background, bool prefilter, int threads) {
+            const WarpArgs a = warp_args(src, out_to_src, size, threads);
+            const Compositor compositor(background);
+            py::array_t<std::uint8_t> out({py::ssize_t{a.dst_h}, py::ssize_t{a.dst_w}, py::ssize_t{4}});
+            std::uint8_t* dst = out.mutable_data();
+            {
+                py::gil_scoped_release release;
+                warp_image_rgba8(a.src, a.src_w, a.src_h, a.g, compositor, dst, a.dst_w, a.dst_h,
+                                 prefilter, threads);
+            }
+            return out;
+        },
+        py::arg("src").noconvert(), py::arg("out_to_src").noconvert(), py::arg("size"),
+        py::arg("background"), py::arg("prefilter") = true, py::arg("threads") = 1,
+        "warp_image composed over `background` (straight RGBA in 0..1) to uint8 RGBA, the "
+        "compositing fused into the warp as in ShearWarp.render_rgba8.");
 }
