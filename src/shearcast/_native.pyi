@@ -153,3 +153,20 @@ class ShearWarp:
     def decode_values(self, axis: int, mode: str = "mip", fill: int = 0) -> np.ndarray: ...
     def value_mask(self, mode: str = "mip") -> np.ndarray: ...
     def factorization(self, view: ViewSpec) -> dict[str, Any]: ...
+
+# shear_warp.cpp: the warp alone (tests/test_warp.py holds it against a numpy reference).
+def warp_image(
+    src: np.ndarray,
+    out_to_src: np.ndarray,
+    size: tuple[int, int],
+    prefilter: bool = True,
+    threads: int = 1,
+) -> np.ndarray: ...
+def warp_image_rgba8(
+    src: np.ndarray,
+    out_to_src: np.ndarray,
+    size: tuple[int, int],
+    background: tuple[float, ...],
+    prefilter: bool = True,
+    threads: int = 1,
+) -> np.ndarray: ...
