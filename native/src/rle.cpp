@@ -485,6 +485,16 @@ ClassifiedRle encode_classified(const VolumeGrid& grid, const Classifier& classi
         });
 }
 
+CompactRle encode_compact(const VolumeGrid& grid, const Classifier& classifier, int threads) {
+    if (classifier.gradient_opacity()) {
+        throw RenderError("compact records need a transfer function without gradient opacity");
+    }
+    return encode_z<CompactVoxel>(
+        grid, threads, [&](std::uint16_t q, std::size_t index, CompactVoxel& out) {
+            return classifier.compact(q, index, out);
+        });
+}
+
 ValueRle encode_values(const VolumeGrid& grid, const std::vector<std::uint8_t>& keep,
                        int threads) {
     if (keep.size() != grid.voxel_count()) throw RenderError("value mask has the wrong size");
@@ -505,6 +515,7 @@ RleVolume<Voxel> derive_encoding(const std::shared_ptr<const RleVolume<Voxel>>& 
 }
 template ClassifiedRle derive_encoding(const std::shared_ptr<const ClassifiedRle>&, int, int);
 template ValueRle derive_encoding(const std::shared_ptr<const ValueRle>&, int, int);
+template CompactRle derive_encoding(const std::shared_ptr<const CompactRle>&, int, int);
 
 std::vector<std::uint8_t> hot_mask(const VolumeGrid& grid, const VisibleRange& range, bool max,
                                    int threads) {
@@ -761,6 +772,17 @@ std::vector<ClassifiedVoxel> classify_dense(const VolumeGrid& grid, const Classi
 std::vector<ClassifiedVoxel> decode(const ClassifiedRle& rle, const VolumeGrid& grid) {
     std::vector<ClassifiedVoxel> out(grid.voxel_count());
     for_each_stored(rle, grid, [&](std::size_t index, const ClassifiedVoxel& v) { out[index] = v; });
+    return out;
+}
+
+std::vector<ClassifiedVoxel> decode(const CompactRle& rle, const VolumeGrid& grid,
+                                    const Classifier& classifier) {
+    std::vector<ClassifiedVoxel> out(grid.voxel_count());
+    for_each_stored(rle, grid, [&](std::size_t index, const CompactVoxel& v) {
+        ClassifiedVoxel c = classifier.classify(v.q, index);
+        c.normal = v.normal;  // the record's, so a wrong one shows
+        out[index] = c;
+    });
     return out;
 }
 

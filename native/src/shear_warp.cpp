@@ -328,11 +328,14 @@ struct ShearWarp::Frame {
     const void* shade_rgb = nullptr;
     const float* alpha[2] = {nullptr, nullptr};  // parallel: corrected opacity, whole / half slice
     // Parallel, no gradient opacity: alpha[h] looked up once per frame at each opacity the
-    // classified voxels can have (65536 entries, only those written), or null.
+    // voxels can have, indexed by the record's key (65536 entries, only those written): the
+    // stored opacity of a ClassifiedVoxel, the value of a CompactVoxel; or null.
     const float* alpha_direct[2] = {nullptr, nullptr};
     const float* depth = nullptr;                // perspective: optical depth -ln(1 - alpha)
     double reference_length = 1.0;               // mm
     const ClassifiedRle* crle = nullptr;
+    const CompactRle* compact = nullptr;
+    const ClassifiedVoxel* by_value = nullptr;   // compact records: q -> opacity, colour
     const ValueRle* vrle = nullptr;
     std::uint16_t fill = 0;                      // value of missing voxels (value modes)
     const Clip* clip = nullptr;
@@ -476,6 +479,7 @@ void ShearWarp::set_transfer(const TransferTable& table) {
     std::lock_guard<std::mutex> lock(mutex_);
     classifier_.reset();
     for (auto& c : classified_) c.reset();
+    for (auto& c : compact_) c.reset();
     for (auto& side : values_)
         for (auto& v : side) v.reset();
     for (auto& kind : cells_)
@@ -501,41 +505,49 @@ const Classifier& ShearWarp::classifier() {
     return *classifier_;
 }
 
-// The z encoding is built from the volume, the other two from it (derive_encoding: the same
-// records, without classifying again), so any axis first builds z.
-const ClassifiedRle& ShearWarp::classified(int axis, int threads) {
-    if (!classified_[axis]) {
-        const Classifier& c = classifier();
+namespace {
+
+// The encoding of `axis` in `slots`, built on first use: z from the volume (`encode_z()`),
+// the other two from z (derive_encoding: the same records without classifying again), so
+// any axis first builds z. The time goes to `encode_ms`.
+template <typename Voxel, typename EncodeZ>
+const RleVolume<Voxel>& lazy_encoding(std::shared_ptr<RleVolume<Voxel>> (&slots)[3], int axis,
+                                      int threads, double& encode_ms, EncodeZ&& encode_z) {
+    if (!slots[axis]) {
         const double t0 = now_ms();
-        auto& z = classified_[2];
-        if (!z) z = std::make_shared<ClassifiedRle>(encode_classified(grid_, c, threads));
+        auto& z = slots[2];
+        if (!z) z = std::make_shared<RleVolume<Voxel>>(encode_z());
         if (axis != 2) {
-            classified_[axis] = std::make_shared<ClassifiedRle>(derive_encoding(
-                std::shared_ptr<const ClassifiedRle>(z), axis, threads));
+            slots[axis] = std::make_shared<RleVolume<Voxel>>(
+                derive_encoding(std::shared_ptr<const RleVolume<Voxel>>(z), axis, threads));
         }
-        encode_ms_ += now_ms() - t0;
+        encode_ms += now_ms() - t0;
     }
-    return *classified_[axis];
+    return *slots[axis];
 }
+
+}  // namespace
+
+const ClassifiedRle& ShearWarp::classified(int axis, int threads) {
+    const Classifier& c = classifier();
+    return lazy_encoding(classified_, axis, threads, encode_ms_,
+                         [&] { return encode_classified(grid_, c, threads); });
+}
+
+const CompactRle& ShearWarp::compact(int axis, int threads) {
+    const Classifier& c = classifier();
+    return lazy_encoding(compact_, axis, threads, encode_ms_,
+                         [&] { return encode_compact(grid_, c, threads); });
+}
+
+bool ShearWarp::compact_records() { return !classifier().gradient_opacity(); }
 
 const ValueRle& ShearWarp::values(int axis, bool max, int threads) {
     if (!has_table_) throw RenderError("set_transfer must be called before rendering");
-    auto& side = values_[max ? 1 : 0];
-    if (!side[axis]) {
-        const double t0 = now_ms();
-        auto& z = side[2];
-        // The hot mask is needed only for z (the other axes are derived), so it is not kept.
-        if (!z) {
-            z = std::make_shared<ValueRle>(
-                encode_values(grid_, hot_mask(grid_, visible_range(table_), max, threads), threads));
-        }
-        if (axis != 2) {
-            side[axis] = std::make_shared<ValueRle>(
-                derive_encoding(std::shared_ptr<const ValueRle>(z), axis, threads));
-        }
-        encode_ms_ += now_ms() - t0;
-    }
-    return *side[axis];
+    // The hot mask is needed only for z (the other axes are derived), so it is not kept.
+    return lazy_encoding(values_[max ? 1 : 0], axis, threads, encode_ms_, [&] {
+        return encode_values(grid_, hot_mask(grid_, visible_range(table_), max, threads), threads);
+    });
 }
 
 // As classified(): the z cell runs from the volume, the other axes derived from them.
@@ -560,6 +572,7 @@ void ShearWarp::prepare(Mode mode, int threads) {
     for (int a = 0; a < 3; ++a) {
         if (mode == Mode::composite) {
             if (post) cells(a, CellKind::composite, threads);
+            else if (compact_records()) compact(a, threads);
             else classified(a, threads);
         } else if (mode == Mode::mip || mode == Mode::minip) {
             if (post) cells(a, mode == Mode::mip ? CellKind::mip : CellKind::minip, threads);
@@ -575,6 +588,7 @@ std::size_t ShearWarp::encoding_bytes(int axis) const {
     if (axis < 0 || axis > 2) throw ParameterError("axis must be 0, 1 or 2");
     std::lock_guard<std::mutex> lock(mutex_);
     std::size_t b = classified_[axis] ? classified_[axis]->bytes() : 0;
+    b += compact_[axis] ? compact_[axis]->bytes() : 0;
     for (const auto& side : values_) b += side[axis] ? side[axis]->bytes() : 0;
     for (const auto& kind : cells_) b += kind[axis] ? kind[axis]->bytes() : 0;
     return b;
@@ -589,6 +603,7 @@ std::size_t ShearWarp::memory_bytes() const {
 std::vector<ClassifiedVoxel> ShearWarp::decode_classified(int axis) {
     std::lock_guard<std::mutex> lock(mutex_);
     AxisFrame::of(grid_, axis);  // validates the axis
+    if (compact_records()) return decode(compact(axis, 0), grid_, classifier());
     return decode(classified(axis, 0), grid_);
 }
 
@@ -796,16 +811,25 @@ inline void over(float max_opacity, Shaded* img, int* links, int x, const Shaded
 // hold, how live pixels are found, how a resampled sample is folded into its pixel.
 // Composite: classified voxels, opacity-corrected and shaded into premultiplied colour as
 // they are gathered, "over", early ray termination through the opaque-pixel links.
-template <bool Perspective, bool Uniform>
+// `Compact`: the records are CompactVoxels (value and normal; opacity and colour per value
+// from the frame's by_value table, the parallel opacity tables indexed by value), else
+// ClassifiedVoxels. The same floats either way.
+template <bool Perspective, bool Uniform, bool Compact>
 struct CompositeMode {
     static constexpr bool kPost = false;
     static constexpr bool kLinks = true;  // opaque-pixel links (early ray termination)
-    using Voxel = ClassifiedVoxel;
+    using Voxel = typename std::conditional<Compact, CompactVoxel, ClassifiedVoxel>::type;
     using Row = Shaded;
     using Pixel = Shaded;
     using Correction = typename std::conditional<Perspective, RayCorrection, TableCorrection>::type;
 
-    static const RleVolume<Voxel>& rle(const Frame& fr) { return *fr.crle; }
+    static const RleVolume<Voxel>& rle(const Frame& fr) {
+        if constexpr (Compact) {
+            return *fr.compact;
+        } else {
+            return *fr.crle;
+        }
+    }
     static Row blank(const Frame&) { return Shaded{}; }
 
     static Correction correction(const Frame& fr, int v, int w) {
@@ -825,11 +849,23 @@ struct CompositeMode {
     // One classified voxel, opacity-corrected and shaded (premultiplied colour).
     template <typename C>
     static Row convert(const Frame& fr, const C& corr, const Voxel& vx, int u) {
-        const float a = corr(vx.alpha, u);
+        float a;
+        if constexpr (!Compact) {
+            a = corr(vx.alpha, u);
+        } else if constexpr (Perspective) {
+            a = corr(fr.by_value[vx.q].alpha, u);
+        } else {
+            a = corr(vx.q, u);  // the parallel tables are indexed by value
+        }
         if constexpr (Uniform) return a * static_cast<const Shaded*>(fr.shade_rgb)[vx.normal];
         const float* s = fr.shade + 2 * vx.normal;
         const float k = s[0] * a * (1.0f / 255.0f), spec = s[1] * a;
-        return Shaded{vx.r * k + spec, vx.g * k + spec, vx.b * k + spec, a};
+        if constexpr (Compact) {
+            const ClassifiedVoxel& c = fr.by_value[vx.q];
+            return Shaded{c.r * k + spec, c.g * k + spec, c.b * k + spec, a};
+        } else {
+            return Shaded{vx.r * k + spec, vx.g * k + spec, vx.b * k + spec, a};
+        }
     }
 
     template <typename Fn>
@@ -1649,6 +1685,10 @@ void ShearWarp::draw(const ViewSpec& view, const RenderParams& params, float* ou
 
     if (params.mode == Mode::composite) {
         if (post) fr.cells = &cells(axis, CellKind::composite, threads);
+        else if (compact_records()) {
+            fr.compact = &compact(axis, threads);
+            fr.by_value = classifier().by_value().data();
+        }
         else fr.crle = &classified(axis, threads);
         fr.reference_length = table_.reference_length();
         if (post && f.projection == Projection::parallel) {
@@ -1702,9 +1742,14 @@ void ShearWarp::draw(const ViewSpec& view, const RenderParams& params, float* ou
                 }
                 alpha_exponent_ = -1.0;  // the table is filled only where read
                 ws.alpha_direct.resize(2 * 65536);
+                const std::vector<ClassifiedVoxel>& by_value = cl.by_value();
                 for (int h = 0; h < 2; ++h) {
                     float* d = ws.alpha_direct.data() + h * 65536;
-                    for (const ClassifiedVoxel& v : cl.by_value()) d[v.alpha] = alpha_lookup(fr.alpha[h], v.alpha);
+                    // Keyed as the records are (see Frame::alpha_direct).
+                    for (std::size_t q = 0; q < by_value.size(); ++q) {
+                        const std::uint16_t a = by_value[q].alpha;
+                        d[fr.compact != nullptr ? q : a] = alpha_lookup(fr.alpha[h], a);
+                    }
                     fr.alpha_direct[h] = d;
                 }
             } else if (exponent != alpha_exponent_) {
@@ -1876,16 +1921,21 @@ void ShearWarp::draw(const ViewSpec& view, const RenderParams& params, float* ou
             // once per frame), so converting a voxel is its opacity times one load.
             const bool uniform = uniform_cl != nullptr;
             if (uniform) fr.shade_rgb = shade_rgb;
-            if (f.projection == Projection::perspective) {
-                if (uniform) composite_bands<CompositeMode<true, true>, false>(fr, ws.scratch, img, Shaded{}, links, threads);
-                else composite_bands<CompositeMode<true, false>, false>(fr, ws.scratch, img, Shaded{}, links, threads);
-            } else if (f.supersample_u == 1.0 && nu > 1) {
-                if (uniform) composite_bands<CompositeMode<false, true>, true>(fr, ws.scratch, img, Shaded{}, links, threads);
-                else composite_bands<CompositeMode<false, false>, true>(fr, ws.scratch, img, Shaded{}, links, threads);
-            } else {
-                if (uniform) composite_bands<CompositeMode<false, true>, false>(fr, ws.scratch, img, Shaded{}, links, threads);
-                else composite_bands<CompositeMode<false, false>, false>(fr, ws.scratch, img, Shaded{}, links, threads);
-            }
+            // The mode's three switches (uniform colour, compact records, the projection) and
+            // the unit fast path, each a compile-time constant of the band loop.
+            auto bands = [&](auto perspective, auto unit) {
+                constexpr bool P = decltype(perspective)::value, U = decltype(unit)::value;
+                const bool compact_rle = fr.compact != nullptr;
+                if (uniform && compact_rle) composite_bands<CompositeMode<P, true, true>, U>(fr, ws.scratch, img, Shaded{}, links, threads);
+                else if (uniform) composite_bands<CompositeMode<P, true, false>, U>(fr, ws.scratch, img, Shaded{}, links, threads);
+                else if (compact_rle) composite_bands<CompositeMode<P, false, true>, U>(fr, ws.scratch, img, Shaded{}, links, threads);
+                else composite_bands<CompositeMode<P, false, false>, U>(fr, ws.scratch, img, Shaded{}, links, threads);
+            };
+            using Yes = std::true_type;
+            using No = std::false_type;
+            if (f.projection == Projection::perspective) bands(Yes{}, No{});
+            else if (f.supersample_u == 1.0 && nu > 1) bands(No{}, Yes{});
+            else bands(No{}, No{});
         }
     } else {
         // mip / minip: extremum of the resampled value, classified at the end.

@@ -85,6 +85,57 @@ void test_round_trip() {
         for (std::size_t n = 0; n < dense.size(); ++n) assert(decoded[n] == dense[n]);
         assert(sw.encoding_bytes(axis) > 0);
     }
+    // Without gradient opacity the renderer keeps compact records (value, normal): decoded,
+    // they are the dense classification too, and the encodings take about half the memory.
+    {
+        const std::size_t classified_bytes = sw.encoding_bytes(0) + sw.encoding_bytes(2);
+        TransferTable plain = ramp_table(1100.0, 0.3f, 0.7f, 0.8f);
+        sw.set_transfer(plain);
+        const std::vector<ClassifiedVoxel> plain_dense = sw.classify_dense_volume();
+        for (int axis = 0; axis < 3; ++axis) {
+            const std::vector<ClassifiedVoxel> decoded = sw.decode_classified(axis);
+            for (std::size_t n = 0; n < plain_dense.size(); ++n) assert(decoded[n] == plain_dense[n]);
+        }
+        std::size_t plain_stored = 0;
+        for (const auto& v : plain_dense) plain_stored += v.alpha != 0;
+        assert(plain_stored >= stored);  // the gradient factors only removed opacity
+        assert(sw.encoding_bytes(0) + sw.encoding_bytes(2) < classified_bytes * plain_stored / stored);
+        // The records themselves: each voxel's own value and normal, in the volume's order.
+        const NormalField normals = compute_normals(g, affine.linear, 1.0, 1);
+        std::uint16_t q_top = 0;
+        for (std::uint16_t v : q) q_top = std::max(q_top, v);
+        const Classifier plain_classifier(plain, normals, q_top);
+        const CompactRle z = encode_compact(g, plain_classifier, 2);
+        assert(z.stored == plain_stored);
+        std::size_t n = 0, checked = 0;
+        for (int k = 0; k < nz; ++k) {
+            const auto& slice = z.slices[static_cast<std::size_t>(k)];
+            for (int j = 0; j < ny; ++j) {
+                const std::uint16_t* runs = slice.row_run_data[static_cast<std::size_t>(j)];
+                const CompactVoxel* rec = slice.row_voxel_data[static_cast<std::size_t>(j)];
+                int i = 0;
+                for (int p = 0; p < slice.row_pairs(static_cast<std::size_t>(j)); p += 2) {
+                    i += runs[p];
+                    for (int c = 0; c < runs[p + 1]; ++c, ++i, ++rec, ++checked) {
+                        n = (static_cast<std::size_t>(k) * ny + j) * nx + i;
+                        assert(rec->q == q[n] && rec->normal == normals.normal[n]);
+                        assert(plain_dense[n].alpha != 0);
+                    }
+                }
+            }
+        }
+        assert(checked == plain_stored);
+        // With gradient opacity a voxel's opacity is not its value's: no compact records.
+        const Classifier graded(t, normals, q_top);
+        bool threw = false;
+        try {
+            encode_compact(g, graded, 1);
+        } catch (const RenderError&) {
+            threw = true;
+        }
+        assert(threw);
+        sw.set_transfer(t);
+    }
     // Row hulls: per voxel scanline the first stored voxel and one past the last, from the
     // dense classification (0, 0 for a row that stores none).
     {

@@ -51,6 +51,17 @@ inline bool operator==(const ClassifiedVoxel& a, const ClassifiedVoxel& b) {
            a.b == b.b && a.gmag == b.gmag;
 }
 
+// One classified voxel of an encoding whose opacity depends on the value alone (a transfer
+// function without gradient opacity, the usual case): its value and its normal (4 bytes).
+// Opacity and colour are the Classifier's by_value()[q], so the record holds exactly what a
+// ClassifiedVoxel would, in half the memory; the renderer's per-frame opacity table is then
+// indexed by q instead of by the stored opacity.
+struct CompactVoxel {
+    std::uint16_t q = 0;       // quantized value
+    std::uint16_t normal = 0;  // octahedral normal index, kZeroNormal for no gradient
+};
+static_assert(sizeof(CompactVoxel) == 4, "CompactVoxel must stay 4 bytes");
+
 // Octahedral normal quantization (Meyer et al. 2010): 128 x 128 cells over the unit sphere.
 constexpr int kNormalSide = 128;
 constexpr int kZeroNormal = kNormalSide * kNormalSide;  // the gradient vanishes
@@ -137,6 +148,7 @@ struct RleVolume {
 };
 
 using ClassifiedRle = RleVolume<ClassifiedVoxel>;
+using CompactRle = RleVolume<CompactVoxel>;
 using ValueRle = RleVolume<std::uint16_t>;
 
 // The view- and transfer-function-independent part of classification, computed once per
@@ -179,6 +191,15 @@ class Classifier {
         const float m = mag * gmag_scale_ + 0.5f;
         v.gmag = static_cast<std::uint8_t>(m > 255.0f ? 255.0f : m);
         return v;
+    }
+
+    // The compact record of voxel `index` (value q); false for a transparent voxel. Only
+    // without gradient opacity (then classify() is by_value()[q] plus this normal and gmag).
+    inline bool compact(std::uint16_t q, std::size_t index, CompactVoxel& out) const {
+        if (by_value_[q].alpha == 0) return false;
+        out.q = q;
+        out.normal = normals_.normal[index];
+        return true;
     }
 
     // Whether every visible value has the same colour (then a voxel's colour is colour()):
@@ -250,6 +271,10 @@ CellRuns derive_cells(const CellRuns& z, const VolumeGrid& grid, int axis, int t
 ClassifiedRle encode_classified(const VolumeGrid& grid, const Classifier& classifier,
                                 int threads);
 
+// The same with compact records (classifier.gradient_opacity() must be false; throws
+// RenderError otherwise): the same stored voxels, runs and hulls.
+CompactRle encode_compact(const VolumeGrid& grid, const Classifier& classifier, int threads);
+
 // The value encoding of axis 2: `keep` is a dense per-voxel mask (volume order, non-zero =
 // store), typically hot_mask() below.
 ValueRle encode_values(const VolumeGrid& grid, const std::vector<std::uint8_t>& keep,
@@ -274,6 +299,10 @@ std::vector<ClassifiedVoxel> classify_dense(const VolumeGrid& grid, const Classi
 // Decode an encoding back to a dense array in volume order (transparent/missing voxels are
 // ClassifiedVoxel{} / `fill`).
 std::vector<ClassifiedVoxel> decode(const ClassifiedRle& rle, const VolumeGrid& grid);
+// A compact encoding as the classified voxels its records stand for: by_value()[q] with the
+// record's normal and the voxel's gradient magnitude (as classify() gives it).
+std::vector<ClassifiedVoxel> decode(const CompactRle& rle, const VolumeGrid& grid,
+                                    const Classifier& classifier);
 std::vector<std::uint16_t> decode(const ValueRle& rle, const VolumeGrid& grid, std::uint16_t fill);
 
 }  // namespace shearcast

@@ -234,6 +234,10 @@ class ShearWarp {
     void draw(const ViewSpec& view, const RenderParams& params, float* out_premultiplied_rgba,
               std::uint8_t* out_rgba8);
     const ClassifiedRle& classified(int axis, int threads);
+    const CompactRle& compact(int axis, int threads);
+    // Whether composite frames read compact records (no gradient opacity) rather than
+    // classified ones.
+    bool compact_records();
     const ValueRle& values(int axis, bool max, int threads);
     const Classifier& classifier();
     const CellRuns& cells(int axis, CellKind kind, int threads);
@@ -247,7 +251,8 @@ class ShearWarp {
     bool has_table_ = false;
     std::unique_ptr<Classifier> classifier_;
     // shared: the y encodings borrow the z encodings' rows (derive_encoding)
-    std::shared_ptr<ClassifiedRle> classified_[3];
+    std::shared_ptr<ClassifiedRle> classified_[3];   // with gradient opacity
+    std::shared_ptr<CompactRle> compact_[3];         // without (the usual case)
     std::shared_ptr<ValueRle> values_[2][3];          // [minip, mip][axis]
     std::unique_ptr<CellRuns> cells_[3][3];           // [CellKind][axis] (post-classification)
     Classification classification_ = Classification::automatic;
