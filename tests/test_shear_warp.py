@@ -694,6 +694,28 @@ def test_fused_rgba8_thread_determinism(phantom: Volume, mode: str, projection: 
         assert np.array_equal(img, ref)
 
 
+@pytest.mark.parametrize("size", [(67, 45), (160, 150)])
+def test_table_and_bands_region_thread_determinism(phantom: Volume, size: tuple[int, int]) -> None:
+    # Composite frames build the shading table and composite the bands in one parallel region
+    # (the table's chunks first, every band waiting for the last one): any thread count gives
+    # the bytes and floats of one thread, for a uniform and a varying colour (two tables),
+    # parallel and perspective views, warps with one tap and with several.
+    white = TransferFunction(
+        opacity=TF.opacity, color=[(0.0, (1.0, 1.0, 1.0)), (2000.0, (1.0, 1.0, 1.0))]
+    )
+    for tf in (TF, white):
+        sw = Renderer(phantom, tf, algorithm="shear-warp")
+        for az, el, projection in [(33.0, 21.0, "parallel"), (160.0, -70.0, "parallel"),
+                                   (250.0, 80.0, "parallel"), (300.0, -15.0, "perspective")]:
+            cam = _camera(az, el, projection)
+            for wh in (size, (size[0] // 3, size[1] // 3)):
+                ref8 = sw.render(cam, size=wh, threads=1)
+                reff = sw.render_float(cam, size=wh, threads=1)
+                for threads in (2, 3, 4):
+                    assert np.array_equal(sw.render(cam, size=wh, threads=threads), ref8)
+                    assert np.array_equal(sw.render_float(cam, size=wh, threads=threads), reff)
+
+
 def test_native_render_rgba8_matches_compose_rgba8(phantom: Volume) -> None:
     # The backend and the binding directly: the same bytes as compose_rgba8 of the floats.
     sw = Renderer(phantom, TF, algorithm="shear-warp")

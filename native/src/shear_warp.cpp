@@ -2,16 +2,23 @@
 #include "shearcast/shear_warp.hpp"
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
+#include <condition_variable>
 #include <cmath>
 #include <cstring>
 #include <limits>
+#include <mutex>
 #include <string>
 #include <type_traits>
 
 #include "shearcast/error.hpp"
 #include "shearcast/parallel.hpp"
 #include "shearcast/shading.hpp"
+
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 
 namespace shearcast {
 
@@ -1393,13 +1400,65 @@ inline void pixel_range(double a, double b, int n, int width, int& x_lo, int& x_
     x_hi = std::min(width, static_cast<int>(std::floor((ShearWarpFactorization::box_hi(n) + kEdge - b) / a)) + 1);
 }
 
+// A function of (item, worker) by reference, for work handed to composite_bands.
+struct ItemFn {
+    void (*call)(const void*, long, int) = nullptr;
+    const void* ctx = nullptr;
+    template <typename F>
+    static ItemFn of(const F& f) {
+        return {[](const void* c, long item, int worker) { (*static_cast<const F*>(c))(item, worker); }, &f};
+    }
+    void operator()(long item, int worker) const { call(ctx, item, worker); }
+};
+
+// Work run in composite_bands' parallel region before the bands: the shading table's chunks,
+// which every band waits for (a frame's workers meet once less than with a region of their
+// own). Items are handed out in order, so a band waits only for chunks already running.
+struct Prologue {
+    long items = 0;
+    ItemFn run;
+    std::atomic<long> done{0};
+    std::atomic<bool> failed{false};  // an item threw: waiters give up (its exception is rethrown)
+
+    // Wait until every item has finished: spinning for a few microseconds, then asleep until
+    // the last one wakes the sleepers (on a loaded machine the worker we wait for may have
+    // lost its core: yielding in a loop would hand ours to other processes for whole time
+    // slices, while a wake-up reschedules the waiter at once). False when an item failed.
+    bool wait() {
+        auto ready = [&] { return done.load(std::memory_order_acquire) == items; };
+        for (int spins = 0; spins < 512; ++spins) {
+            if (ready()) return true;
+            if (failed.load(std::memory_order_relaxed)) return false;
+#if defined(__SSE2__)
+            _mm_pause();
+#endif
+        }
+        std::unique_lock<std::mutex> lock(sleep_mutex);
+        sleepers.fetch_add(1);  // then the test: against finished()'s store, fence, load
+        std::atomic_thread_fence(std::memory_order_seq_cst);
+        while (!ready() && !failed.load()) wake.wait_for(lock, std::chrono::microseconds(500));
+        sleepers.fetch_sub(1);
+        return !failed.load();
+    }
+    // After the last item (or a failed one): wake the waiters, if any.
+    void finished() {
+        std::atomic_thread_fence(std::memory_order_seq_cst);
+        if (sleepers.load() == 0) return;
+        std::lock_guard<std::mutex> lock(sleep_mutex);
+        wake.notify_all();
+    }
+    std::mutex sleep_mutex;
+    std::condition_variable wake;
+    std::atomic<int> sleepers{0};
+};
+
 // All slices front to back into the intermediate scanlines of every band: bands of kBand
 // scanlines handed out dynamically (Lacroute 1995); each band owns its rows of `img` (cleared
 // to `init`) and, for composite, its opaque-pixel links. A scanline depends only on itself.
 template <typename M, bool Unit>
 void composite_bands(const Frame& fr, std::vector<Scratch<typename M::Row>>& scratch,
                      typename M::Pixel* img, typename M::Pixel init, int* link_base,
-                     int threads) {
+                     int threads, Prologue* prologue = nullptr) {
     const ShearWarpFactorization& f = fr.f;
     const int iw = f.width, ih = f.height, nu = f.frame.n[0], nw = f.frame.n[2];
     constexpr bool kLinks = std::is_same<typename M::Pixel, Shaded>::value;
@@ -1432,7 +1491,7 @@ void composite_bands(const Frame& fr, std::vector<Scratch<typename M::Row>>& scr
     }
     const int* no_links = identity.data();
     const long bands = (ih + kBand - 1) / kBand;
-    parallel_for(bands, threads, [&](long band, int worker) {
+    auto run_band = [&](long band, int worker) {
         Scratch<typename M::Row>& sc = scratch[static_cast<std::size_t>(worker)];
         const int y0 = static_cast<int>(band) * kBand, y1 = std::min(ih, y0 + kBand);
         std::fill(img + static_cast<std::size_t>(y0) * iw, img + static_cast<std::size_t>(y1) * iw,
@@ -1489,6 +1548,27 @@ void composite_bands(const Frame& fr, std::vector<Scratch<typename M::Row>>& scr
                 }
             }
             if (!any_live) break;  // every scanline of the band is opaque
+        }
+    };
+    const long before = prologue != nullptr ? prologue->items : 0;
+    if (before == 0) {
+        parallel_for(bands, threads, run_band);
+        return;
+    }
+    prologue->done.store(0, std::memory_order_relaxed);
+    prologue->failed.store(false, std::memory_order_relaxed);
+    parallel_for(before + bands, threads, [&](long item, int worker) {
+        try {
+            if (item < before) {
+                prologue->run(item, worker);
+                if (prologue->done.fetch_add(1, std::memory_order_acq_rel) + 1 == before) prologue->finished();
+            } else if (prologue->wait()) {
+                run_band(item - before, worker);
+            }
+        } catch (...) {
+            prologue->failed.store(true);
+            prologue->finished();
+            throw;
         }
     });
 }
@@ -1751,6 +1831,43 @@ void ShearWarp::draw(const ViewSpec& view, const RenderParams& params, float* ou
             put_rgb_of(n, shade_table_[2 * static_cast<std::size_t>(n)],
                        shade_table_[2 * static_cast<std::size_t>(n) + 1]);
         };
+        // Composite: bands of intermediate scanlines, all slices front to back per band, in
+        // one parallel region with the shading table's `shade_items` chunks before them.
+        auto composite = [&](long shade_items, ItemFn shade_chunk) {
+            Workspace& ws = *workspace_;
+            ws.links.resize(static_cast<std::size_t>(iw + 1) * ih);
+            size_scratch(ws.scratch, threads, nu, Shaded{}, ws.scratch_dirty && !post);
+            ws.scratch_dirty = post;
+            Shaded* img = reinterpret_cast<Shaded*>(image);
+            int* links = ws.links.data();
+            Prologue prologue;
+            prologue.items = shade_items;
+            prologue.run = shade_chunk;
+            Prologue* st = &prologue;
+            if (post) {
+                if (f.projection == Projection::perspective) {
+                    composite_bands<PostCompositeMode<true>, false>(fr, ws.scratch, img, Shaded{}, links, threads, st);
+                } else {
+                    composite_bands<PostCompositeMode<false>, false>(fr, ws.scratch, img, Shaded{}, links, threads, st);
+                }
+            } else {
+                // A uniform transfer-function colour folds into the shading table (per normal,
+                // once per frame), so converting a voxel is its opacity times one load.
+                const bool uniform = uniform_cl != nullptr;
+                if (uniform) fr.shade_rgb = shade_rgb;
+                if (f.projection == Projection::perspective) {
+                    if (uniform) composite_bands<CompositeMode<true, true>, false>(fr, ws.scratch, img, Shaded{}, links, threads, st);
+                    else composite_bands<CompositeMode<true, false>, false>(fr, ws.scratch, img, Shaded{}, links, threads, st);
+                } else if (f.supersample_u == 1.0 && nu > 1) {
+                    if (uniform) composite_bands<CompositeMode<false, true>, true>(fr, ws.scratch, img, Shaded{}, links, threads, st);
+                    else composite_bands<CompositeMode<false, false>, true>(fr, ws.scratch, img, Shaded{}, links, threads, st);
+                } else {
+                    if (uniform) composite_bands<CompositeMode<false, true>, false>(fr, ws.scratch, img, Shaded{}, links, threads, st);
+                    else composite_bands<CompositeMode<false, false>, false>(fr, ws.scratch, img, Shaded{}, links, threads, st);
+                }
+            }
+        };
+        bool composited = false;
         // Shading table over the quantized normals (shading.hpp's model, two-sided).
         if (!shade_valid_ || !same_lighting(shade_lighting_, params.lighting)) {
             const ShadingSetup sh(params.lighting, /*specular_table=*/false);  // ours below
@@ -1815,7 +1932,8 @@ void ShearWarp::draw(const ViewSpec& view, const RenderParams& params, float* ou
                     shade_rgb[n + 3] = __builtin_shuffle(rg23, b123, Int4{2, 3, 6, 7});
                 }
             };
-            parallel_for((kNormalCount + 1023) / 1024, threads, [&](long item, int) {
+            fr.shade = shade_table_.data();  // filled by the chunks before any band reads it
+            auto shade_chunk = [&](long item, int) {
                 const int n0 = static_cast<int>(item) * 1024;
                 const int n1 = std::min<int>(kNormalCount, n0 + 1024);
                 int n = n0;
@@ -1845,47 +1963,22 @@ void ShearWarp::draw(const ViewSpec& view, const RenderParams& params, float* ou
                     shade_table_[2 * n + 1] = spec;
                     if (uniform_cl) put_rgb(n);
                 }
-            });
+            };
+            composite((kNormalCount + 1023) / 1024, ItemFn::of(shade_chunk));
+            composited = true;
             workspace_->shade_rgb_valid = uniform_cl != nullptr;
             workspace_->shade_rgb_colour = colour;
             shade_lighting_ = params.lighting;
             shade_valid_ = true;
         }
-        fr.shade = shade_table_.data();
-        if (uniform_cl && !(workspace_->shade_rgb_valid && workspace_->shade_rgb_colour == colour)) {
-            for (int n = 0; n < kNormalCount; ++n) put_rgb(n);  // the colour alone changed
-            workspace_->shade_rgb_valid = true;
-            workspace_->shade_rgb_colour = colour;
-        }
-
-        // Composite: bands of intermediate scanlines, all slices front to back per band.
-        Workspace& ws = *workspace_;
-        ws.links.resize(static_cast<std::size_t>(iw + 1) * ih);
-        size_scratch(ws.scratch, threads, nu, Shaded{}, ws.scratch_dirty && !post);
-        ws.scratch_dirty = post;
-        Shaded* img = reinterpret_cast<Shaded*>(image);
-        int* links = ws.links.data();
-        if (post) {
-            if (f.projection == Projection::perspective) {
-                composite_bands<PostCompositeMode<true>, false>(fr, ws.scratch, img, Shaded{}, links, threads);
-            } else {
-                composite_bands<PostCompositeMode<false>, false>(fr, ws.scratch, img, Shaded{}, links, threads);
+        if (!composited) {
+            fr.shade = shade_table_.data();
+            if (uniform_cl && !(workspace_->shade_rgb_valid && workspace_->shade_rgb_colour == colour)) {
+                for (int n = 0; n < kNormalCount; ++n) put_rgb(n);  // the colour alone changed
+                workspace_->shade_rgb_valid = true;
+                workspace_->shade_rgb_colour = colour;
             }
-        } else {
-            // A uniform transfer-function colour folds into the shading table (per normal,
-            // once per frame), so converting a voxel is its opacity times one load.
-            const bool uniform = uniform_cl != nullptr;
-            if (uniform) fr.shade_rgb = shade_rgb;
-            if (f.projection == Projection::perspective) {
-                if (uniform) composite_bands<CompositeMode<true, true>, false>(fr, ws.scratch, img, Shaded{}, links, threads);
-                else composite_bands<CompositeMode<true, false>, false>(fr, ws.scratch, img, Shaded{}, links, threads);
-            } else if (f.supersample_u == 1.0 && nu > 1) {
-                if (uniform) composite_bands<CompositeMode<false, true>, true>(fr, ws.scratch, img, Shaded{}, links, threads);
-                else composite_bands<CompositeMode<false, false>, true>(fr, ws.scratch, img, Shaded{}, links, threads);
-            } else {
-                if (uniform) composite_bands<CompositeMode<false, true>, false>(fr, ws.scratch, img, Shaded{}, links, threads);
-                else composite_bands<CompositeMode<false, false>, false>(fr, ws.scratch, img, Shaded{}, links, threads);
-            }
+            composite(0, ItemFn{});
         }
     } else {
         // mip / minip: extremum of the resampled value, classified at the end.
