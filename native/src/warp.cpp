@@ -167,9 +167,17 @@ void row_extents(const float* src, int w, int h, RowExtents& e) {
         std::memcpy(b, src + 4 * (static_cast<std::size_t>(y) * w + x), sizeof b);
         return (b[0] | b[1]) != 0;
     };
+    // Four pixels (64 bytes) at a time across the empty ends, then pixel by pixel.
+    auto zero4 = [&](int x, int y) {
+        std::uint64_t b[8];
+        std::memcpy(b, src + 4 * (static_cast<std::size_t>(y) * w + x), sizeof b);
+        return ((b[0] | b[1]) | (b[2] | b[3]) | (b[4] | b[5]) | (b[6] | b[7])) == 0;
+    };
     for (int y = 0; y < h; ++y) {
         int lo = 0, hi = w - 1;
+        while (lo + 4 <= w && zero4(lo, y)) lo += 4;
         while (lo < w && !nonzero(lo, y)) ++lo;
+        while (hi - 3 > lo && zero4(hi - 3, y)) hi -= 4;
         while (hi > lo && !nonzero(hi, y)) --hi;
         e.first[static_cast<std::size_t>(y)] = lo;
         e.last[static_cast<std::size_t>(y)] = lo < w ? hi : -1;
