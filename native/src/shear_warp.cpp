@@ -26,7 +26,7 @@ namespace {
 
 constexpr int kAlphaTable = 4096;  // opacity-correction table segments
 constexpr float kAlphaScale = static_cast<float>(kAlphaTable) / 65535.0f;
-constexpr int kBand = 4;           // intermediate scanlines per work item
+constexpr int kBand = 8;           // intermediate scanlines per work item
 constexpr int kMaxIntermediate = 16384;
 constexpr double kEdge = 1e-6;     // tolerance at the volume's faces (voxel units)
 
@@ -1502,7 +1502,7 @@ void composite_bands(const Frame& fr, std::vector<Scratch<typename M::Row>>& scr
                             (static_cast<std::size_t>(iw) + 1) * sizeof(int));
             }
         }
-        bool done[kBand] = {false, false, false, false};
+        bool done[kBand] = {};
         for (int step = 0; step < steps; ++step) {
             const Step& st = table[step];
             const int w = st.w, x_lo = st.x_lo, x_hi = st.x_hi;
