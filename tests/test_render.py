@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 import threading
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -809,3 +810,45 @@ def test_compose_is_the_float32_formula(background: tuple[float, ...]) -> None:
     img[0, -8:, :3] = np.array([np.nan, np.inf, -1.0], np.float32)
     img = img[:, : img.shape[1] - (img.shape[1] % 4 == 0), :]  # not a multiple of 4
     assert np.array_equal(compose(img, background), _compose_reference(img, background))
+
+
+def test_skipping_gives_the_image_of_no_skipping_on_the_sample_ct(sample_ct_dir: Path) -> None:
+    # Parallel composite and isosurface frames start and end each ray at the interval of the
+    # visible blocks it can meet (an object-order pass); that must never drop a visible
+    # sample: views from several sides, steps, crop boxes and clip planes that cut through the
+    # head (rays starting inside visible blocks), perspective, thread counts.
+    vol = shearcast.load(sample_ct_dir)
+    tf = TransferFunction(
+        opacity=[(-1024, 0), (-100, 0), (40, 0.02), (150, 0.02), (300, 0.25), (700, 0.8)],
+        color=[(-1024, (0, 0, 0)), (150, (0.9, 0.65, 0.5)), (700, (1, 1, 1))],
+    )
+    r = Renderer(vol, tf, algorithm="ray-cast")
+    centre = np.asarray(vol.affine)[:3, :3] @ (np.array(vol.array.shape[::-1]) / 2.0)
+    centre += np.asarray(vol.affine)[:3, 3]
+    cuts: list[dict[str, object]] = [
+        {},
+        {"crop": (centre[0] - 1e4, centre[0] + 9.3, -1e4, 1e4, -1e4, centre[2] + 2.0)},
+        {"clip_plane": (0.3, -0.8, 0.5, -float(np.dot((0.3, -0.8, 0.5), centre)) + 3.1)},
+    ]
+    misses = 0
+    for i, (az, el, proj) in enumerate(
+        (
+            (0, 0, "parallel"),
+            (35, 15, "parallel"),
+            (120, -50, "parallel"),
+            (260, 80, "parallel"),
+            (75, 20, "perspective"),
+        )
+    ):
+        cam = Camera(azimuth=az, elevation=el, projection=proj)
+        for mode in ("composite", "isosurface"):
+            for cut in cuts:
+                kw = dict(mode=mode, step=(1.0, 0.6, 2.2)[i % 3], threads=1 + i % 3, **cut)
+                if mode == "isosurface":
+                    kw["iso_value"] = 300.0
+                skip = r.render_float(cam, size=(61, 64), **kw)
+                full = r.render_float(cam, size=(61, 64), empty_space_skipping=False, **kw)
+                np.testing.assert_array_equal(skip, full)
+                assert skip[..., 3].max() > 0.5
+                misses += int((skip[..., 3] == 0).sum())
+    assert misses > 1000  # rays that meet no visible block

@@ -56,6 +56,7 @@ struct Ray {
     float d[4];
     float inv_d[3];  // 1 / d per axis (infinite along an axis the ray does not move on)
     int n = 0;
+    int first = 0;  // the march starts at sample `first`: the ones before cannot be visible
 };
 
 // The per-sample helpers must inline into the march (GCC otherwise keeps some out of line).
@@ -286,9 +287,10 @@ struct RayCaster::Frame {
     Projection projection = Projection::parallel;
     int width = 0, height = 0;
     double pixel_size = 1.0, focal = 1.0, step = 1.0;
-    Affine3 eye_to_index;
+    Affine3 eye_to_index, index_to_eye;
     Mat3 eye_to_world;     // linear part: measures ray directions in patient mm
     Vec3 parallel_dir;     // index-space direction of every parallel ray, 1 mm per unit t
+    double t_per_eye_z = 1.0;  // parallel: t of a point = its eye-space z times this
     double lo[3] = {0, 0, 0}, hi[3] = {0, 0, 0};  // crop box ∩ volume box, index space
     bool empty = false;                            // the crop box is empty
     std::vector<ClipPlane> planes;
@@ -321,11 +323,47 @@ struct RayCaster::Frame {
     const std::uint8_t* distance = nullptr;
     const std::uint16_t* block_min = nullptr;
     const std::uint16_t* block_max = nullptr;
+    // Parallel frames that skip by visibility: per pixel (row-major), the interval of the
+    // ray parameter t outside which its ray meets no visible block (ray_intervals); null
+    // when not used.
+    const float* enter = nullptr;
+    const float* exit = nullptr;
 };
 
 namespace {
 
 using Frame = RayCaster::Frame;
+
+SHEARCAST_HOT int block_of(const Frame& f, const Ray& r, int s, int b[4]);
+
+// Whether sample s of ray r lies in or next to a visible block (distance < 2).
+bool near_visible(const Frame& f, const Ray& r, int s) {
+    int b[4];
+    return f.distance[block_of(f, r, s, b)] < 2;
+}
+
+// Cut ray r of pixel (px, py), whose sample 0 sits at t = m0 * step, to the pixel's interval
+// [enter, exit] (ray_intervals): samples outside it lie in blocks that are not visible, so
+// they are transparent and the march need not reach them. The interval is found from the
+// boundary blocks, through which a ray enters (leaves) the visible blocks only when it
+// starts (ends) outside them: a ray whose first (last) sample is in or next to a visible
+// block keeps that end. One sample of slack at either end. Returns false when no sample is
+// left: the pixel is transparent.
+bool trim_to_interval(const Frame& f, int px, int py, double m0, Ray& ray) {
+    const std::size_t at = static_cast<std::size_t>(py) * f.width + px;
+    const double n = ray.n;
+    double first = 0.0, last = n;
+    if (!near_visible(f, ray, 0)) {
+        first = std::min(n, std::max(0.0, std::ceil(f.enter[at] / f.step - m0) - 1.0));
+    }
+    if (!near_visible(f, ray, ray.n - 1)) {
+        last = std::max(0.0, std::min(n, std::floor(f.exit[at] / f.step - m0) + 2.0));
+    }
+    if (!(first < last)) return false;
+    ray.first = static_cast<int>(first);
+    ray.n = static_cast<int>(last);
+    return true;
+}
 
 // Set up pixel (px, py)'s ray and clip it to the crop box, the volume and the clip planes.
 // Returns false when no sample of the lattice lies inside.
@@ -382,7 +420,8 @@ bool setup_ray(const Frame& f, int px, int py, Ray& ray) {
         ray.inv_d[a] = ray.d[a] != 0.0f ? 1.0f / ray.d[a] : std::numeric_limits<float>::infinity();
     }
     ray.o[3] = ray.d[3] = 0.0f;
-    return true;
+    ray.first = 0;
+    return f.enter == nullptr || trim_to_interval(f, px, py, m0, ray);
 }
 
 // The block holding sample s of ray r (see raycast.hpp for its safe region): its
@@ -677,7 +716,8 @@ struct Marcher {
     BlockWalk walk;
     bool walking = false;
 
-    SHEARCAST_HOT Marcher(const Frame& frame, const Ray& ray) : f(frame), r(ray), walk(frame, ray) {}
+    SHEARCAST_HOT Marcher(const Frame& frame, const Ray& ray)
+        : f(frame), r(ray), ready(ray.first), m(ray.first), walk(frame, ray) {}
 
     SHEARCAST_HOT Cell cell_at(int s) const { return f.sampler.cell(r, s); }
 
@@ -964,6 +1004,147 @@ void chessboard_distance(std::uint8_t* d, int nx, int ny, int nz) {
     pass(-1);
 }
 
+// The boxes (block coordinates, inclusive) of the visible blocks (distance 0) that have a
+// block that is not visible among their 26 neighbours (blocks outside the grid count as
+// visible): one box per group of group[0] x group[1] x group[2] blocks, around the group's
+// boundary blocks, in ascending order of groups. The boundary blocks are the visible ones
+// minus the 3 x 3 x 3 erosion of the visible blocks, eroded one axis at a time.
+std::vector<RayCaster::BlockBox> boundary_boxes(const std::uint8_t* d, const int n[3],
+                                                const int group[3]) {
+    const int nx = n[0], ny = n[1], nz = n[2];
+    const std::size_t sy = nx, sz = static_cast<std::size_t>(nx) * ny, count = sz * nz;
+    std::vector<std::uint8_t> a(count), b(count);
+    for (std::size_t i = 0; i < count; ++i) a[i] = d[i] == 0;
+    // out = in eroded along `axis` (index stride `stride`).
+    auto erode = [&](const std::vector<std::uint8_t>& in, std::vector<std::uint8_t>& out,
+                     std::size_t stride, int axis) {
+        std::size_t i = 0;
+        for (int k = 0; k < nz; ++k) {
+            for (int j = 0; j < ny; ++j) {
+                for (int x = 0; x < nx; ++x, ++i) {
+                    const int c = axis == 0 ? x : (axis == 1 ? j : k);
+                    out[i] = in[i] & (c == 0 ? 1 : in[i - stride]) & (c == n[axis] - 1 ? 1 : in[i + stride]);
+                }
+            }
+        }
+    };
+    erode(a, b, 1, 0);
+    erode(b, a, sy, 1);
+    erode(a, b, sz, 2);
+    const int gx = (nx + group[0] - 1) / group[0], gy = (ny + group[1] - 1) / group[1];
+    const int gz = (nz + group[2] - 1) / group[2];
+    constexpr std::int32_t kNone = std::numeric_limits<std::int32_t>::max();
+    std::vector<RayCaster::BlockBox> boxes(static_cast<std::size_t>(gx) * gy * gz,
+                                           RayCaster::BlockBox{{kNone, kNone, kNone}, {0, 0, 0}});
+    std::size_t i = 0;
+    for (int k = 0; k < nz; ++k) {
+        for (int j = 0; j < ny; ++j) {
+            for (int x = 0; x < nx; ++x, ++i) {
+                if (d[i] != 0 || b[i]) continue;
+                const int c[3] = {x, j, k};
+                RayCaster::BlockBox& box =
+                    boxes[(static_cast<std::size_t>(k / group[2]) * gy + j / group[1]) * gx + x / group[0]];
+                for (int e = 0; e < 3; ++e) {
+                    box.lo[e] = std::min(box.lo[e], c[e]);
+                    box.hi[e] = std::max(box.hi[e], c[e]);
+                }
+            }
+        }
+    }
+    boxes.erase(std::remove_if(boxes.begin(), boxes.end(),
+                               [](const RayCaster::BlockBox& x) { return x.lo[0] == kNone; }),
+                boxes.end());
+    return boxes;
+}
+
+// ceil and floor of v in [-2^30, 2^30] without a libm call (SSE4.1's roundsd is not in the
+// baseline).
+int ceil_int(double v) {
+    const int i = static_cast<int>(v);
+    return i + (static_cast<double>(i) < v ? 1 : 0);
+}
+int floor_int(double v) {
+    const int i = static_cast<int>(v);
+    return i - (static_cast<double>(i) > v ? 1 : 0);
+}
+
+// Per pixel of a parallel frame: [enter[p], exit[p]] covers the ray parameter t of every
+// point where pixel p's ray is inside a box of boundary blocks (+infinity, -infinity where
+// it meets none). A block holds the cells [b * K, (b + 1) * K) per axis, so a sample in one
+// of its cells lies in the box [b * K, (b + 1) * K] (widened by one voxel at the grid's
+// faces, where samples clamp to the outer cells); each box, widened by kIntervalMargin, is
+// projected onto the image: pixels whose ray centre lies within the bounding rectangle of
+// its corners get the t range of its corners. Two parallel passes: the boxes' rectangles
+// (into `rects`), then bands of image rows, each taking the rectangles that reach it.
+// Minima and maxima do not depend on the order, so the result is the same for any thread
+// count.
+constexpr double kIntervalMargin = 0.05;  // voxels; far above the rounding of positions
+constexpr int kIntervalBand = 64;          // image rows per item of the second pass
+constexpr long kIntervalBoxes = 2048;      // boxes per item of the first pass
+void ray_intervals(const Frame& f, const std::vector<RayCaster::BlockBox>& boxes,
+                   std::vector<RayCaster::PixelRect>& rects, float* enter, float* exit,
+                   int threads) {
+    const Mat3& e = f.index_to_eye.linear;
+    const int n[3] = {f.bx, f.by, f.bz};
+    // Eye x, y to pixel coordinates (pixel centres at integers); eye z to t.
+    const double to_px[3] = {1.0 / f.pixel_size, 1.0 / f.pixel_size, f.t_per_eye_z};
+    const double px_off[3] = {0.5 * f.width - 0.5, 0.5 * f.height - 0.5, 0.0};
+    const double w_max = f.width, h_max = f.height;
+    rects.resize(boxes.size());
+    const long count = static_cast<long>(boxes.size());
+    parallel_for((count + kIntervalBoxes - 1) / kIntervalBoxes, threads, [&](long item, int) {
+        const long end = std::min(count, (item + 1) * kIntervalBoxes);
+        for (long i = item * kIntervalBoxes; i < end; ++i) {
+            const RayCaster::BlockBox& box = boxes[static_cast<std::size_t>(i)];
+            double lo[3], ext[3];
+            for (int a = 0; a < 3; ++a) {
+                const int c0 = box.lo[a], c1 = box.hi[a];
+                lo[a] = c0 * f.block[a] - kIntervalMargin - (c0 == 0 ? 1.0 : 0.0);
+                ext[a] = (c1 + 1) * f.block[a] + kIntervalMargin + (c1 == n[a] - 1 ? 1.0 : 0.0) -
+                         lo[a];
+            }
+            double r_lo[3], r_hi[3];
+            for (int r = 0; r < 3; ++r) {
+                double v = f.index_to_eye.offset[r], neg = 0.0, pos = 0.0;
+                for (int a = 0; a < 3; ++a) {
+                    v += e.m[r][a] * lo[a];
+                    const double w = e.m[r][a] * ext[a];
+                    neg += std::min(w, 0.0);
+                    pos += std::max(w, 0.0);
+                }
+                r_lo[r] = (v + neg) * to_px[r] + px_off[r];
+                r_hi[r] = (v + pos) * to_px[r] + px_off[r];
+            }
+            RayCaster::PixelRect& out = rects[static_cast<std::size_t>(i)];
+            out.x0 = std::max(ceil_int(std::max(r_lo[0], -1.0)), 0);
+            out.x1 = std::min(floor_int(std::min(r_hi[0], w_max)), f.width - 1);
+            out.y0 = std::max(ceil_int(std::max(r_lo[1], -1.0)), 0);
+            out.y1 = std::min(floor_int(std::min(r_hi[1], h_max)), f.height - 1);
+            out.t0 = static_cast<float>(r_lo[2]);
+            out.t1 = static_cast<float>(r_hi[2]);
+        }
+    });
+    parallel_for((f.height + kIntervalBand - 1) / kIntervalBand, threads, [&](long item, int) {
+        const int y0 = static_cast<int>(item) * kIntervalBand;
+        const int y1 = std::min(y0 + kIntervalBand, f.height) - 1;
+        const std::size_t first = static_cast<std::size_t>(y0) * f.width;
+        const std::size_t last = static_cast<std::size_t>(y1 + 1) * f.width;
+        std::fill(enter + first, enter + last, std::numeric_limits<float>::infinity());
+        std::fill(exit + first, exit + last, -std::numeric_limits<float>::infinity());
+        for (const RayCaster::PixelRect& r : rects) {
+            const int ya = std::max(r.y0, y0), yb = std::min(r.y1, y1);
+            for (int y = ya; y <= yb; ++y) {
+                float* en = enter + static_cast<std::size_t>(y) * f.width;
+                float* ex = exit + static_cast<std::size_t>(y) * f.width;
+                for (int x = r.x0; x <= r.x1; ++x) {
+                    en[x] = r.t0 < en[x] ? r.t0 : en[x];
+                    ex[x] = r.t1 > ex[x] ? r.t1 : ex[x];
+                }
+            }
+        }
+    });
+}
+
 bool needs_gradients(const RenderParams& p, const TransferTable& t) {
     const bool shade = p.lighting.enabled;
     if (p.mode == Mode::composite) return shade || t.has_gradient_opacity();
@@ -1002,6 +1183,9 @@ RayCaster::RayCaster(VolumeGrid grid, Affine3 index_to_world, double value_scale
             edge *= 2;
         }
         block_[a] = edge;
+        // Boxes of boundary blocks group two blocks along axes where a block is about
+        // kBlock voxels of the smallest spacing, one where it is already longer.
+        group_[a] = edge * spacing[a] <= kBlock * smallest * (1.0 + 1e-9) ? kGroup : 1;
     }
     bx_ = (grid_.nx + block_[0] - 1) / block_[0];
     by_ = (grid_.ny + block_[1] - 1) / block_[1];
@@ -1041,7 +1225,8 @@ std::size_t RayCaster::gradient_bytes() const { return gradients_ ? gradients_->
 
 std::size_t RayCaster::memory_bytes() const {
     return (block_min_.size() + block_max_.size()) * sizeof(std::uint16_t) +
-           block_distance_.size() + gradient_bytes();
+           block_distance_.size() + boundary_boxes_.size() * sizeof(BlockBox) +
+           gradient_bytes();
 }
 
 void RayCaster::setup_frame(const ViewSpec& view, const RenderParams& params, Frame& f) {
@@ -1057,9 +1242,11 @@ void RayCaster::setup_frame(const ViewSpec& view, const RenderParams& params, Fr
     f.focal = view.focal;
     f.step = params.step;
     f.eye_to_index = view.index_to_eye.inverse();
+    f.index_to_eye = view.index_to_eye;
     f.eye_to_world = index_to_world_.linear * f.eye_to_index.linear;
     const Vec3 z_eye{0.0, 0.0, 1.0};
-    f.parallel_dir = (1.0 / length(f.eye_to_world * z_eye)) * f.eye_to_index.apply_vector(z_eye);
+    f.t_per_eye_z = length(f.eye_to_world * z_eye);
+    f.parallel_dir = (1.0 / f.t_per_eye_z) * f.eye_to_index.apply_vector(z_eye);
     const int n[3] = {grid_.nx, grid_.ny, grid_.nz};
     for (int a = 0; a < 3; ++a) {
         // The box between voxel centres; a one-voxel axis is a one-voxel slab (raycast.hpp).
@@ -1132,6 +1319,8 @@ void RayCaster::setup_frame(const ViewSpec& view, const RenderParams& params, Fr
                 }
             });
             chessboard_distance(block_distance_.data(), bx_, by_, bz_);
+            const int blocks[3] = {bx_, by_, bz_};
+            boundary_boxes_ = boundary_boxes(block_distance_.data(), blocks, group_);
             visibility_key_ = key;
             has_visibility_ = true;
         }
@@ -1151,6 +1340,14 @@ void RayCaster::render(const ViewSpec& view, const RenderParams& params, float* 
     const Kernels k = select_kernels(params.mode, params.empty_space_skipping,
                                      params.lighting.enabled, table_.has_gradient_opacity(),
                                      wide_interpolation(grid_));
+    if (params.empty_space_skipping && f.projection == Projection::parallel &&
+        (params.mode == Mode::composite || params.mode == Mode::isosurface)) {
+        enter_.resize(pixels);
+        exit_.resize(pixels);
+        ray_intervals(f, boundary_boxes_, rects_, enter_.data(), exit_.data(), params.threads);
+        f.enter = enter_.data();
+        f.exit = exit_.data();
+    }
     k.tiles(f, out, params.threads);
 }
 

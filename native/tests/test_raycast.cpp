@@ -532,6 +532,47 @@ void test_gradient_records() {
     }
 }
 
+void test_ray_intervals_never_cut_a_visible_sample() {
+    // Parallel frames start and end each ray at the interval of its boundary blocks. A few
+    // single voxels and a solid box in air, seen from many directions, with steps above and
+    // below a voxel, crop boxes and clip planes through the box (rays that start or end
+    // inside visible blocks), anisotropic spacing: skipping must give the image of no
+    // skipping, bit for bit, with some pixels visible and some rays missing everything.
+    Volume v(29, 23, 17);
+    for (int k = 9; k < 15; ++k)
+        for (int j = 4; j < 12; ++j)
+            for (int i = 6; i < 20; ++i) v.at(i, j, k) = 900;
+    const int dots[][3] = {{0, 0, 0}, {28, 22, 16}, {3, 17, 2}, {4, 4, 4}, {15, 19, 8}, {27, 1, 13}};
+    for (const auto& d : dots) v.at(d[0], d[1], d[2]) = 1200;
+    for (const auto& spacing : {Vec3{1, 1, 1}, Vec3{0.6, 0.6, 2.5}}) {
+        RayCaster rc(v.grid(), scaling(spacing.x, spacing.y, spacing.z), 1.0);
+        rc.set_transfer(table(64, 1600.0, 1.0, [](double q, float* o) {
+            o[0] = 0.9f, o[1] = 0.6f, o[2] = 0.3f;
+            o[3] = q < 800 ? 0.0f : 0.3f;
+        }));
+        int visible = 0, empty = 0;
+        for (int view_i = 0; view_i < 12; ++view_i) {
+            const ViewSpec view = oblique_view(v, 0.55 * view_i, 0.9 * std::sin(1.3 * view_i), false, 41);
+            for (Mode mode : {Mode::composite, Mode::isosurface}) {
+                for (int cut = 0; cut < 3; ++cut) {
+                    RenderParams p = unshaded(mode);
+                    p.lighting.enabled = view_i % 2 == 0;
+                    p.iso_value = 1000.0f;
+                    p.step = view_i % 3 == 0 ? 2.3 : (view_i % 3 == 1 ? 0.7 : 0.31);
+                    p.threads = 1 + view_i % 3;
+                    if (cut == 1) p.crop = {-1e30, 12.5, -1e30, 1e30, 10.2, 1e30};
+                    if (cut == 2) p.clip_planes.push_back({0.3, -0.5, 0.8, -6.0});
+                    const auto skip = render(rc, view, p);
+                    p.empty_space_skipping = false;
+                    CHECK(same(skip, render(rc, view, p)));
+                    for (std::size_t n = 3; n < skip.size(); n += 4) (skip[n] > 0 ? visible : empty)++;
+                }
+            }
+        }
+        CHECK(visible > 1000 && empty > 1000);
+    }
+}
+
 int main() {
     test_slab_transmittance();
     test_one_voxel_slab();
@@ -542,5 +583,6 @@ int main() {
     test_visibility_cache_follows_the_table_mode_and_threshold();
     test_bad_parameters();
     test_gradient_records();
+    test_ray_intervals_never_cut_a_visible_sample();
     return TEST_MAIN_RESULT();
 }

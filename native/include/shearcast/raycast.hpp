@@ -64,6 +64,16 @@
 // block far from visible ones (distance >= 2) hands it back to a cube jump. MIP (MinIP) skips blocks whose max (min) cannot beat the running extremum, which
 // again never changes the result; average never skips.
 //
+// Ray intervals (parallel frames that skip by visibility: composite and isosurface). Once
+// per frame, boxes around the boundary blocks (visible blocks next to a block that is not
+// visible; two blocks per box edge along the finer axes) are projected onto the image
+// (object order): each pixel gets the t range [enter, exit] of the boxes whose bounding
+// rectangle holds its ray, which covers every point where its ray is in a visible block,
+// unless the ray starts (ends) inside one. A ray whose first (last) sample lies far from
+// visible blocks (distance >= 2) starts (ends) at the first (last) sample of its own
+// lattice inside [enter, exit] widened by a sample, so no sample moves and none that can be
+// visible is dropped; a ray with an empty interval is transparent without marching.
+//
 // Threads. The image is cut into kTile x kTile tiles handed out by parallel_for; each pixel
 // depends only on its own ray, so images are bit-identical for any thread count. Nothing is
 // allocated per ray or per sample. Marching is bound by memory latency (pixels are often
@@ -93,6 +103,9 @@ class RayCaster {
     // so blocks are about as long in millimetres along every axis.
     static constexpr int kBlock = 4;
     static constexpr int kTile = 16;  // image tile edge, pixels
+    // Blocks per box of boundary blocks along axes of about kBlock voxels of the smallest
+    // spacing (raycast.cpp, ray intervals).
+    static constexpr int kGroup = 2;
 
     // `grid` is not copied: its data must outlive the caster. Builds the min-max blocks
     // (one pass over the volume). Throws VolumeError for an unusable grid or a singular
@@ -128,6 +141,15 @@ class RayCaster {
 
     // Everything one frame's rays read (an implementation detail of raycast.cpp).
     struct Frame;
+    // A box of min-max blocks: block coordinates per axis, inclusive (see boundary_boxes_).
+    struct BlockBox {
+        std::int32_t lo[3], hi[3];
+    };
+    // A box's pixels (inclusive; empty when x0 > x1 or y0 > y1) and its range of t.
+    struct PixelRect {
+        int x0, x1, y0, y1;
+        float t0, t1;
+    };
 
   private:
     void setup_frame(const ViewSpec& view, const RenderParams& params, Frame& f);
@@ -142,6 +164,16 @@ class RayCaster {
     int block_[3] = {kBlock, kBlock, kBlock};    // block edge per axis (x, y, z), voxels
     std::vector<std::uint16_t> block_min_, block_max_;
     std::vector<std::uint8_t> block_distance_;   // distance to a visible block, see below
+    // Boxes around the visible blocks that have a block that is not visible among their 26
+    // neighbours (the grid's outside counts as visible), one per group of group_ blocks: a
+    // ray enters and leaves the visible blocks through these (ray intervals, raycast.cpp).
+    // Computed with block_distance_.
+    std::vector<BlockBox> boundary_boxes_;
+    int group_[3] = {1, 1, 1};
+    // Per-frame scratch of parallel frames: each pixel's interval [enter, exit] of the ray
+    // parameter covering its visible blocks (ray_intervals in raycast.cpp).
+    std::vector<float> enter_, exit_;
+    std::vector<PixelRect> rects_;
     // What block_distance_ was computed for: it is kept across frames until the table, the
     // kind of mode (composite or isosurface) or the iso value changes.
     struct VisibilityKey {
