@@ -1004,13 +1004,10 @@ void chessboard_distance(std::uint8_t* d, int nx, int ny, int nz) {
     pass(-1);
 }
 
-// The boxes (block coordinates, inclusive) of the visible blocks (distance 0) that have a
-// block that is not visible among their 26 neighbours (blocks outside the grid count as
-// visible): one box per group of group[0] x group[1] x group[2] blocks, around the group's
-// boundary blocks, in ascending order of groups. The boundary blocks are the visible ones
-// minus the 3 x 3 x 3 erosion of the visible blocks, eroded one axis at a time.
-std::vector<RayCaster::BlockBox> boundary_boxes(const std::uint8_t* d, const int n[3],
-                                                const int group[3]) {
+// 1 for the visible blocks (distance 0) that have a block that is not visible among their
+// 26 neighbours (blocks outside the grid count as visible): the visible blocks minus their
+// 3 x 3 x 3 erosion, eroded one axis at a time.
+std::vector<std::uint8_t> boundary_blocks(const std::uint8_t* d, const int n[3]) {
     const int nx = n[0], ny = n[1], nz = n[2];
     const std::size_t sy = nx, sz = static_cast<std::size_t>(nx) * ny, count = sz * nz;
     std::vector<std::uint8_t> a(count), b(count);
@@ -1031,6 +1028,15 @@ std::vector<RayCaster::BlockBox> boundary_boxes(const std::uint8_t* d, const int
     erode(a, b, 1, 0);
     erode(b, a, sy, 1);
     erode(a, b, sz, 2);
+    for (std::size_t i = 0; i < count; ++i) a[i] = d[i] == 0 && !b[i];
+    return a;
+}
+
+// The boxes (block coordinates, inclusive) around the boundary blocks (`boundary`) of each
+// group of group[0] x group[1] x group[2] blocks that has some, in ascending order of groups.
+std::vector<RayCaster::BlockBox> boundary_boxes(const std::vector<std::uint8_t>& boundary,
+                                                const int n[3], const int group[3]) {
+    const int nx = n[0], ny = n[1], nz = n[2];
     const int gx = (nx + group[0] - 1) / group[0], gy = (ny + group[1] - 1) / group[1];
     const int gz = (nz + group[2] - 1) / group[2];
     constexpr std::int32_t kNone = std::numeric_limits<std::int32_t>::max();
@@ -1040,7 +1046,7 @@ std::vector<RayCaster::BlockBox> boundary_boxes(const std::uint8_t* d, const int
     for (int k = 0; k < nz; ++k) {
         for (int j = 0; j < ny; ++j) {
             for (int x = 0; x < nx; ++x, ++i) {
-                if (d[i] != 0 || b[i]) continue;
+                if (!boundary[i]) continue;
                 const int c[3] = {x, j, k};
                 RayCaster::BlockBox& box =
                     boxes[(static_cast<std::size_t>(k / group[2]) * gy + j / group[1]) * gx + x / group[0]];
@@ -1075,11 +1081,11 @@ int floor_int(double v) {
 // faces, where samples clamp to the outer cells); each box, widened by kIntervalMargin, is
 // projected onto the image: pixels whose ray centre lies within the bounding rectangle of
 // its corners get the t range of its corners. Two parallel passes: the boxes' rectangles
-// (into `rects`), then bands of image rows, each taking the rectangles that reach it.
+// (into `rects`), then one band of image rows per thread, taking the rectangles that reach it.
 // Minima and maxima do not depend on the order, so the result is the same for any thread
 // count.
 constexpr double kIntervalMargin = 0.05;  // voxels; far above the rounding of positions
-constexpr int kIntervalBand = 64;          // image rows per item of the second pass
+constexpr int kIntervalBand = 32;          // the least image rows per item of the second pass
 constexpr long kIntervalBoxes = 2048;      // boxes per item of the first pass
 void ray_intervals(const Frame& f, const std::vector<RayCaster::BlockBox>& boxes,
                    std::vector<RayCaster::PixelRect>& rects, float* enter, float* exit,
@@ -1124,9 +1130,13 @@ void ray_intervals(const Frame& f, const std::vector<RayCaster::BlockBox>& boxes
             out.t1 = static_cast<float>(r_hi[2]);
         }
     });
-    parallel_for((f.height + kIntervalBand - 1) / kIntervalBand, threads, [&](long item, int) {
-        const int y0 = static_cast<int>(item) * kIntervalBand;
-        const int y1 = std::min(y0 + kIntervalBand, f.height) - 1;
+    // One band of rows per thread (each band reads every rectangle), at least kIntervalBand
+    // rows high.
+    const int bands = std::max(1, std::min(resolve_threads(threads), f.height / kIntervalBand));
+    const int band = (f.height + bands - 1) / bands;
+    parallel_for(bands, threads, [&](long item, int) {
+        const int y0 = static_cast<int>(item) * band;
+        const int y1 = std::min(y0 + band, f.height) - 1;
         const std::size_t first = static_cast<std::size_t>(y0) * f.width;
         const std::size_t last = static_cast<std::size_t>(y1 + 1) * f.width;
         std::fill(enter + first, enter + last, std::numeric_limits<float>::infinity());
@@ -1187,6 +1197,7 @@ RayCaster::RayCaster(VolumeGrid grid, Affine3 index_to_world, double value_scale
         // kBlock voxels of the smallest spacing, one where it is already longer.
         group_[a] = edge * spacing[a] <= kBlock * smallest * (1.0 + 1e-9) ? kGroup : 1;
     }
+    block_mm_ = kBlock * smallest;
     bx_ = (grid_.nx + block_[0] - 1) / block_[0];
     by_ = (grid_.ny + block_[1] - 1) / block_[1];
     bz_ = (grid_.nz + block_[2] - 1) / block_[2];
@@ -1225,7 +1236,8 @@ std::size_t RayCaster::gradient_bytes() const { return gradients_ ? gradients_->
 
 std::size_t RayCaster::memory_bytes() const {
     return (block_min_.size() + block_max_.size()) * sizeof(std::uint16_t) +
-           block_distance_.size() + boundary_boxes_.size() * sizeof(BlockBox) +
+           block_distance_.size() +
+           (boundary_boxes_[0].size() + boundary_boxes_[1].size()) * sizeof(BlockBox) +
            gradient_bytes();
 }
 
@@ -1320,7 +1332,10 @@ void RayCaster::setup_frame(const ViewSpec& view, const RenderParams& params, Fr
             });
             chessboard_distance(block_distance_.data(), bx_, by_, bz_);
             const int blocks[3] = {bx_, by_, bz_};
-            boundary_boxes_ = boundary_boxes(block_distance_.data(), blocks, group_);
+            const std::vector<std::uint8_t> boundary = boundary_blocks(block_distance_.data(), blocks);
+            const int coarse[3] = {2 * group_[0], 2 * group_[1], 2 * group_[2]};
+            boundary_boxes_[0] = boundary_boxes(boundary, blocks, group_);
+            boundary_boxes_[1] = boundary_boxes(boundary, blocks, coarse);
             visibility_key_ = key;
             has_visibility_ = true;
         }
@@ -1344,7 +1359,11 @@ void RayCaster::render(const ViewSpec& view, const RenderParams& params, float* 
         (params.mode == Mode::composite || params.mode == Mode::isosurface)) {
         enter_.resize(pixels);
         exit_.resize(pixels);
-        ray_intervals(f, boundary_boxes_, rects_, enter_.data(), exit_.data(), params.threads);
+        // Boxes of about two pixels or more: fewer, larger boxes where blocks are small in
+        // the image (the pass's cost is mostly per box; larger boxes leave wider intervals).
+        const bool coarse = block_mm_ < 2.0 * view.pixel_size;
+        ray_intervals(f, boundary_boxes_[coarse ? 1 : 0], rects_, enter_.data(), exit_.data(),
+                      params.threads);
         f.enter = enter_.data();
         f.exit = exit_.data();
     }

@@ -536,8 +536,9 @@ void test_ray_intervals_never_cut_a_visible_sample() {
     // Parallel frames start and end each ray at the interval of its boundary blocks. A few
     // single voxels and a solid box in air, seen from many directions, with steps above and
     // below a voxel, crop boxes and clip planes through the box (rays that start or end
-    // inside visible blocks), anisotropic spacing: skipping must give the image of no
-    // skipping, bit for bit, with some pixels visible and some rays missing everything.
+    // inside visible blocks), anisotropic spacing, large and small images: skipping must
+    // give the image of no skipping, bit for bit, with some pixels visible and some rays
+    // missing everything.
     Volume v(29, 23, 17);
     for (int k = 9; k < 15; ++k)
         for (int j = 4; j < 12; ++j)
@@ -552,7 +553,9 @@ void test_ray_intervals_never_cut_a_visible_sample() {
         }));
         int visible = 0, empty = 0;
         for (int view_i = 0; view_i < 12; ++view_i) {
-            const ViewSpec view = oblique_view(v, 0.55 * view_i, 0.9 * std::sin(1.3 * view_i), false, 41);
+            // Odd views small in the image: boxes of twice as many blocks.
+            const ViewSpec view = oblique_view(v, 0.55 * view_i, 0.9 * std::sin(1.3 * view_i), false,
+                                               view_i % 2 ? 13 : 41);
             for (Mode mode : {Mode::composite, Mode::isosurface}) {
                 for (int cut = 0; cut < 3; ++cut) {
                     RenderParams p = unshaded(mode);
@@ -569,7 +572,7 @@ void test_ray_intervals_never_cut_a_visible_sample() {
                 }
             }
         }
-        CHECK(visible > 1000 && empty > 1000);
+        CHECK(visible > 500 && empty > 500);
     }
 }
 

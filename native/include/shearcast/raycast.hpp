@@ -165,11 +165,13 @@ class RayCaster {
     std::vector<std::uint16_t> block_min_, block_max_;
     std::vector<std::uint8_t> block_distance_;   // distance to a visible block, see below
     // Boxes around the visible blocks that have a block that is not visible among their 26
-    // neighbours (the grid's outside counts as visible), one per group of group_ blocks: a
-    // ray enters and leaves the visible blocks through these (ray intervals, raycast.cpp).
+    // neighbours (the grid's outside counts as visible), one per group of group_ blocks
+    // ([0]) and of twice that ([1], for frames where blocks are small in the image): a ray
+    // enters and leaves the visible blocks through these (ray intervals, raycast.cpp).
     // Computed with block_distance_.
-    std::vector<BlockBox> boundary_boxes_;
+    std::vector<BlockBox> boundary_boxes_[2];
     int group_[3] = {1, 1, 1};
+    double block_mm_ = 1.0;  // kBlock x the smallest spacing: about a block's edge, mm
     // Per-frame scratch of parallel frames: each pixel's interval [enter, exit] of the ray
     // parameter covering its visible blocks (ray_intervals in raycast.cpp).
     std::vector<float> enter_, exit_;
