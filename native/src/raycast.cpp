@@ -1007,28 +1007,32 @@ void chessboard_distance(std::uint8_t* d, int nx, int ny, int nz) {
 // 1 for the visible blocks (distance 0) that have a block that is not visible among their
 // 26 neighbours (blocks outside the grid count as visible): the visible blocks minus their
 // 3 x 3 x 3 erosion, eroded one axis at a time.
-std::vector<std::uint8_t> boundary_blocks(const std::uint8_t* d, const int n[3]) {
+std::vector<std::uint8_t> boundary_blocks(const std::uint8_t* d, const int n[3], int threads) {
     const int nx = n[0], ny = n[1], nz = n[2];
     const std::size_t sy = nx, sz = static_cast<std::size_t>(nx) * ny, count = sz * nz;
     std::vector<std::uint8_t> a(count), b(count);
-    for (std::size_t i = 0; i < count; ++i) a[i] = d[i] == 0;
+    // One pass over the blocks, slice k by slice (each writes its own slice of the output).
+    auto slices = [&](auto&& block) {
+        parallel_for(nz, threads, [&](long k, int) {
+            std::size_t i = static_cast<std::size_t>(k) * sz;
+            for (int j = 0; j < ny; ++j) {
+                for (int x = 0; x < nx; ++x, ++i) block(i, x, j, static_cast<int>(k));
+            }
+        });
+    };
     // out = in eroded along `axis` (index stride `stride`).
     auto erode = [&](const std::vector<std::uint8_t>& in, std::vector<std::uint8_t>& out,
                      std::size_t stride, int axis) {
-        std::size_t i = 0;
-        for (int k = 0; k < nz; ++k) {
-            for (int j = 0; j < ny; ++j) {
-                for (int x = 0; x < nx; ++x, ++i) {
-                    const int c = axis == 0 ? x : (axis == 1 ? j : k);
-                    out[i] = in[i] & (c == 0 ? 1 : in[i - stride]) & (c == n[axis] - 1 ? 1 : in[i + stride]);
-                }
-            }
-        }
+        slices([&](std::size_t i, int x, int j, int k) {
+            const int c = axis == 0 ? x : (axis == 1 ? j : k);
+            out[i] = in[i] & (c == 0 ? 1 : in[i - stride]) & (c == n[axis] - 1 ? 1 : in[i + stride]);
+        });
     };
+    slices([&](std::size_t i, int, int, int) { a[i] = d[i] == 0; });
     erode(a, b, 1, 0);
     erode(b, a, sy, 1);
     erode(a, b, sz, 2);
-    for (std::size_t i = 0; i < count; ++i) a[i] = d[i] == 0 && !b[i];
+    slices([&](std::size_t i, int, int, int) { a[i] = d[i] == 0 && !b[i]; });
     return a;
 }
 
@@ -1037,29 +1041,28 @@ std::vector<std::uint8_t> boundary_blocks(const std::uint8_t* d, const int n[3])
 std::vector<RayCaster::BlockBox> boundary_boxes(const std::vector<std::uint8_t>& boundary,
                                                 const int n[3], const int group[3]) {
     const int nx = n[0], ny = n[1], nz = n[2];
-    const int gx = (nx + group[0] - 1) / group[0], gy = (ny + group[1] - 1) / group[1];
-    const int gz = (nz + group[2] - 1) / group[2];
-    constexpr std::int32_t kNone = std::numeric_limits<std::int32_t>::max();
-    std::vector<RayCaster::BlockBox> boxes(static_cast<std::size_t>(gx) * gy * gz,
-                                           RayCaster::BlockBox{{kNone, kNone, kNone}, {0, 0, 0}});
-    std::size_t i = 0;
-    for (int k = 0; k < nz; ++k) {
-        for (int j = 0; j < ny; ++j) {
-            for (int x = 0; x < nx; ++x, ++i) {
-                if (!boundary[i]) continue;
-                const int c[3] = {x, j, k};
-                RayCaster::BlockBox& box =
-                    boxes[(static_cast<std::size_t>(k / group[2]) * gy + j / group[1]) * gx + x / group[0]];
-                for (int e = 0; e < 3; ++e) {
-                    box.lo[e] = std::min(box.lo[e], c[e]);
-                    box.hi[e] = std::max(box.hi[e], c[e]);
+    const std::size_t sy = nx, sz = static_cast<std::size_t>(nx) * ny;
+    std::vector<RayCaster::BlockBox> boxes;
+    for (int k0 = 0; k0 < nz; k0 += group[2]) {
+        for (int j0 = 0; j0 < ny; j0 += group[1]) {
+            for (int x0 = 0; x0 < nx; x0 += group[0]) {
+                RayCaster::BlockBox box{{nx, ny, nz}, {-1, -1, -1}};
+                for (int k = k0; k < std::min(k0 + group[2], nz); ++k) {
+                    for (int j = j0; j < std::min(j0 + group[1], ny); ++j) {
+                        for (int x = x0; x < std::min(x0 + group[0], nx); ++x) {
+                            if (!boundary[k * sz + j * sy + x]) continue;
+                            const int c[3] = {x, j, k};
+                            for (int e = 0; e < 3; ++e) {
+                                box.lo[e] = std::min(box.lo[e], c[e]);
+                                box.hi[e] = std::max(box.hi[e], c[e]);
+                            }
+                        }
+                    }
                 }
+                if (box.hi[0] >= 0) boxes.push_back(box);
             }
         }
     }
-    boxes.erase(std::remove_if(boxes.begin(), boxes.end(),
-                               [](const RayCaster::BlockBox& x) { return x.lo[0] == kNone; }),
-                boxes.end());
     return boxes;
 }
 
@@ -1332,7 +1335,8 @@ void RayCaster::setup_frame(const ViewSpec& view, const RenderParams& params, Fr
             });
             chessboard_distance(block_distance_.data(), bx_, by_, bz_);
             const int blocks[3] = {bx_, by_, bz_};
-            const std::vector<std::uint8_t> boundary = boundary_blocks(block_distance_.data(), blocks);
+            const std::vector<std::uint8_t> boundary =
+                boundary_blocks(block_distance_.data(), blocks, params.threads);
             const int coarse[3] = {2 * group_[0], 2 * group_[1], 2 * group_[2]};
             boundary_boxes_[0] = boundary_boxes(boundary, blocks, group_);
             boundary_boxes_[1] = boundary_boxes(boundary, blocks, coarse);
