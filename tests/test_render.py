@@ -500,6 +500,51 @@ def test_frame_params_to_native_carries_every_field() -> None:
     assert fp.to_native() is n  # built once per FrameParams
 
 
+def test_frame_params_for_another_headlight_equal_a_fresh_build() -> None:
+    """The per-frame copy under another camera's headlight (FrameParams._with_directions, the
+    Renderer's cache path) is field for field, natively too, what frame_params builds."""
+    import dataclasses
+
+    from shearcast.render import frame_params
+
+    prepared = PreparedVolume.from_volume(_smooth_phantom())
+    options = dict(mode="composite", step=0.7, max_ray_opacity=0.9, threads=2,
+                   background=(0.2, 0.1, 0.0, 1.0), clip_plane=(0.0, 1.0, 0.0, 2.0))
+    base = frame_params(prepared, Camera(azimuth=10.0), **options)
+    fresh = frame_params(prepared, Camera(azimuth=75.0, elevation=-20.0), **options)
+    copy = base._with_directions(fresh.to_light, fresh.to_viewer)
+    assert copy.to_light != base.to_light  # the headlight moved with the camera
+    for field in dataclasses.fields(fresh):
+        a, b = getattr(copy, field.name), getattr(fresh, field.name)
+        if isinstance(a, np.ndarray):
+            np.testing.assert_array_equal(a, b)
+        else:
+            assert a == b, field.name
+    nc, nf = copy.to_native(), fresh.to_native()
+    assert nc is not base.to_native()  # its own native object, the base's unchanged
+    assert base.to_native().lighting.to_light == pytest.approx(base.to_light)
+    assert nc.lighting.to_light == pytest.approx(nf.lighting.to_light)
+    assert nc.lighting.to_viewer == pytest.approx(nf.lighting.to_viewer)
+    assert (nc.mode, nc.step, nc.max_ray_opacity, nc.threads, nc.background) == (
+        nf.mode, nf.step, nf.max_ray_opacity, nf.threads, nf.background)
+    np.testing.assert_array_equal(nc.clip_planes, nf.clip_planes)
+
+
+@pytest.mark.parametrize("algorithm", ["ray-cast", "shear-warp"])
+def test_a_camera_sweep_through_one_renderer_equals_fresh_renderers(algorithm: str) -> None:
+    """Frames reusing the Renderer's cached options (only the headlight changes per camera)
+    are byte for byte the frames of a renderer that sees each camera first."""
+    vol = _smooth_phantom()
+    tf = TransferFunction(opacity=[(100.0, 0.0), (900.0, 0.6)])
+    light = Lighting(ambient=0.2, diffuse=0.6, specular=0.4, shininess=12.0)
+    sweep = Renderer(vol, tf, algorithm=algorithm)
+    for az in (0.0, 50.0, 130.0, 230.0):
+        cam = Camera(azimuth=az, elevation=25.0)
+        ours = sweep.render(cam, size=(40, 36), lighting=light)
+        first = Renderer(vol, tf, algorithm=algorithm).render(cam, size=(40, 36), lighting=light)
+        np.testing.assert_array_equal(ours, first, err_msg=f"{algorithm}, azimuth {az}")
+
+
 def test_a_single_voxel_fits_the_image_at_zoom_one() -> None:
     # One voxel of spacing (3, 1, 1) is a 1 x 1 x 3 mm slab; seen from the front it is 3 mm
     # tall and must fit in the image (a sphere of radius 0.5 mm cropped it to its middle).

@@ -291,6 +291,18 @@ void bind_core(py::module_& m) {
             "removed.")
         .def_readwrite("empty_space_skipping", &RenderParams::empty_space_skipping)
         .def_readwrite("threads", &RenderParams::threads)
+        .def(
+            "with_directions",
+            [](const RenderParams& p, const std::array<double, 3>& to_light,
+               const std::array<double, 3>& to_viewer) {
+                RenderParams q = p;
+                q.lighting.to_light = tuple_vec(to_light);
+                q.lighting.to_viewer = tuple_vec(to_viewer);
+                return q;
+            },
+            py::arg("to_light"), py::arg("to_viewer"),
+            "A copy with the lighting's directions replaced (a frame from another camera "
+            "under a headlight; the renderers validate it as any other).")
         .def("validate", &RenderParams::validate)
         .def("__repr__", [](const RenderParams& p) {
             std::ostringstream s;

@@ -269,6 +269,25 @@ class FrameParams:
             self.__dict__["_native"] = p  # frozen dataclass: bypass __setattr__
         return p
 
+    def _with_directions(
+        self, to_light: tuple[float, float, float], to_viewer: tuple[float, float, float]
+    ) -> FrameParams:
+        """``dataclasses.replace(self, to_light=..., to_viewer=...)``, made every frame under a
+        headlight, for less: the fields are copied as they are (all validated already) and
+        the native object, when this one has it, is its copy with the new directions."""
+        new = object.__new__(FrameParams)
+        fields = new.__dict__
+        fields.update(self.__dict__)
+        fields["to_light"] = to_light
+        fields["to_viewer"] = to_viewer
+        self.to_native()  # built once for the options, kept when it may be (see to_native)
+        native = self.__dict__.get("_native")
+        if native is None:
+            fields.pop("_native", None)
+        else:
+            fields["_native"] = native.with_directions(to_light, to_viewer)
+        return new
+
 
 def _world_planes_to_index(planes: np.ndarray, affine: np.ndarray) -> np.ndarray:
     """Planes ``n.x + d >= 0`` in LPS mm -> the same planes over voxel indices."""
@@ -636,8 +655,8 @@ class Renderer:
         cam = Camera() if camera is None else camera
         if not isinstance(cam, Camera):
             raise ParameterError(f"camera must be a shearcast.Camera, got {type(cam).__name__}")
-        unknown = sorted(set(options) - _FRAME_KEYWORDS)
-        if unknown:
+        if not _FRAME_KEYWORDS.issuperset(options):
+            unknown = sorted(set(options) - _FRAME_KEYWORDS)
             raise ParameterError(
                 f"unknown render option(s) {', '.join(unknown)}; valid options are "
                 + ", ".join(sorted(_FRAME_KEYWORDS))
@@ -728,7 +747,7 @@ class Renderer:
         to_light, to_viewer = base.lighting._direction_tuples(cam)
         if (to_light, to_viewer) == (base.to_light, base.to_viewer):
             return view, base
-        return view, dataclasses.replace(base, to_light=to_light, to_viewer=to_viewer)
+        return view, base._with_directions(to_light, to_viewer)
 
     def __repr__(self) -> str:
         return f"Renderer(algorithm={self._algorithm!r}, volume={self.volume!r})"
@@ -736,14 +755,17 @@ class Renderer:
 
 def _type_key(v: Any) -> Any:
     """``v``'s type, and its elements' for a tuple: part of an options cache key."""
-    if type(v) is tuple:
-        return (tuple, tuple(_type_key(x) for x in v))
-    return type(v)
+    t = type(v)
+    if t is tuple:
+        return (tuple, tuple(map(_type_key, v)))
+    return t
 
 
 def _options_key(options: dict[str, Any]) -> tuple[Any, ...] | None:
-    """A cache key for a set of frame options, or None when one is unhashable."""
-    key = tuple((k, _type_key(v), v) for k, v in options.items())
+    """A cache key for a set of frame options (their names, types and values), or None when
+    one is unhashable. Built every frame, so without a generator per option."""
+    values = tuple(options.values())
+    key = (tuple(options), tuple(map(_type_key, values)), values)
     try:
         hash(key)
     except TypeError:
@@ -768,9 +790,12 @@ _FRAME_KEYWORDS = frozenset(
 )
 
 
+_FRAME_KEYWORD_ORDER = tuple(sorted(_FRAME_KEYWORDS))
+
+
 def _frame_options(scope: dict[str, Any]) -> dict[str, Any]:
     """The per-frame keywords among a signature's ``locals()`` (one list: _FRAME_KEYWORDS)."""
-    return {name: scope[name] for name in sorted(_FRAME_KEYWORDS)}
+    return {name: scope[name] for name in _FRAME_KEYWORD_ORDER}
 
 
 def _check_tf(tf: Any) -> TransferFunction:
