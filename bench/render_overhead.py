@@ -5,7 +5,7 @@ backend's native call with the same inputs, on ``bench_volpack.py``'s renderer.
 Usage::
 
     .venv-dev/bin/python bench/render_overhead.py [--algorithm shear-warp] [--size 256]
-        [--repeat 6]
+        [--repeat 6] [--warm]
 
 Renders 36 azimuths at elevation -15 of the 128x128x84 brain (the bench's opaque ramp,
 shading and ``max_ray_opacity``) ``--repeat`` times, each frame in three timed parts as
@@ -13,6 +13,11 @@ shading and ``max_ray_opacity``) ``--repeat`` times, each frame in three timed p
 native objects (``to_native``), the native call -- and then the same views through
 ``Renderer.render`` itself. Every frame follows a full native frame, so the Python runs with
 caches as cold as in the bench's loop. Prints the medians in microseconds.
+
+``--warm`` then also times the Python alone, warm: the backend's native object is replaced by
+one whose render call returns a preallocated image at once, and ``Renderer.render``, the
+view and options (``_frame_inputs``) and the view's native object are each timed over 20 000
+calls (``timeit``, cycling through the views).
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ import statistics
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
@@ -34,6 +40,7 @@ def main() -> None:
     p.add_argument("--algorithm", default="shear-warp", choices=["shear-warp", "ray-cast"])
     p.add_argument("--size", type=int, default=256)
     p.add_argument("--repeat", type=int, default=6)
+    p.add_argument("--warm", action="store_true", help="also time the Python alone, warm")
     args = p.parse_args()
 
     import importlib
@@ -77,6 +84,46 @@ def main() -> None:
         print(f"  {k:10s} {v:8.1f} us")
     print(f"  Renderer.render beyond the native call: {med['render'] - med['native']:.1f} us "
           f"({100 * (med['render'] - med['native']) / med['render']:.0f}% of the frame)")
+    if args.warm:
+        warm(renderer, backend, cams, kw, options, args.size)
+
+
+def warm(renderer: Any, backend: Any, cams: list[Any], kw: dict[str, Any],
+         options: dict[str, Any], size: int) -> None:
+    """The Python of a frame with caches warm: the native call replaced by a no-op."""
+    import itertools
+    import timeit
+
+    import numpy as np
+
+    image = np.zeros((size, size, 4), np.uint8)
+
+    class NoOp:
+        last_encode_ms = 0.0
+
+        def render_rgba8(self, view: Any, params: Any) -> np.ndarray:
+            return image
+
+        def render(self, view: Any, params: Any) -> np.ndarray:
+            return image
+
+    real = backend._native
+    backend._native = NoOp()
+    try:
+        n = 20000
+        it = itertools.cycle(cams)
+
+        def per_call(fn: Any) -> float:
+            return 1e6 * timeit.timeit(fn, number=n) / n
+
+        total = per_call(lambda: renderer.render(next(it), **kw))
+        inputs = per_call(lambda: renderer._frame_inputs(next(it), size, size, options))
+        frame = renderer._frame
+        view = per_call(lambda: next(it)._view_spec(frame, size, size).to_native())
+    finally:
+        backend._native = real
+    print(f"warm, native call a no-op ({n} calls each): Renderer.render {total:.1f} us, "
+          f"_frame_inputs {inputs:.1f} us, the view and its native object {view:.1f} us")
 
 
 if __name__ == "__main__":

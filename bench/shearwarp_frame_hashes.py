@@ -15,6 +15,9 @@ Usage::
   crop box, ``max_ray_opacity`` 0.95 and 1 (2592 frames, plus float frames of
   ``render_float``); then the bundled CT (post-classified, ``ct-bone``) at 128^2, composite
   and mip, parallel and perspective, threads 1 and 2.
+* ``tf``: the small volume (anisotropic spacing, pre-classified) under a transfer function with
+  a varying colour and one with gradient opacity, parallel and perspective, ``supersample`` 1,
+  0 and 2, threads 1 and 3, plus float frames (648 frames).
 
 ``--site DIR`` imports shearcast from DIR (a directory holding a ``shearcast`` package with
 its built ``_native``, e.g. a copy of the package before a change) instead of the editable
@@ -114,12 +117,50 @@ def extra_set() -> str:
     return h.hexdigest()
 
 
+def tf_set() -> str:
+    """Pre-classified frames under transfer functions the bench's white ramps do not exercise:
+    a varying colour (compact records, per-value colour) and gradient opacity (8-byte records,
+    the interpolated opacity table), parallel and perspective, three supersample settings."""
+    import _common as common
+
+    h = hashlib.sha256()
+    sc = common.shearcast_api()
+    vol = sc.Volume.from_array(common.brainsmall(SHAPES[128]), spacing=(1.2, 1.0, 0.9))
+    opacity = [(0, 0), (30, 0), (60, 0.4), (255, 0.9)]
+    tfs = {
+        "colour": sc.TransferFunction(
+            opacity=opacity,
+            color=[(30, (1, 0.3, 0.2)), (120, (0.9, 0.9, 0.5)), (255, (0.3, 0.5, 1))],
+        ),
+        "gradient": sc.TransferFunction(
+            opacity=opacity,
+            color=[(30, (1, 0.3, 0.2)), (255, (0.3, 0.5, 1))],
+            gradient_opacity=[(0, 0.0), (20, 1.0)],
+        ),
+    }
+    for tf in tfs.values():
+        r = sc.Renderer(vol, tf, algorithm="shear-warp")
+        if r.backend.post_classified:
+            raise RuntimeError("the tf set was expected to be pre-classified")
+        for ss in (1.0, 0.0, 2.0):
+            r.backend.supersample = ss
+            for proj in ("parallel", "perspective"):
+                for az in range(0, 360, 40):
+                    for el in (-20, 50):
+                        for threads in (1, 3):
+                            cam = sc.Camera(azimuth=az, elevation=el, projection=proj)
+                            add(h, r.render(cam, size=(90, 110), threads=threads))
+                            if threads == 1:
+                                add(h, r.render_float(cam, size=(64, 64)))
+    return h.hexdigest()
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     p.add_argument("--site", default=None)
-    p.add_argument("--set", default="all", choices=["bench", "extra", "all"])
+    p.add_argument("--set", default="all", choices=["bench", "extra", "tf", "all"])
     args = p.parse_args(argv)
     if args.site:
         use_site(args.site)
@@ -131,6 +172,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"bench: {bench_set()}")
     if args.set in ("extra", "all"):
         print(f"extra: {extra_set()}")
+    if args.set in ("tf", "all"):
+        print(f"tf: {tf_set()}")
     return 0
 
 

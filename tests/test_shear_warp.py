@@ -708,12 +708,26 @@ def test_table_and_bands_region_thread_determinism(phantom: Volume, size: tuple[
         for az, el, projection in [(33.0, 21.0, "parallel"), (160.0, -70.0, "parallel"),
                                    (250.0, 80.0, "parallel"), (300.0, -15.0, "perspective")]:
             cam = _camera(az, el, projection)
+            other = _camera(az + 90.0, el, projection)
             for wh in (size, (size[0] // 3, size[1] // 3)):
-                ref8 = sw.render(cam, size=wh, threads=1)
-                reff = sw.render_float(cam, size=wh, threads=1)
+                ref8 = _table_rebuilding_frame(sw, cam, other, wh, 1, floats=False)
+                reff = _table_rebuilding_frame(sw, cam, other, wh, 1, floats=True)
                 for threads in (2, 3, 4):
-                    assert np.array_equal(sw.render(cam, size=wh, threads=threads), ref8)
-                    assert np.array_equal(sw.render_float(cam, size=wh, threads=threads), reff)
+                    got8 = _table_rebuilding_frame(sw, cam, other, wh, threads, floats=False)
+                    assert np.array_equal(got8, ref8)
+                    gotf = _table_rebuilding_frame(sw, cam, other, wh, threads, floats=True)
+                    assert np.array_equal(gotf, reff)
+
+
+def _table_rebuilding_frame(
+    sw: Renderer, cam: Camera, other: Camera, size: tuple[int, int], threads: int, *, floats: bool
+) -> np.ndarray:
+    """A frame of `cam` right after one of `other`: the headlight has moved, so the frame
+    rebuilds the shading table inside its compositing region with `threads` workers."""
+    sw.render(other, size=(8, 8), threads=threads)
+    if floats:
+        return sw.render_float(cam, size=size, threads=threads)
+    return sw.render(cam, size=size, threads=threads)
 
 
 def test_native_render_rgba8_matches_compose_rgba8(phantom: Volume) -> None:

@@ -75,9 +75,8 @@ WarpArgs warp_args(const py::array& src, const py::array& out_to_src,
     WarpArgs a{img.data(), static_cast<int>(img.shape(1)), static_cast<int>(img.shape(0)), {},
                size[0], size[1]};
     if (a.src_w < 1 || a.src_h < 1) throw ParameterError("src must not be empty");
-    constexpr int kMaxSide = 16384;
-    if (a.src_w > kMaxSide || a.src_h > kMaxSide || a.dst_w < 1 || a.dst_h < 1 ||
-        a.dst_w > kMaxSide || a.dst_h > kMaxSide) {
+    if (a.src_w > kMaxImageSide || a.src_h > kMaxImageSide || a.dst_w < 1 || a.dst_h < 1 ||
+        a.dst_w > kMaxImageSide || a.dst_h > kMaxImageSide) {
         throw ParameterError("warp sizes must be within 1..16384 pixels per side");
     }
     for (int r = 0; r < 3; ++r) {

@@ -445,13 +445,6 @@ SHEARCAST_HOT int block_of(const Frame& f, const Ray& r, int s, int b[4]) {
     return (b[2] * f.by + b[1]) * f.bx + b[0];
 }
 
-// Rounding a sample parameter up to a whole sample: ceil for |t| < 2^31 without a libm call
-// (SSE4.1's roundss is not in the baseline).
-SHEARCAST_HOT int ceil_to_int(float t) {
-    const int i = static_cast<int>(t);
-    return i + (static_cast<float>(i) < t ? 1 : 0);
-}
-
 // A ray's walk through the min-max blocks, block by block along the ray (a 3D DDA:
 // Amanatides & Woo 1987, "A Fast Voxel Traversal Algorithm for Ray Tracing"). Per axis it
 // keeps the ray parameter (in samples, from the ray's first sample) at which the ray leaves
@@ -515,7 +508,7 @@ struct BlockWalk {
     static SHEARCAST_HOT int end_at(float t, int lo, int n) {
         // float(n) rounds for n >= 2^24: clamp the rounded-up sample to n as well.
         if (!(t < static_cast<float>(n))) return n;
-        return std::min(n, std::max(lo, ceil_to_int(t)));
+        return std::min(n, std::max(lo, iceil(t)));
     }
 
     // The end of the run of samples from lo that stay in the cube of blocks within `radius`
@@ -1066,17 +1059,6 @@ std::vector<RayCaster::BlockBox> boundary_boxes(const std::vector<std::uint8_t>&
     return boxes;
 }
 
-// ceil and floor of v in [-2^30, 2^30] without a libm call (SSE4.1's roundsd is not in the
-// baseline).
-int ceil_int(double v) {
-    const int i = static_cast<int>(v);
-    return i + (static_cast<double>(i) < v ? 1 : 0);
-}
-int floor_int(double v) {
-    const int i = static_cast<int>(v);
-    return i - (static_cast<double>(i) > v ? 1 : 0);
-}
-
 // Per pixel of a parallel frame: [enter[p], exit[p]] covers the ray parameter t of every
 // point where pixel p's ray is inside a box of boundary blocks (+infinity, -infinity where
 // it meets none). A block holds the cells [b * K, (b + 1) * K) per axis, so a sample in one
@@ -1125,10 +1107,10 @@ void ray_intervals(const Frame& f, const std::vector<RayCaster::BlockBox>& boxes
                 r_hi[r] = (v + pos) * to_px[r] + px_off[r];
             }
             RayCaster::PixelRect& out = rects[static_cast<std::size_t>(i)];
-            out.x0 = std::max(ceil_int(std::max(r_lo[0], -1.0)), 0);
-            out.x1 = std::min(floor_int(std::min(r_hi[0], w_max)), f.width - 1);
-            out.y0 = std::max(ceil_int(std::max(r_lo[1], -1.0)), 0);
-            out.y1 = std::min(floor_int(std::min(r_hi[1], h_max)), f.height - 1);
+            out.x0 = std::max(iceil(std::max(r_lo[0], -1.0)), 0);
+            out.x1 = std::min(ifloor(std::min(r_hi[0], w_max)), f.width - 1);
+            out.y0 = std::max(iceil(std::max(r_lo[1], -1.0)), 0);
+            out.y1 = std::min(ifloor(std::min(r_hi[1], h_max)), f.height - 1);
             out.t0 = static_cast<float>(r_lo[2]);
             out.t1 = static_cast<float>(r_hi[2]);
         }

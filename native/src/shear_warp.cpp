@@ -115,12 +115,6 @@ inline int find_live(int* next, int x) {
     return x;
 }
 
-// floor() as an int without a libm call (x well inside the int range).
-inline int ifloor(double x) {
-    const int i = static_cast<int>(x);
-    return i - (x < i);
-}
-
 // A run of stored voxels [u0, u1) of one voxel scanline and the intermediate pixels
 // [x0, x1) whose footprints touch it.
 struct Span {
@@ -334,9 +328,8 @@ struct ShearWarp::Frame {
     // (r (k / 255) + spec, g .., b .., 1), so a voxel is alpha' times one load.
     const void* shade_rgb = nullptr;
     const float* alpha[2] = {nullptr, nullptr};  // parallel: corrected opacity, whole / half slice
-    // Parallel, no gradient opacity: alpha[h] looked up once per frame at each opacity the
-    // voxels can have, indexed by the record's key (65536 entries, only those written): the
-    // stored opacity of a ClassifiedVoxel, the value of a CompactVoxel; or null.
+    // Parallel with compact records: alpha[h] looked up once per frame at the opacity of
+    // every value, indexed by the value (q_top + 1 entries); null otherwise.
     const float* alpha_direct[2] = {nullptr, nullptr};
     const float* depth = nullptr;                // perspective: optical depth -ln(1 - alpha)
     double reference_length = 1.0;               // mm
@@ -402,7 +395,7 @@ struct ShearWarp::Workspace {
     std::vector<Shaded> shade_rgb;                  // Frame::shade_rgb, kNormalCount entries
     std::uint32_t shade_rgb_colour = 0;             // the colour it was built for
     bool shade_rgb_valid = false;                   // for the current shading table
-    std::vector<float> alpha_direct;                // Frame::alpha_direct, 2 x 65536
+    std::vector<float> alpha_direct;                // Frame::alpha_direct, 2 x (q_top + 1)
     std::vector<std::uint8_t> alpha_filled;         // which alpha-table entries a frame computed
     std::vector<Scratch<std::uint16_t>> value_scratch;  // per worker (mip/minip)
     // Post-classification leaves its gathered voxels in `scratch`; pre-classification needs
@@ -775,20 +768,16 @@ inline float alpha_lookup(const float* table, std::uint16_t alpha) {
 
 // Opacity correction, parallel projection: every ray has the same slice distance, so the
 // corrected opacity is a per-frame table (one for whole slices, one for the half-weight first
-// and last slice).
-// `direct` (when set): the same lookups done once per frame for the opacities the encoding
-// can hold, indexed by the stored opacity itself.
+// and last slice), looked up at the record's stored opacity (classified records).
 struct TableCorrection {
     const float* table;
-    const float* direct;
-    float operator()(std::uint16_t alpha, int) const {
-        return direct ? direct[alpha] : alpha_lookup(table, alpha);
-    }
+    float operator()(std::uint16_t alpha, int) const { return alpha_lookup(table, alpha); }
 };
-// The same when the frame has the direct table (unit_scanline's dispatch): one load.
+// The same lookups done once per frame for every value (Frame::alpha_direct), indexed by the
+// record's value (compact records): one load.
 struct DirectCorrection {
     const float* direct;
-    float operator()(std::uint16_t alpha, int) const { return direct[alpha]; }
+    float operator()(std::uint16_t q, int) const { return direct[q]; }
 };
 
 // Opacity correction, perspective: the slice distance of the ray through voxel u of one voxel
@@ -828,7 +817,9 @@ struct CompositeMode {
     using Voxel = typename std::conditional<Compact, CompactVoxel, ClassifiedVoxel>::type;
     using Row = Shaded;
     using Pixel = Shaded;
-    using Correction = typename std::conditional<Perspective, RayCorrection, TableCorrection>::type;
+    using Correction = typename std::conditional<
+        Perspective, RayCorrection,
+        typename std::conditional<Compact, DirectCorrection, TableCorrection>::type>::type;
 
     static const RleVolume<Voxel>& rle(const Frame& fr) {
         if constexpr (Compact) {
@@ -849,7 +840,11 @@ struct CompositeMode {
         } else {
             (void)v;
             const int h = fr.half_slice(w) ? 1 : 0;
-            return {fr.alpha[h], fr.alpha_direct[h]};
+            if constexpr (Compact) {
+                return {fr.alpha_direct[h]};
+            } else {
+                return {fr.alpha[h]};
+            }
         }
     }
 
@@ -1119,7 +1114,7 @@ struct RunCursor {
 // and slice that fixed cost was most of the compositing. A voxel is converted when a live
 // pixel reads it (once per run of consecutive live pixels: the right voxels of a pixel are
 // the left ones of the next); a stretch of pixels that reads no stored voxel is jumped over.
-template <typename M, bool Direct>
+template <typename M>
 void unit_scanline(const Frame& fr, int w, int y, double a_v, double b, double c, int x_lo,
                    int x_hi, typename M::Pixel* img, int* links) {
     using Voxel = typename M::Voxel;
@@ -1155,15 +1150,7 @@ void unit_scanline(const Frame& fr, int w, int y, double a_v, double b, double c
     }
     if (x_start >= x_end) return;
 
-    // The opacity correction: the frame's direct table when it has one (parallel, no
-    // gradient opacity), else the mode's (the same floats either way).
-    using Correction = typename std::conditional<Direct, DirectCorrection, typename M::Correction>::type;
-    Correction corr;
-    if constexpr (Direct) {
-        corr = {fr.alpha_direct[fr.half_slice(w) ? 1 : 0]};
-    } else {
-        corr = M::correction(fr, v0, w);
-    }
+    const typename M::Correction corr = M::correction(fr, v0, w);
     const float fu = static_cast<float>(b - ib);
     const float wt[4] = {(1 - fu) * (1 - fv), fu * (1 - fv), (1 - fu) * fv, fu * fv};
     // The converted voxel uu of a scanline whose cursor has been moved to it (0: transparent).
@@ -1571,13 +1558,8 @@ void composite_bands(const Frame& fr, std::vector<Scratch<typename M::Row>>& scr
                     post_scanline<M>(fr, sc, pl, y, a_u, a_v, b, c, x_lo, x_hi,
                                      img + static_cast<std::size_t>(y) * iw, l);
                 } else if constexpr (Unit && M::kLinks) {
-                    if (fr.alpha_direct[0] != nullptr) {
-                        unit_scanline<M, true>(fr, w, y, a_v, b, c, x_lo, x_hi,
-                                               img + static_cast<std::size_t>(y) * iw, l);
-                    } else {
-                        unit_scanline<M, false>(fr, w, y, a_v, b, c, x_lo, x_hi,
-                                                img + static_cast<std::size_t>(y) * iw, l);
-                    }
+                    unit_scanline<M>(fr, w, y, a_v, b, c, x_lo, x_hi,
+                                     img + static_cast<std::size_t>(y) * iw, l);
                 } else {
                     scanline<M, Unit>(fr, sc, w, y, a_u, a_v, b, c, x_lo, x_hi,
                                       img + static_cast<std::size_t>(y) * iw, l);
@@ -1805,15 +1787,15 @@ void ShearWarp::draw(const ViewSpec& view, const RenderParams& params, float* ou
             };
             fr.alpha[0] = whole;
             fr.alpha[1] = half;
-            // Without gradient opacity a voxel's opacity is its value's (Classifier), at most
-            // q_top + 1 distinct ones: correct each once here instead of per gathered voxel
-            // (the same lookup, so the same floats), and compute only the table entries
-            // those lookups read (for 8-bit data at most 512 of the 4097).
-            const Classifier& cl = classifier();
-            if (!cl.gradient_opacity() && !post) {
+            // Compact records (no gradient opacity): a voxel's opacity is its value's
+            // (Classifier), at most q_top + 1 distinct ones: correct each once here instead of
+            // per gathered voxel (the same lookup, so the same floats), and compute only the
+            // table entries those lookups read (for 8-bit data at most 512 of the 4097).
+            if (fr.compact != nullptr) {
+                const std::vector<ClassifiedVoxel>& by_value = classifier().by_value();
                 Workspace& ws = *workspace_;
                 ws.alpha_filled.assign(kAlphaTable + 2, 0);
-                for (const ClassifiedVoxel& v : cl.by_value()) {
+                for (const ClassifiedVoxel& v : by_value) {
                     const int n = static_cast<int>(v.alpha * kAlphaScale);  // as alpha_lookup
                     for (int m = n; m <= n + 1; ++m) {
                         if (!ws.alpha_filled[static_cast<std::size_t>(m)]) entry(m);
@@ -1821,15 +1803,11 @@ void ShearWarp::draw(const ViewSpec& view, const RenderParams& params, float* ou
                     }
                 }
                 alpha_exponent_ = -1.0;  // the table is filled only where read
-                ws.alpha_direct.resize(2 * 65536);
-                const std::vector<ClassifiedVoxel>& by_value = cl.by_value();
+                const std::size_t values = by_value.size();
+                ws.alpha_direct.resize(2 * values);
                 for (int h = 0; h < 2; ++h) {
-                    float* d = ws.alpha_direct.data() + h * 65536;
-                    // Keyed as the records are (see Frame::alpha_direct).
-                    for (std::size_t q = 0; q < by_value.size(); ++q) {
-                        const std::uint16_t a = by_value[q].alpha;
-                        d[fr.compact != nullptr ? q : a] = alpha_lookup(fr.alpha[h], a);
-                    }
+                    float* d = ws.alpha_direct.data() + h * values;
+                    for (std::size_t q = 0; q < values; ++q) d[q] = alpha_lookup(fr.alpha[h], by_value[q].alpha);
                     fr.alpha_direct[h] = d;
                 }
             } else if (exponent != alpha_exponent_) {
@@ -1917,8 +1895,8 @@ void ShearWarp::draw(const ViewSpec& view, const RenderParams& params, float* ou
                 else bands(No{}, No{});
             }
         };
-        bool composited = false;
-        // Shading table over the quantized normals (shading.hpp's model, two-sided).
+        // Shading table over the quantized normals (shading.hpp's model, two-sided), built by
+        // the first items of the compositing region when the lighting changed.
         if (!shade_valid_ || !same_lighting(shade_lighting_, params.lighting)) {
             const ShadingSetup sh(params.lighting, /*specular_table=*/false);  // ours below
             // Below this |n.h| the specular term is < 1e-5 (invisible in 8 bits): skip pow().
@@ -2015,13 +1993,11 @@ void ShearWarp::draw(const ViewSpec& view, const RenderParams& params, float* ou
                 }
             };
             composite((kNormalCount + 1023) / 1024, ItemFn::of(shade_chunk));
-            composited = true;
             workspace_->shade_rgb_valid = uniform_cl != nullptr;
             workspace_->shade_rgb_colour = colour;
             shade_lighting_ = params.lighting;
             shade_valid_ = true;
-        }
-        if (!composited) {
+        } else {
             fr.shade = shade_table_.data();
             if (uniform_cl && !(workspace_->shade_rgb_valid && workspace_->shade_rgb_colour == colour)) {
                 for (int n = 0; n < kNormalCount; ++n) put_rgb(n);  // the colour alone changed

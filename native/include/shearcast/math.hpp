@@ -1,12 +1,26 @@
 // SPDX-License-Identifier: BSD-3-Clause
 // Small fixed-size vector and matrix types for geometry set-up (not for inner loops,
-// which work on plain floats). Matrices are row-major: m[r][c].
+// which work on plain floats; matrices are row-major: m[r][c]), and the int floor / ceil
+// those loops use.
 #pragma once
 
 #include <array>
 #include <cmath>
 
 namespace shearcast {
+
+// floor(x) and ceil(x) as an int without a libm call (SSE4.1's rounding instructions are not
+// in the baseline), for x (float or double) well inside the int range.
+template <typename T>
+inline int ifloor(T x) {
+    const int i = static_cast<int>(x);
+    return i - (x < static_cast<T>(i) ? 1 : 0);
+}
+template <typename T>
+inline int iceil(T x) {
+    const int i = static_cast<int>(x);
+    return i + (static_cast<T>(i) < x ? 1 : 0);
+}
 
 struct Vec3 {
     double x = 0.0, y = 0.0, z = 0.0;

@@ -22,6 +22,9 @@ namespace shearcast {
 
 enum class Projection { parallel, perspective };
 
+// The largest image side (pixels) any renderer or the warp accepts.
+constexpr int kMaxImageSide = 16384;
+
 struct ViewSpec {
     Affine3 index_to_eye;
     Projection projection = Projection::parallel;
@@ -30,8 +33,7 @@ struct ViewSpec {
     int width = 0, height = 0;
 
     void validate() const {
-        constexpr int kMaxSide = 16384;
-        if (width < 1 || height < 1 || width > kMaxSide || height > kMaxSide) {
+        if (width < 1 || height < 1 || width > kMaxImageSide || height > kMaxImageSide) {
             throw ParameterError("image size must be within 1..16384 pixels per side, got " +
                                  std::to_string(width) + "x" + std::to_string(height));
         }
