@@ -57,6 +57,9 @@ struct Ray {
     float inv_d[3];  // 1 / d per axis (infinite along an axis the ray does not move on)
     int n = 0;
     int first = 0;  // the march starts at sample `first`: the ones before cannot be visible
+    // The lattice index of sample 0: sample m is the lattice point t = (lattice + m) * step
+    // of the frame's common lattice (parallel: t from the eye plane; perspective: from the eye).
+    double lattice = 0.0;
 };
 
 // The per-sample helpers must inline into the march (GCC otherwise keeps some out of line).
@@ -421,6 +424,7 @@ bool setup_ray(const Frame& f, int px, int py, Ray& ray) {
     }
     ray.o[3] = ray.d[3] = 0.0f;
     ray.first = 0;
+    ray.lattice = m0;
     return f.enter == nullptr || trim_to_interval(f, px, py, m0, ray);
 }
 
@@ -816,6 +820,18 @@ void march2(const Frame& f, const Ray& r0, float out0[4], const Ray& r1, float o
     }
 }
 
+// The frame's kTile x kTile image tiles handed out by parallel_for: tile(x0, y0, x1, y1) for
+// the pixels x0 <= x < x1, y0 <= y < y1.
+template <typename Fn>
+void for_each_tile(const Frame& f, int threads, Fn&& tile) {
+    const int k = RayCaster::kTile;
+    const int tx = (f.width + k - 1) / k, ty = (f.height + k - 1) / k;
+    parallel_for(static_cast<long>(tx) * ty, threads, [&](long item, int) {
+        const int x0 = static_cast<int>(item % tx) * k, y0 = static_cast<int>(item / tx) * k;
+        tile(x0, y0, std::min(x0 + k, f.width), std::min(y0 + k, f.height));
+    });
+}
+
 #if defined(SHEARCAST_AVX2_DISPATCH)
 // The march compiled for AVX2: flatten inlines the whole march, value_gradient_avx2 included,
 // into this one function, the only code built with AVX2 enabled (no FMA: the float operations
@@ -833,6 +849,382 @@ SHEARCAST_AVX2 __attribute__((flatten)) void march2_avx2(const Frame& f, const R
     march2<State, Skip, true>(f, r0, out0, r1, out1);
 }
 
+// -- Eight rays in lockstep (composite without gradient opacity, AVX2) ---------------------
+//
+// The rays of eight neighbouring pixels of a row are marched together, one sample of each per
+// step, the state of each in one lane of 8-wide vectors (Wald et al. 2001, "Interactive
+// Rendering with Coherent Ray Tracing", for rays; here the lanes' samples are gathered). All
+// rays of a frame sample one lattice t = m * step (Ray::lattice), so the lanes' sample
+// indices differ by a constant: lane i takes its sample k - off[i] at step k. Every lane
+// computes the float operations of march() for its ray in the same order (position, cell,
+// trilinear value and gradient, classification, shading, "over"; no FMA), and each lane's
+// ray stops where march() stops it, so the images are bit-identical to the scalar march's.
+// What differs is which transparent samples are evaluated: a step samples the lanes whose
+// sample lies in a visible block (a block that is not visible holds only transparent
+// samples, so leaving them out, as the walk does, changes nothing), and steps where no lane
+// does jump, together, to the nearest of the lanes' cube exits (the cube of radius distance -
+// 1 around each lane's block, as a visit of march() computes it).
+// Steps ahead at which march8_avx2 prefetches its lanes' cells.
+constexpr int kPacketPrefetch = 3;
+
+struct PacketLanes {
+    alignas(32) float o[3][8];    // sample 0 of each lane's ray
+    alignas(32) float d[3][8];    // the step between samples
+    alignas(32) int off[8];       // lane i's sample at step k is k - off[i]
+    alignas(32) int begin[8];     // steps [begin, end) of each lane (end <= begin: no ray)
+    alignas(32) int end[8];
+    // The lanes' cube exits (BlockWalk: sign, edge * sign-adjusted origin, inverse direction).
+    alignas(32) float sign[3][8], origin[3][8], inv_d[3][8];
+    int first_step = 0, last_step = 0;  // the union of the lanes' steps
+};
+
+// Set up the lanes of `lanes` rays (hit[i]: ray i has samples); false when their lattice
+// offsets do not fit the packet's int steps (the caller marches them one by one).
+bool setup_lanes(const Frame& f, const Ray* rays, const bool* hit, int lanes, PacketLanes& p) {
+    double base = std::numeric_limits<double>::infinity();
+    for (int i = 0; i < lanes; ++i) {
+        if (hit[i]) base = std::min(base, rays[i].lattice);
+    }
+    p.first_step = std::numeric_limits<int>::max();
+    p.last_step = std::numeric_limits<int>::min();
+    constexpr float kInf = std::numeric_limits<float>::infinity();
+    for (int i = 0; i < 8; ++i) {
+        const bool live = i < lanes && hit[i];
+        const double rel = live ? rays[i].lattice - base : 0.0;
+        if (!(rel <= (1 << 29))) return false;
+        const Ray& r = rays[live ? i : 0];
+        p.off[i] = static_cast<int>(rel);
+        p.begin[i] = live ? p.off[i] + r.first : 0;
+        p.end[i] = live ? p.off[i] + r.n : 0;
+        if (live) {
+            p.first_step = std::min(p.first_step, p.begin[i]);
+            p.last_step = std::max(p.last_step, p.end[i]);
+        }
+        for (int a = 0; a < 3; ++a) {
+            p.o[a][i] = live ? r.o[a] : 0.0f;
+            p.d[a][i] = live ? r.d[a] : 0.0f;
+            // BlockWalk's constants of this lane (the same expressions).
+            const bool moves = live && std::fabs(r.inv_d[a]) < kInf;
+            const int dir = !moves ? 0 : (r.d[a] > 0.0f ? 1 : -1);
+            const float edge = static_cast<float>(f.block[a]);
+            const float o = dir > 0 ? edge - kSkipMargin : (dir < 0 ? kSkipMargin - 1.0f : kInf);
+            p.sign[a][i] = static_cast<float>(dir);
+            p.origin[a][i] = live ? r.o[a] - o : 0.0f;
+            p.inv_d[a][i] = moves ? r.inv_d[a] : kInf;
+        }
+    }
+    return true;  // with no ray at all, first_step > last_step: march8_avx2 takes no step
+}
+
+// Trilinear interpolation of eight lanes' corners c[8] (x fastest) by the fractions: the
+// operations of Sampler::value_gradient(_avx2), lane by lane.
+SHEARCAST_AVX2 SHEARCAST_HOT __m256 trilinear8(const __m256 c[8], __m256 fx, __m256 fy,
+                                                __m256 fz) {
+    const __m256 y0z0 = lerp8(c[0], c[1], fx), y1z0 = lerp8(c[2], c[3], fx);
+    const __m256 y0z1 = lerp8(c[4], c[5], fx), y1z1 = lerp8(c[6], c[7], fx);
+    const __m256 z0 = lerp8(y0z0, y1z0, fy), z1 = lerp8(y0z1, y1z1, fy);
+    return lerp8(z0, z1, fz);
+}
+
+// The floats at[i] of the lanes in `mask` (0 elsewhere).
+SHEARCAST_AVX2 SHEARCAST_HOT __m256 gather8(const float* at, __m256i i, __m256 mask) {
+    return _mm256_mask_i32gather_ps(_mm256_setzero_ps(), at, i, mask, 4);
+}
+
+// u . v, as ((u0 v0 + u1 v1) + u2 v2).
+SHEARCAST_AVX2 SHEARCAST_HOT __m256 dot8(const __m256 u[3], const __m256 v[3]) {
+    return _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(u[0], v[0]), _mm256_mul_ps(u[1], v[1])),
+                         _mm256_mul_ps(u[2], v[2]));
+}
+
+template <bool Shade, bool Skip>
+SHEARCAST_AVX2 __attribute__((flatten)) void march8_avx2(const Frame& f, const PacketLanes& p, float out[8][4]) {
+    const __m256 zero = _mm256_setzero_ps(), one = _mm256_set1_ps(1.0f);
+    const __m256i izero = _mm256_setzero_si256();
+    const __m256i offv = _mm256_load_si256(reinterpret_cast<const __m256i*>(p.off));
+    const __m256i beginv = _mm256_load_si256(reinterpret_cast<const __m256i*>(p.begin));
+    const __m256i endv = _mm256_load_si256(reinterpret_cast<const __m256i*>(p.end));
+    __m256 o[3], d[3], top[3], inv_block[3], last_block[3];
+    for (int a = 0; a < 3; ++a) {
+        o[a] = _mm256_load_ps(p.o[a]);
+        d[a] = _mm256_load_ps(p.d[a]);
+        inv_block[a] = _mm256_set1_ps(f.inv_block[a]);
+        last_block[a] = _mm256_set1_ps(f.last_block[a]);
+    }
+    const Sampler& sm = f.sampler;
+    top[0] = _mm256_set1_ps(sm.top[0]);
+    top[1] = _mm256_set1_ps(sm.top[1]);
+    top[2] = _mm256_set1_ps(sm.top[2]);
+    const __m256i sy = _mm256_set1_epi32(static_cast<int>(sm.sy));
+    const __m256i sz = _mm256_set1_epi32(static_cast<int>(sm.sz));
+    const __m256i bx = _mm256_set1_epi32(f.bx), by = _mm256_set1_epi32(f.by);
+    const int corner[8] = {0,
+                           static_cast<int>(sm.ox),
+                           static_cast<int>(sm.oy),
+                           static_cast<int>(sm.oy + sm.ox),
+                           static_cast<int>(sm.oz),
+                           static_cast<int>(sm.oz + sm.ox),
+                           static_cast<int>(sm.oz + sm.oy),
+                           static_cast<int>(sm.oz + sm.oy + sm.ox)};
+    const TransferTable& table = f.corrected;
+    const float* rgba = table.rgba();
+    const __m256 index_scale = _mm256_set1_ps(table.index_scale());
+    const __m256 transparent_below = _mm256_set1_ps(f.transparent_below);
+    const __m256 last_entry = _mm256_set1_ps(static_cast<float>(table.entries() - 1));
+    const __m256i last_segment = _mm256_set1_epi32(table.entries() - 2);
+    const ShadingSetup& sh = f.shading;
+    const bool shade = Shade && sh.enabled;
+    const __m256 gscale[3] = {_mm256_set1_ps(f.gradient_scale[1]),
+                              _mm256_set1_ps(f.gradient_scale[2]),
+                              _mm256_set1_ps(f.gradient_scale[3])};
+    const __m256 l[3] = {_mm256_set1_ps(sh.l[0]), _mm256_set1_ps(sh.l[1]),
+                         _mm256_set1_ps(sh.l[2])};
+    const __m256 h[3] = {_mm256_set1_ps(sh.h[0]), _mm256_set1_ps(sh.h[1]),
+                         _mm256_set1_ps(sh.h[2])};
+    const __m256 ka = _mm256_set1_ps(sh.ka), kd = _mm256_set1_ps(sh.kd);
+    const __m256 spec_scale = _mm256_set1_ps(sh.specular_scale);
+    const __m256i spec_last =
+        _mm256_set1_epi32(shade ? static_cast<int>(sh.specular.size()) - 2 : 0);
+    const float* spec_table = shade ? sh.specular.data() : nullptr;
+    const __m256 abs_mask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7FFFFFFF));
+    const __m256 max_opacity = _mm256_set1_ps(f.max_ray_opacity);
+    const int* records = reinterpret_cast<const int*>(f.vg);
+    const int* values = reinterpret_cast<const int*>(sm.q);
+
+    __m256 c[3] = {zero, zero, zero}, acc = zero;
+    // Lanes still marching: a ray and not yet opaque.
+    __m256i live = _mm256_cmpgt_epi32(endv, beginv);
+    for (int k = p.first_step; k < p.last_step; ++k) {
+        const __m256i kv = _mm256_set1_epi32(k);
+        const __m256i active = _mm256_and_si256(
+            live, _mm256_andnot_si256(_mm256_cmpgt_epi32(beginv, kv), _mm256_cmpgt_epi32(endv, kv)));
+        if (_mm256_testz_si256(active, active)) {
+            if (_mm256_testz_si256(live, live)) break;
+            continue;
+        }
+        // Position o + t d (Sampler::cell(ray, s)), t the lane's own sample index.
+        const __m256 t = _mm256_cvtepi32_ps(_mm256_sub_epi32(kv, offv));
+        __m256 pos[3];
+        for (int a = 0; a < 3; ++a) pos[a] = _mm256_add_ps(o[a], _mm256_mul_ps(t, d[a]));
+        __m256i sample = active;
+        if constexpr (Skip) {
+            // The block of each lane's sample (block_of) and its distance to a visible block.
+            __m256i b[3];
+            for (int a = 0; a < 3; ++a) {
+                const __m256 scaled = _mm256_mul_ps(_mm256_max_ps(pos[a], zero), inv_block[a]);
+                b[a] = _mm256_cvttps_epi32(_mm256_min_ps(scaled, last_block[a]));
+            }
+            const __m256i block = _mm256_add_epi32(
+                _mm256_mullo_epi32(_mm256_add_epi32(_mm256_mullo_epi32(b[2], by), b[1]), bx), b[0]);
+            const __m256i dist = _mm256_and_si256(
+                _mm256_mask_i32gather_epi32(izero, reinterpret_cast<const int*>(f.distance), block,
+                                            active, 1),
+                _mm256_set1_epi32(0xFF));
+            sample = _mm256_and_si256(active, _mm256_cmpeq_epi32(dist, izero));
+            if (_mm256_testz_si256(sample, sample)) {
+                // No lane samples: the lanes are all in blocks that are not visible. Jump to
+                // the nearest of their cube exits when all are far from visible blocks.
+                const __m256i far = _mm256_or_si256(_mm256_cmpgt_epi32(dist, _mm256_set1_epi32(1)),
+                                                    _mm256_xor_si256(active, _mm256_set1_epi32(-1)));
+                if (_mm256_movemask_ps(_mm256_castsi256_ps(far)) == 0xFF) {
+                    const __m256 radius = _mm256_cvtepi32_ps(_mm256_sub_epi32(dist, _mm256_set1_epi32(1)));
+                    __m256 exit = _mm256_set1_ps(std::numeric_limits<float>::infinity());
+                    for (int a = 0; a < 3; ++a) {
+                        const __m256 farc = _mm256_add_ps(_mm256_cvtepi32_ps(b[a]),
+                                                          _mm256_mul_ps(_mm256_load_ps(p.sign[a]), radius));
+                        const __m256 bound = _mm256_sub_ps(
+                            _mm256_mul_ps(farc, _mm256_set1_ps(static_cast<float>(f.block[a]))),
+                            _mm256_load_ps(p.origin[a]));
+                        exit = _mm256_min_ps(exit, _mm256_mul_ps(bound, _mm256_load_ps(p.inv_d[a])));
+                    }
+                    // Per active lane, the first sample past its exit, as a step; the nearest.
+                    // (A live lane that has not started yet caps the jump at its first step.)
+                    alignas(32) float e[8];
+                    alignas(32) int act[8], alive[8];
+                    _mm256_store_ps(e, exit);
+                    _mm256_store_si256(reinterpret_cast<__m256i*>(act), active);
+                    _mm256_store_si256(reinterpret_cast<__m256i*>(alive), live);
+                    int next = p.last_step;
+                    for (int i = 0; i < 8; ++i) {
+                        if (act[i]) {
+                            const int m = k - p.off[i], lane_end = p.end[i] - p.off[i];
+                            next = std::min(next, BlockWalk::end_at(e[i], m + 1, lane_end) + p.off[i]);
+                        } else if (alive[i] && p.begin[i] > k) {
+                            next = std::min(next, p.begin[i]);
+                        }
+                    }
+                    k = next - 1;
+                }
+                continue;
+            }
+        }
+        // Prefetch the cells kPacketPrefetch steps ahead for every lane (marching waits on
+        // memory; in steps where no lane samples, the lanes are in empty space and skip on).
+        {
+            const __m256 ta = _mm256_add_ps(t, _mm256_set1_ps(static_cast<float>(kPacketPrefetch)));
+            __m256i ia[3];
+            for (int a = 0; a < 3; ++a) {
+                const __m256 pa = _mm256_add_ps(o[a], _mm256_mul_ps(ta, d[a]));
+                ia[a] = _mm256_cvttps_epi32(_mm256_min_ps(_mm256_max_ps(pa, zero), top[a]));
+            }
+            alignas(32) int ahead[8];
+            _mm256_store_si256(reinterpret_cast<__m256i*>(ahead),
+                               _mm256_add_epi32(ia[0], _mm256_add_epi32(_mm256_mullo_epi32(ia[1], sy),
+                                                                        _mm256_mullo_epi32(ia[2], sz))));
+            const char* at = Shade ? reinterpret_cast<const char*>(records)
+                                   : reinterpret_cast<const char*>(values);
+            constexpr std::ptrdiff_t kSize = Shade ? 8 : 2;  // bytes per voxel read
+            for (int i = 0; i < 8; ++i) {
+                const char* c0 = at + ahead[i] * kSize;
+                __builtin_prefetch(c0);
+                __builtin_prefetch(c0 + kSize * corner[2]);
+                __builtin_prefetch(c0 + kSize * corner[4]);
+                __builtin_prefetch(c0 + kSize * corner[6]);
+            }
+        }
+        // The cells (Sampler::cell).
+        __m256 frac[3];
+        __m256i idx[3];
+        for (int a = 0; a < 3; ++a) {
+            idx[a] = _mm256_cvttps_epi32(_mm256_min_ps(_mm256_max_ps(pos[a], zero), top[a]));
+            frac[a] = _mm256_sub_ps(pos[a], _mm256_cvtepi32_ps(idx[a]));
+        }
+        const __m256i base = _mm256_add_epi32(
+            idx[0], _mm256_add_epi32(_mm256_mullo_epi32(idx[1], sy), _mm256_mullo_epi32(idx[2], sz)));
+        // The value at the eight corners (and the x gradient, from the same words).
+        __m256 q[8];
+        __m256i lo_words[8];
+        if constexpr (Shade) {
+            for (int n = 0; n < 8; ++n) {
+                lo_words[n] = _mm256_mask_i32gather_epi32(
+                    izero, records, _mm256_add_epi32(base, _mm256_set1_epi32(corner[n])), sample, 8);
+                q[n] = _mm256_cvtepi32_ps(_mm256_and_si256(lo_words[n], _mm256_set1_epi32(0xFFFF)));
+            }
+        } else {
+            // Corner pairs along x from the volume: one 32-bit word each (x0 low, x1 high).
+            for (int n = 0; n < 8; n += 2) {
+                const __m256i w = _mm256_mask_i32gather_epi32(
+                    izero, values, _mm256_add_epi32(base, _mm256_set1_epi32(corner[n])), sample, 2);
+                q[n] = _mm256_cvtepi32_ps(_mm256_and_si256(w, _mm256_set1_epi32(0xFFFF)));
+                q[n + 1] = _mm256_cvtepi32_ps(_mm256_srli_epi32(w, 16));
+            }
+        }
+        const __m256 v = trilinear8(q, frac[0], frac[1], frac[2]);
+        // Classification (CompositeRay::add, TransferTable::segment / alpha_at).
+        const __m256 x = _mm256_mul_ps(v, index_scale);
+        __m256i keep = _mm256_andnot_si256(
+            _mm256_castps_si256(_mm256_cmp_ps(x, transparent_below, _CMP_LT_OQ)), sample);
+        if (_mm256_testz_si256(keep, keep)) continue;
+        const __m256 xc = _mm256_min_ps(last_entry, _mm256_max_ps(zero, x));
+        const __m256i e = _mm256_min_epi32(_mm256_cvttps_epi32(xc), last_segment);
+        const __m256 fe = _mm256_sub_ps(xc, _mm256_cvtepi32_ps(e));
+        const __m256i e4 = _mm256_slli_epi32(e, 2);
+        const __m256 keepf = _mm256_castsi256_ps(keep);
+        const __m256 alpha = lerp8(gather8(rgba + 3, e4, keepf), gather8(rgba + 7, e4, keepf), fe);
+        keep = _mm256_and_si256(keep, _mm256_castps_si256(_mm256_cmp_ps(alpha, zero, _CMP_NLE_UQ)));
+        if (_mm256_testz_si256(keep, keep)) continue;
+        const __m256 vis = _mm256_castsi256_ps(keep);
+        __m256 rgb[3];
+        for (int ch = 0; ch < 3; ++ch) {
+            rgb[ch] = lerp8(gather8(rgba + ch, e4, vis), gather8(rgba + ch + 4, e4, vis), fe);
+        }
+        if (shade) {
+            // The gradient (x from the words above; y and z from the records' second words).
+            __m256 gx[8], gy[8], gz[8];
+            for (int n = 0; n < 8; ++n) {
+                const __m256i hi = _mm256_mask_i32gather_epi32(
+                    izero, records + 1, _mm256_add_epi32(base, _mm256_set1_epi32(corner[n])), keep,
+                    8);
+                gx[n] = _mm256_cvtepi32_ps(_mm256_srai_epi32(lo_words[n], 16));
+                gy[n] = _mm256_cvtepi32_ps(_mm256_srai_epi32(_mm256_slli_epi32(hi, 16), 16));
+                gz[n] = _mm256_cvtepi32_ps(_mm256_srai_epi32(hi, 16));
+            }
+            const __m256 g[3] = {_mm256_mul_ps(trilinear8(gx, frac[0], frac[1], frac[2]), gscale[0]),
+                                 _mm256_mul_ps(trilinear8(gy, frac[0], frac[1], frac[2]), gscale[1]),
+                                 _mm256_mul_ps(trilinear8(gz, frac[0], frac[1], frac[2]), gscale[2])};
+            // ShadingSetup::shade.
+            const __m256 len2 = _mm256_add_ps(
+                _mm256_add_ps(_mm256_mul_ps(g[0], g[0]), _mm256_mul_ps(g[1], g[1])),
+                _mm256_mul_ps(g[2], g[2]));
+            const __m256 lit = _mm256_and_ps(_mm256_cmp_ps(len2, _mm256_set1_ps(1e-12f), _CMP_GT_OQ), vis);
+            const __m256 inv = _mm256_div_ps(one, _mm256_sqrt_ps(len2));
+            const __m256 ndotl = _mm256_and_ps(_mm256_mul_ps(dot8(g, l), inv), abs_mask);
+            const __m256 ndoth = _mm256_and_ps(_mm256_mul_ps(dot8(g, h), inv), abs_mask);
+            const __m256 diffuse = _mm256_blendv_ps(kd, _mm256_mul_ps(kd, ndotl), lit);
+            // ShadingSetup::specular_of.
+            const __m256 s = _mm256_mul_ps(_mm256_min_ps(one, ndoth), spec_scale);
+            const __m256i se = _mm256_min_epi32(_mm256_cvttps_epi32(s), spec_last);
+            const __m256 st = _mm256_sub_ps(s, _mm256_cvtepi32_ps(se));
+            const __m256 s0 = gather8(spec_table, se, lit), s1 = gather8(spec_table + 1, se, lit);
+            const __m256 spec = _mm256_and_ps(lerp8(s0, s1, st), lit);
+            const __m256 kk = _mm256_add_ps(ka, diffuse);
+            for (int ch = 0; ch < 3; ++ch) rgb[ch] = _mm256_add_ps(_mm256_mul_ps(rgb[ch], kk), spec);
+        }
+        // Front-to-back "over" for the lanes that took a visible sample.
+        const __m256 w = _mm256_mul_ps(_mm256_sub_ps(one, acc), alpha);
+        for (int ch = 0; ch < 3; ++ch) {
+            c[ch] = _mm256_blendv_ps(c[ch], _mm256_add_ps(c[ch], _mm256_mul_ps(w, rgb[ch])), vis);
+        }
+        acc = _mm256_blendv_ps(acc, _mm256_add_ps(acc, w), vis);
+        const __m256 opaque = _mm256_and_ps(_mm256_cmp_ps(acc, max_opacity, _CMP_GE_OQ), vis);
+        live = _mm256_andnot_si256(_mm256_castps_si256(opaque), live);
+        if (_mm256_testz_si256(live, live)) break;
+    }
+    alignas(32) float lanes[4][8];
+    _mm256_store_ps(lanes[0], c[0]);
+    _mm256_store_ps(lanes[1], c[1]);
+    _mm256_store_ps(lanes[2], c[2]);
+    _mm256_store_ps(lanes[3], acc);
+    for (int i = 0; i < 8; ++i) {
+        for (int ch = 0; ch < 4; ++ch) out[i][ch] = lanes[ch][i];
+    }
+}
+
+// The pixels of a 4 x 2 block from (px, py) (lane i: (px + i % 4, py + i / 4)), clipped to
+// x < x1 and y < y1, as one packet (march8_avx2), or ray by ray when their lattice offsets
+// are too far apart for the packet's int steps. Square packets keep the lanes' rays close
+// together, so that more of them sample the same stretch of the volume.
+template <bool Shade, bool Skip>
+void trace_packet(const Frame& f, int px, int py, int x1, int y1, float* image) {
+    Ray rays[8];
+    bool hit[8] = {false, false, false, false, false, false, false, false};
+    for (int i = 0; i < 8; ++i) {
+        const int x = px + (i & 3), y = py + (i >> 2);
+        if (x < x1 && y < y1) hit[i] = setup_ray(f, x, y, rays[i]);
+    }
+    float res[8][4];
+    PacketLanes p;
+    if (setup_lanes(f, rays, hit, 8, p)) {
+        march8_avx2<Shade, Skip>(f, p, res);
+    } else {
+        for (int i = 0; i < 8; ++i) {
+            res[i][0] = res[i][1] = res[i][2] = res[i][3] = 0.0f;
+            if (!hit[i]) continue;
+            if constexpr (Shade) {
+                march_avx2<CompositeRay<Shade, false>, Skip>(f, rays[i], res[i]);
+            } else {
+                march<CompositeRay<Shade, false>, Skip, false>(f, rays[i], res[i]);
+            }
+        }
+    }
+    for (int i = 0; i < 8; ++i) {
+        const int x = px + (i & 3), y = py + (i >> 2);
+        if (x < x1 && y < y1) {
+            std::memcpy(image + 4 * (static_cast<std::size_t>(y) * f.width + x), res[i],
+                        sizeof res[i]);
+        }
+    }
+}
+
+template <bool Shade, bool Skip>
+void render_packets(const Frame& f, float* image, int threads) {
+    for_each_tile(f, threads, [&](int x0, int y0, int x1, int y1) {
+        for (int y = y0; y < y1; y += 2) {
+            for (int x = x0; x < x1; x += 4) trace_packet<Shade, Skip>(f, x, y, x1, y1, image);
+        }
+    });
+}
+
 bool cpu_has_avx2() {
     static const bool has = __builtin_cpu_supports("avx2") != 0;
     return has;
@@ -848,6 +1240,13 @@ bool wide_interpolation(const VolumeGrid& g) {
     (void)g;
     return false;
 #endif
+}
+
+// Whether composite frames march eight rays at a time (march8_avx2): with AVX2, for volumes
+// more than one voxel wide whose voxel indices fit the gathers' 32-bit lanes.
+bool packet_marching(const VolumeGrid& g) {
+    return wide_interpolation(g) &&
+           static_cast<double>(g.nx) * g.ny * g.nz < 2147483648.0 - 8.0 * g.stride_z();
 }
 
 template <typename State, bool Skip, bool Wide>
@@ -902,11 +1301,7 @@ void trace_pixel_pair(const Frame& f, int px, int py, float out[8]) {
 
 template <typename State, bool Skip, bool Wide>
 void render_tiles(const Frame& f, float* image, int threads) {
-    const int k = RayCaster::kTile;
-    const int tx = (f.width + k - 1) / k, ty = (f.height + k - 1) / k;
-    parallel_for(static_cast<long>(tx) * ty, threads, [&](long item, int) {
-        const int x0 = static_cast<int>(item % tx) * k, y0 = static_cast<int>(item / tx) * k;
-        const int x1 = std::min(x0 + k, f.width), y1 = std::min(y0 + k, f.height);
+    for_each_tile(f, threads, [&](int x0, int y0, int x1, int y1) {
         for (int y = y0; y < y1; ++y) {
             float* row = image + 4 * (static_cast<std::size_t>(y) * f.width);
             int x = x0;
@@ -922,34 +1317,50 @@ struct Kernels {
     void (*pixel)(const Frame&, int, int, float[4]);
 };
 
+// The states march8_avx2 marches in packets: composite without gradient opacity.
+template <typename State>
+struct PacketState {
+    static constexpr bool kPackets = false, kShade = false;
+};
+template <bool Shade>
+struct PacketState<CompositeRay<Shade, false>> {
+    static constexpr bool kPackets = true, kShade = Shade;
+};
+
 template <typename State, bool Skip>
-Kernels kernels(bool wide) {
+Kernels kernels(bool wide, bool packets) {
+    Kernels k{&render_tiles<State, Skip, false>, &trace_pixel<State, Skip, false>};
 #if defined(SHEARCAST_AVX2_DISPATCH)
     if constexpr (State::kRecords) {
-        if (wide) return {&render_tiles<State, Skip, true>, &trace_pixel<State, Skip, true>};
+        if (wide) k = {&render_tiles<State, Skip, true>, &trace_pixel<State, Skip, true>};
+    }
+    if constexpr (PacketState<State>::kPackets) {
+        if (packets) k.tiles = &render_packets<PacketState<State>::kShade, Skip>;
     }
 #endif
-    (void)wide;
-    return {&render_tiles<State, Skip, false>, &trace_pixel<State, Skip, false>};
+    (void)wide, (void)packets;
+    return k;
 }
 
 template <typename State>
-Kernels kernels(bool skip, bool wide) {
-    return skip ? kernels<State, true>(wide) : kernels<State, false>(wide);
+Kernels kernels(bool skip, bool wide, bool packets = false) {
+    return skip ? kernels<State, true>(wide, packets) : kernels<State, false>(wide, packets);
 }
 
-Kernels select_kernels(Mode mode, bool skip, bool shade, bool gradient_opacity, bool wide) {
+// `packets`: composite frames without gradient opacity march eight rays at a time.
+Kernels select_kernels(Mode mode, bool skip, bool shade, bool gradient_opacity, bool wide,
+                       bool packets) {
     switch (mode) {
         case Mode::composite:
             if (shade) {
                 return gradient_opacity ? kernels<CompositeRay<true, true>>(skip, wide)
-                                        : kernels<CompositeRay<true, false>>(skip, wide);
+                                        : kernels<CompositeRay<true, false>>(skip, wide, packets);
             }
             return gradient_opacity ? kernels<CompositeRay<false, true>>(skip, wide)
-                                    : kernels<CompositeRay<false, false>>(skip, wide);
+                                    : kernels<CompositeRay<false, false>>(skip, wide, packets);
         case Mode::mip: return kernels<ExtremumRay<true>>(skip, wide);
         case Mode::minip: return kernels<ExtremumRay<false>>(skip, wide);
-        case Mode::average: return kernels<AverageRay, false>(wide);
+        case Mode::average: return kernels<AverageRay, false>(wide, false);
         case Mode::isosurface:
             return shade ? kernels<IsoRay<true>>(skip, wide) : kernels<IsoRay<false>>(skip, wide);
     }
@@ -1189,7 +1600,7 @@ RayCaster::RayCaster(VolumeGrid grid, Affine3 index_to_world, double value_scale
     const std::size_t blocks = static_cast<std::size_t>(bx_) * by_ * bz_;
     block_min_.resize(blocks);
     block_max_.resize(blocks);
-    block_distance_.resize(blocks);
+    block_distance_.resize(blocks + 3);  // + 3: march8_avx2 gathers 32-bit words of it
     minmax_blocks(grid_.data, grid_.nz, grid_.ny, grid_.nx, block_[2], block_[1], block_[0],
                   block_min_.data(), block_max_.data(), threads);
 }
@@ -1340,7 +1751,7 @@ void RayCaster::render(const ViewSpec& view, const RenderParams& params, float* 
     }
     const Kernels k = select_kernels(params.mode, params.empty_space_skipping,
                                      params.lighting.enabled, table_.has_gradient_opacity(),
-                                     wide_interpolation(grid_));
+                                     wide_interpolation(grid_), packet_marching(grid_));
     if (params.empty_space_skipping && f.projection == Projection::parallel &&
         (params.mode == Mode::composite || params.mode == Mode::isosurface)) {
         enter_.resize(pixels);
@@ -1371,7 +1782,7 @@ void RayCaster::render_pixel(const ViewSpec& view, const RenderParams& params, i
     }
     const Kernels k = select_kernels(params.mode, params.empty_space_skipping,
                                      params.lighting.enabled, table_.has_gradient_opacity(),
-                                     wide_interpolation(grid_));
+                                     wide_interpolation(grid_), false);
     k.pixel(f, px, py, out);
 }
 

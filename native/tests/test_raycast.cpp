@@ -576,6 +576,56 @@ void test_ray_intervals_never_cut_a_visible_sample() {
     }
 }
 
+void test_packets_equal_single_rays() {
+    // Composite frames without gradient opacity march eight rays at a time on CPUs with
+    // AVX2 (4 x 2 pixels); render_pixel marches one ray alone. Every pixel must agree bit for
+    // bit: shaded and unshaded, parallel and perspective, skipping on and off, steps above and
+    // below a voxel, crop boxes and clip planes, early termination, image sizes that are not
+    // multiples of the packet, anisotropic spacing, a one-voxel-thick axis, and scattered
+    // voxels in air seen from far (pixels blocks apart, so the packet's lanes skip apart).
+    Volume v = blob(31);
+    Volume thin(23, 1, 19);
+    for (int k = 0; k < thin.nz; ++k)
+        for (int i = 0; i < thin.nx; ++i) thin.at(i, 0, k) = static_cast<std::uint16_t>(40 * (i + k));
+    Volume dots(41, 37, 33);
+    for (int n = 0; n < 40; ++n) dots.at((n * 17) % 41, (n * 23 + 5) % 37, (n * 13 + 2) % 33) = 1500;
+    int visible = 0, checked = 0;
+    for (int vol = 0; vol < 3; ++vol) {
+        const Volume& data = vol == 0 ? v : (vol == 1 ? thin : dots);
+        RayCaster rc(data.grid(), vol == 1 ? scaling(1.0, 2.0, 1.0) : scaling(0.7, 0.7, 1.9), 2.0);
+        rc.set_transfer(table(128, 1600.0, 0.7, [&](double q, float* o) {
+            o[0] = static_cast<float>(q / 1600), o[1] = 0.6f, o[2] = static_cast<float>(1 - q / 1600);
+            o[3] = q < 450 ? 0.0f : static_cast<float>(std::min(0.8, (q - 450) / 900));
+        }));
+        for (int view_i = 0; view_i < 8; ++view_i) {
+            const bool persp = view_i % 4 == 3;
+            const int size = vol == 2 ? (view_i % 2 ? 6 : 11) : (view_i % 2 ? 19 : 34);
+            const ViewSpec view = oblique_view(data, 0.8 * view_i, 0.7 * std::sin(1.1 * view_i),
+                                               persp, size);
+            RenderParams p;
+            p.lighting.enabled = view_i % 3 != 1;
+            p.step = view_i % 3 == 0 ? 0.45 : (view_i % 3 == 1 ? 1.3 : 0.8);
+            p.max_ray_opacity = view_i % 2 ? 0.95f : 0.6f;
+            p.empty_space_skipping = view_i != 5;
+            p.threads = 1 + view_i % 2;
+            if (view_i == 2) p.crop = {-1e30, 15.5, -1e30, 1e30, 4.2, 1e30};
+            if (view_i == 4) p.clip_planes.push_back({0.3, -0.5, 0.8, -2.0});
+            const auto image = render(rc, view, p);
+            for (int y = 0; y < size; ++y) {
+                for (int x = 0; x < size; ++x) {
+                    float px[4];
+                    rc.render_pixel(view, p, x, y, px);
+                    const float* got = &image[4 * (static_cast<std::size_t>(y) * size + x)];
+                    CHECK(std::memcmp(px, got, sizeof px) == 0);
+                    visible += got[3] > 0.0f;
+                    ++checked;
+                }
+            }
+        }
+    }
+    CHECK(visible > checked / 10 && visible < checked);
+}
+
 int main() {
     test_slab_transmittance();
     test_one_voxel_slab();
@@ -587,5 +637,6 @@ int main() {
     test_bad_parameters();
     test_gradient_records();
     test_ray_intervals_never_cut_a_visible_sample();
+    test_packets_equal_single_rays();
     return TEST_MAIN_RESULT();
 }

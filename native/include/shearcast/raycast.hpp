@@ -74,11 +74,24 @@
 // lattice inside [enter, exit] widened by a sample, so no sample moves and none that can be
 // visible is dropped; a ray with an empty interval is transparent without marching.
 //
+// Packets (composite without gradient opacity, on CPUs with AVX2: the usual frame). The rays
+// of 4 x 2 neighbouring pixels are marched together, one sample of each per step, one ray
+// per lane of 8-wide vectors (march8_avx2 in raycast.cpp; the corners, table entries and
+// specular terms gathered). Every ray of a frame samples the same lattice t = m * step, so
+// the lanes' sample indices differ by constants. Each lane does the float operations of the
+// single-ray march in the same order and stops where it stops, so the images are
+// bit-identical to it (a native test compares every pixel with render_pixel, which marches
+// one ray). Skipping in a packet: a step samples only the lanes whose sample lies in a
+// visible block (the samples in other blocks are transparent, whichever of them are taken),
+// and a step where every lane is far from visible blocks jumps to the nearest of the lanes'
+// cube exits. Square packets keep the lanes' rays close together, so more of them sample in
+// the same step (rows of 8 pixels were no faster than single rays at 256^2).
+//
 // Threads. The image is cut into kTile x kTile tiles handed out by parallel_for; each pixel
 // depends only on its own ray, so images are bit-identical for any thread count. Nothing is
 // allocated per ray or per sample. Marching is bound by memory latency (pixels are often
-// more than a voxel apart, so each sample touches fresh cache lines): the cell eight samples
-// ahead is prefetched.
+// more than a voxel apart, so each sample touches fresh cache lines): the single-ray march
+// prefetches the cell eight samples ahead, packets the lanes' cells three steps ahead.
 #pragma once
 
 #include <cstddef>
