@@ -17,15 +17,8 @@
 #include <emmintrin.h>
 #endif
 // Shaded samples interpolate with AVX2 where the CPU has it, chosen at run time once per
-// frame; the default build targets any x86-64. The AVX2 code lives in functions with the
-// target attribute (not a TU compiled with -mavx2), so every inline function of the shared
-// headers keeps one baseline definition whatever inlines it.
-#if defined(__GNUC__) && defined(__SSE2__) && (defined(__x86_64__) || defined(__i386__)) && \
-    !defined(SHEARCAST_NO_AVX2)
-#define SHEARCAST_AVX2_DISPATCH 1
-#include <immintrin.h>
-#define SHEARCAST_AVX2 __attribute__((target("avx2")))
-#endif
+// frame (simd.hpp).
+#include "shearcast/simd.hpp"
 
 namespace shearcast {
 
@@ -833,10 +826,6 @@ SHEARCAST_AVX2 __attribute__((flatten)) void march2_avx2(const Frame& f, const R
     march2<State, Skip, true>(f, r0, out0, r1, out1);
 }
 
-bool cpu_has_avx2() {
-    static const bool has = __builtin_cpu_supports("avx2") != 0;
-    return has;
-}
 #endif
 
 // Whether shaded frames interpolate with value_gradient_avx2: on CPUs with AVX2, for volumes

@@ -11,6 +11,7 @@
 
 #include "shearcast/compose.hpp"
 #include "shearcast/parallel.hpp"
+#include "shearcast/simd.hpp"
 
 namespace shearcast {
 
@@ -210,6 +211,117 @@ inline void tap_interval(double x0, double gx, double y0, double gy, double lowe
     }
 }
 
+// The taps of one affine tap row: pixel px's tap is (x0 + px gx, y0 + px gy), each rounded
+// to float.
+struct TapLine {
+    double x0, gx, y0, gy;
+};
+
+// The interior pixels [pa, pb) of affine_taps (every tap's four neighbours exist): the tap
+// of bilinear_interior(), or 0 without loading the neighbours where the row extents say all
+// four are zero. `First`: written; otherwise added (an empty tap leaves the pixel alone).
+template <bool First>
+inline void interior_taps_scalar(const float* src, int src_w, const TapLine& t, Rgba* out,
+                                 int pa, int pb, const RowExtents& ext) {
+    for (int px = pa; px < pb; ++px) {
+        const float x = static_cast<float>(t.x0 + px * t.gx), y = static_cast<float>(t.y0 + px * t.gy);
+        const int x0 = static_cast<int>(x + 1.0f) - 1, y0 = static_cast<int>(y + 1.0f) - 1;
+        const std::size_t r = static_cast<std::size_t>(y0);
+        // All four neighbours zero: the tap is 0 (= 0 * 4 neighbours, as computed).
+        const bool empty = x0 + 1 < ext.first[r] || x0 > ext.last[r];
+        if (First) {
+            out[px] = empty ? Rgba{} : bilinear_interior(src, src_w, x, y);
+        } else if (!empty) {
+            out[px] += bilinear_interior(src, src_w, x, y);
+        }
+    }
+}
+
+#if defined(SHEARCAST_AVX2_DISPATCH)
+// interior_taps_scalar() eight pixels at a time: the taps' positions, their neighbours'
+// indices and the extents test as 8-lane vectors (the same double and float operations per
+// lane: x0 + px gx in double, rounded to float, + 1, truncated, - 1), a block whose eight
+// taps are all empty costing no more; the weights (1 - fx)(1 - fy), fx(1 - fy), (1 - fx)fy,
+// fx fy as vectors, then per live pixel the four 16-byte loads, products and sums in
+// bilinear_interior()'s order. The last pb - pa mod 8 pixels take the scalar loop.
+// o + p g for the pixel indices p of lanes 0-3 (`lo`) and 4-7 (`hi`), in double, each rounded
+// to float.
+SHEARCAST_AVX2 inline __m256 tap_coord8(__m256d o, __m256d g, __m256d lo, __m256d hi) {
+    const __m128 a = _mm256_cvtpd_ps(_mm256_add_pd(o, _mm256_mul_pd(lo, g)));
+    const __m128 b = _mm256_cvtpd_ps(_mm256_add_pd(o, _mm256_mul_pd(hi, g)));
+    return _mm256_insertf128_ps(_mm256_castps128_ps256(a), b, 1);
+}
+
+template <bool First>
+SHEARCAST_AVX2 void interior_taps_avx2(const float* src, int src_w, const TapLine& t, Rgba* out,
+                                       int pa, int pb, const RowExtents& ext) {
+    const int* first = ext.first.data();
+    const int* last = ext.last.data();
+    const std::size_t stride = 4 * static_cast<std::size_t>(src_w);
+    const __m256d x0 = _mm256_set1_pd(t.x0), gx = _mm256_set1_pd(t.gx);
+    const __m256d y0 = _mm256_set1_pd(t.y0), gy = _mm256_set1_pd(t.gy);
+    const __m256d eight = _mm256_set1_pd(8.0);
+    const __m256 one = _mm256_set1_ps(1.0f);
+    const __m256i ione = _mm256_set1_epi32(1);
+    // Pixel indices as doubles (exact), lanes 0-3 and 4-7.
+    __m256d plo = _mm256_add_pd(_mm256_set1_pd(pa), _mm256_setr_pd(0.0, 1.0, 2.0, 3.0));
+    __m256d phi = _mm256_add_pd(_mm256_set1_pd(pa), _mm256_setr_pd(4.0, 5.0, 6.0, 7.0));
+    int px = pa;
+    for (; pb - px >= 8; px += 8, plo = _mm256_add_pd(plo, eight), phi = _mm256_add_pd(phi, eight)) {
+        const __m256 x = tap_coord8(x0, gx, plo, phi), y = tap_coord8(y0, gy, plo, phi);
+        const __m256i xi = _mm256_sub_epi32(_mm256_cvttps_epi32(_mm256_add_ps(x, one)), ione);
+        const __m256i yi = _mm256_sub_epi32(_mm256_cvttps_epi32(_mm256_add_ps(y, one)), ione);
+        const __m256i lo = _mm256_i32gather_epi32(first, yi, 4);
+        const __m256i hi = _mm256_i32gather_epi32(last, yi, 4);
+        const __m256i empty = _mm256_or_si256(_mm256_cmpgt_epi32(lo, _mm256_add_epi32(xi, ione)),
+                                              _mm256_cmpgt_epi32(xi, hi));
+        unsigned live = ~static_cast<unsigned>(_mm256_movemask_ps(_mm256_castsi256_ps(empty))) & 0xffu;
+        float* o = reinterpret_cast<float*>(out + px);
+        if (First) {
+            for (int k = 0; k < 4; ++k) _mm256_storeu_ps(o + 8 * k, _mm256_setzero_ps());
+        }
+        if (live == 0) continue;
+        const __m256 fx = _mm256_sub_ps(x, _mm256_cvtepi32_ps(xi));
+        const __m256 fy = _mm256_sub_ps(y, _mm256_cvtepi32_ps(yi));
+        const __m256 gx1 = _mm256_sub_ps(one, fx), gy1 = _mm256_sub_ps(one, fy);
+        alignas(32) float w[4][8];
+        alignas(32) int ix[8], iy[8];
+        _mm256_store_ps(w[0], _mm256_mul_ps(gx1, gy1));
+        _mm256_store_ps(w[1], _mm256_mul_ps(fx, gy1));
+        _mm256_store_ps(w[2], _mm256_mul_ps(gx1, fy));
+        _mm256_store_ps(w[3], _mm256_mul_ps(fx, fy));
+        _mm256_store_si256(reinterpret_cast<__m256i*>(ix), xi);
+        _mm256_store_si256(reinterpret_cast<__m256i*>(iy), yi);
+        do {
+            const int k = __builtin_ctz(live);
+            live &= live - 1;
+            const float* p = src + 4 * (static_cast<std::size_t>(iy[k]) * src_w + ix[k]);
+            const float* q = p + stride;
+            const __m128 s = _mm_add_ps(
+                _mm_add_ps(_mm_add_ps(_mm_mul_ps(_mm_broadcast_ss(&w[0][k]), _mm_loadu_ps(p)),
+                                      _mm_mul_ps(_mm_broadcast_ss(&w[1][k]), _mm_loadu_ps(p + 4))),
+                           _mm_mul_ps(_mm_broadcast_ss(&w[2][k]), _mm_loadu_ps(q))),
+                _mm_mul_ps(_mm_broadcast_ss(&w[3][k]), _mm_loadu_ps(q + 4)));
+            float* d = o + 4 * k;
+            _mm_storeu_ps(d, First ? s : _mm_add_ps(_mm_loadu_ps(d), s));
+        } while (live != 0);
+    }
+    interior_taps_scalar<First>(src, src_w, t, out, px, pb, ext);
+}
+#endif
+
+template <bool First>
+inline void interior_taps(const float* src, int src_w, const TapLine& t, Rgba* out, int pa,
+                          int pb, const RowExtents& ext) {
+#if defined(SHEARCAST_AVX2_DISPATCH)
+    if (cpu_has_avx2()) {
+        interior_taps_avx2<First>(src, src_w, t, out, pa, pb, ext);
+        return;
+    }
+#endif
+    interior_taps_scalar<First>(src, src_w, t, out, pa, pb, ext);
+}
+
 // One tap per pixel of an affine map at offset (ox, oy) from the pixel centres of row py
 // (warp_row's tap positions): pixels whose tap has all four neighbours take
 // bilinear_interior() with no checks; the few at the volume's outline go through bilinear().
@@ -249,6 +361,7 @@ std::pair<int, int> affine_taps(const float* src, int src_w, int src_h, const Ho
         p1 = std::max(p0, std::min(dst_w, static_cast<int>(std::ceil(chi)) + 1));
         pa = pb = p1;
     }
+    const TapLine t{x0, gx, y0, gy};
     if (first) {
         auto checked = [&](int px) {
             Rgba v{};
@@ -259,26 +372,14 @@ std::pair<int, int> affine_taps(const float* src, int src_w, int src_h, const Ho
             for (int px = 0; px < p0; ++px) out[px] = Rgba{};
         }
         for (int px = p0; px < pa; ++px) checked(px);
-        for (int px = pa; px < pb; ++px) {
-            const float x = tap_x(px), y = tap_y(px);
-            const int x0 = static_cast<int>(x + 1.0f) - 1, y0 = static_cast<int>(y + 1.0f) - 1;
-            const std::size_t r = static_cast<std::size_t>(y0);
-            // All four neighbours zero: the tap is 0 (= 0 * 4 neighbours, as computed).
-            out[px] = x0 + 1 < ext.first[r] || x0 > ext.last[r] ? Rgba{} : bilinear_interior(src, src_w, x, y);
-        }
+        interior_taps<true>(src, src_w, t, out, pa, pb, ext);
         for (int px = pb; px < p1; ++px) checked(px);
         if (zero_outside) {
             for (int px = p1; px < dst_w; ++px) out[px] = Rgba{};
         }
     } else {
         for (int px = p0; px < pa; ++px) bilinear(src, src_w, src_h, tap_x(px), tap_y(px), out[px]);
-        for (int px = pa; px < pb; ++px) {
-            const float x = tap_x(px), y = tap_y(px);
-            const int x0 = static_cast<int>(x + 1.0f) - 1, y0 = static_cast<int>(y + 1.0f) - 1;
-            const std::size_t r = static_cast<std::size_t>(y0);
-            if (x0 + 1 < ext.first[r] || x0 > ext.last[r]) continue;
-            out[px] += bilinear_interior(src, src_w, x, y);
-        }
+        interior_taps<false>(src, src_w, t, out, pa, pb, ext);
         for (int px = pb; px < p1; ++px) bilinear(src, src_w, src_h, tap_x(px), tap_y(px), out[px]);
     }
     return {p0, p1};

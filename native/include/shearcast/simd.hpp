@@ -1,0 +1,25 @@
+// SPDX-License-Identifier: BSD-3-Clause
+// Run-time AVX2 dispatch (raycast.cpp's shaded march, warp.cpp's interior taps). The default
+// build targets any x86-64; the AVX2 code lives in functions with the target attribute (not a
+// TU compiled with -mavx2), so every inline function of the shared headers keeps one baseline
+// definition whatever inlines it. "avx2" does not enable FMA: the AVX2 code performs the
+// scalar code's float operations, lane by lane, in the same order (bit-identical results).
+// SHEARCAST_NO_AVX2 compiles the AVX2 paths out.
+#pragma once
+
+#if defined(__GNUC__) && defined(__SSE2__) && (defined(__x86_64__) || defined(__i386__)) && \
+    !defined(SHEARCAST_NO_AVX2)
+#define SHEARCAST_AVX2_DISPATCH 1
+#include <immintrin.h>
+#define SHEARCAST_AVX2 __attribute__((target("avx2")))
+
+namespace shearcast {
+
+// Whether the CPU runs AVX2 (asked once).
+inline bool cpu_has_avx2() {
+    static const bool has = __builtin_cpu_supports("avx2") != 0;
+    return has;
+}
+
+}  // namespace shearcast
+#endif
