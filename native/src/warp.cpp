@@ -238,12 +238,6 @@ inline void interior_taps_scalar(const float* src, int src_w, const TapLine& t, 
 }
 
 #if defined(SHEARCAST_AVX2_DISPATCH)
-// interior_taps_scalar() eight pixels at a time: the taps' positions, their neighbours'
-// indices and the extents test as 8-lane vectors (the same double and float operations per
-// lane: x0 + px gx in double, rounded to float, + 1, truncated, - 1), a block whose eight
-// taps are all empty costing no more; the weights (1 - fx)(1 - fy), fx(1 - fy), (1 - fx)fy,
-// fx fy as vectors, then per live pixel the four 16-byte loads, products and sums in
-// bilinear_interior()'s order. The last pb - pa mod 8 pixels take the scalar loop.
 // o + p g for the pixel indices p of lanes 0-3 (`lo`) and 4-7 (`hi`), in double, each rounded
 // to float.
 SHEARCAST_AVX2 inline __m256 tap_coord8(__m256d o, __m256d g, __m256d lo, __m256d hi) {
@@ -252,6 +246,19 @@ SHEARCAST_AVX2 inline __m256 tap_coord8(__m256d o, __m256d g, __m256d lo, __m256
     return _mm256_insertf128_ps(_mm256_castps128_ps256(a), b, 1);
 }
 
+// Pixels p[0] (low half) and p[1] (high half) of a pair.
+SHEARCAST_AVX2 inline __m256 load_pair(const float* a, const float* b) {
+    return _mm256_insertf128_ps(_mm256_castps128_ps256(_mm_loadu_ps(a)), _mm_loadu_ps(b), 1);
+}
+
+// interior_taps_scalar() eight pixels at a time: the taps' positions, their neighbours'
+// indices and the extents test as 8-lane vectors (the same double and float operations per
+// lane: x0 + px gx in double, rounded to float, + 1, truncated, - 1), a block whose eight
+// taps are all empty costing no more; the weights (1 - fx)(1 - fy), fx(1 - fy), (1 - fx)fy,
+// fx fy as 8-lane vectors; then two pixels at a time (one per 128-bit half), their four
+// neighbours' loads, products and sums in bilinear_interior()'s order, an empty pixel of a
+// pair written 0 (`First`) or left alone. Pixel offsets are 32-bit (the caller checks the
+// source's size). The last pb - pa mod 8 pixels take the scalar loop.
 template <bool First>
 SHEARCAST_AVX2 void interior_taps_avx2(const float* src, int src_w, const TapLine& t, Rgba* out,
                                        int pa, int pb, const RowExtents& ext) {
@@ -262,7 +269,8 @@ SHEARCAST_AVX2 void interior_taps_avx2(const float* src, int src_w, const TapLin
     const __m256d y0 = _mm256_set1_pd(t.y0), gy = _mm256_set1_pd(t.gy);
     const __m256d eight = _mm256_set1_pd(8.0);
     const __m256 one = _mm256_set1_ps(1.0f);
-    const __m256i ione = _mm256_set1_epi32(1);
+    const __m256i ione = _mm256_set1_epi32(1), two = _mm256_set1_epi32(2);
+    const __m256i width = _mm256_set1_epi32(src_w);
     // Pixel indices as doubles (exact), lanes 0-3 and 4-7.
     __m256d plo = _mm256_add_pd(_mm256_set1_pd(pa), _mm256_setr_pd(0.0, 1.0, 2.0, 3.0));
     __m256d phi = _mm256_add_pd(_mm256_set1_pd(pa), _mm256_setr_pd(4.0, 5.0, 6.0, 7.0));
@@ -275,49 +283,67 @@ SHEARCAST_AVX2 void interior_taps_avx2(const float* src, int src_w, const TapLin
         const __m256i hi = _mm256_i32gather_epi32(last, yi, 4);
         const __m256i empty = _mm256_or_si256(_mm256_cmpgt_epi32(lo, _mm256_add_epi32(xi, ione)),
                                               _mm256_cmpgt_epi32(xi, hi));
-        unsigned live = ~static_cast<unsigned>(_mm256_movemask_ps(_mm256_castsi256_ps(empty))) & 0xffu;
+        const unsigned live = ~static_cast<unsigned>(_mm256_movemask_ps(_mm256_castsi256_ps(empty))) & 0xffu;
         float* o = reinterpret_cast<float*>(out + px);
-        if (First) {
-            for (int k = 0; k < 4; ++k) _mm256_storeu_ps(o + 8 * k, _mm256_setzero_ps());
+        if (live == 0) {
+            if (First) {
+                for (int k = 0; k < 4; ++k) _mm256_storeu_ps(o + 8 * k, _mm256_setzero_ps());
+            }
+            continue;
         }
-        if (live == 0) continue;
         const __m256 fx = _mm256_sub_ps(x, _mm256_cvtepi32_ps(xi));
         const __m256 fy = _mm256_sub_ps(y, _mm256_cvtepi32_ps(yi));
         const __m256 gx1 = _mm256_sub_ps(one, fx), gy1 = _mm256_sub_ps(one, fy);
-        alignas(32) float w[4][8];
-        alignas(32) int ix[8], iy[8];
-        _mm256_store_ps(w[0], _mm256_mul_ps(gx1, gy1));
-        _mm256_store_ps(w[1], _mm256_mul_ps(fx, gy1));
-        _mm256_store_ps(w[2], _mm256_mul_ps(gx1, fy));
-        _mm256_store_ps(w[3], _mm256_mul_ps(fx, fy));
-        _mm256_store_si256(reinterpret_cast<__m256i*>(ix), xi);
-        _mm256_store_si256(reinterpret_cast<__m256i*>(iy), yi);
-        do {
-            const int k = __builtin_ctz(live);
-            live &= live - 1;
-            const float* p = src + 4 * (static_cast<std::size_t>(iy[k]) * src_w + ix[k]);
-            const float* q = p + stride;
-            const __m128 s = _mm_add_ps(
-                _mm_add_ps(_mm_add_ps(_mm_mul_ps(_mm_broadcast_ss(&w[0][k]), _mm_loadu_ps(p)),
-                                      _mm_mul_ps(_mm_broadcast_ss(&w[1][k]), _mm_loadu_ps(p + 4))),
-                           _mm_mul_ps(_mm_broadcast_ss(&w[2][k]), _mm_loadu_ps(q))),
-                _mm_mul_ps(_mm_broadcast_ss(&w[3][k]), _mm_loadu_ps(q + 4)));
+        const __m256 w00 = _mm256_mul_ps(gx1, gy1), w10 = _mm256_mul_ps(fx, gy1);
+        const __m256 w01 = _mm256_mul_ps(gx1, fy), w11 = _mm256_mul_ps(fx, fy);
+        const __m256i full = _mm256_xor_si256(empty, _mm256_set1_epi32(-1));  // live lanes
+        alignas(32) int at[8];  // y0 w + x0 per lane
+        _mm256_store_si256(reinterpret_cast<__m256i*>(at), _mm256_add_epi32(_mm256_mullo_epi32(yi, width), xi));
+        // Lane k of the block to the pair's low half, lane k + 1 to its high half.
+        __m256i sel = _mm256_setr_epi32(0, 0, 0, 0, 1, 1, 1, 1);
+        for (int k = 0; k < 8; k += 2, sel = _mm256_add_epi32(sel, two)) {
             float* d = o + 4 * k;
-            _mm_storeu_ps(d, First ? s : _mm_add_ps(_mm_loadu_ps(d), s));
-        } while (live != 0);
+            if (((live >> k) & 3u) == 0) {
+                if (First) _mm256_storeu_ps(d, _mm256_setzero_ps());
+                continue;
+            }
+            const float* p0 = src + 4 * static_cast<std::size_t>(at[k]);
+            const float* p1 = src + 4 * static_cast<std::size_t>(at[k + 1]);
+            const __m256 s = _mm256_add_ps(
+                _mm256_add_ps(
+                    _mm256_add_ps(
+                        _mm256_mul_ps(_mm256_permutevar8x32_ps(w00, sel), load_pair(p0, p1)),
+                        _mm256_mul_ps(_mm256_permutevar8x32_ps(w10, sel), load_pair(p0 + 4, p1 + 4))),
+                    _mm256_mul_ps(_mm256_permutevar8x32_ps(w01, sel),
+                                  load_pair(p0 + stride, p1 + stride))),
+                _mm256_mul_ps(_mm256_permutevar8x32_ps(w11, sel),
+                              load_pair(p0 + stride + 4, p1 + stride + 4)));
+            // The pair's live halves: an empty pixel's sum (its neighbours are 0) is dropped.
+            const __m256 keep = _mm256_castsi256_ps(_mm256_permutevar8x32_epi32(full, sel));
+            if (First) {
+                _mm256_storeu_ps(d, _mm256_and_ps(s, keep));
+            } else {
+                const __m256 old = _mm256_loadu_ps(d);
+                _mm256_storeu_ps(d, _mm256_blendv_ps(old, _mm256_add_ps(old, s), keep));
+            }
+        }
     }
     interior_taps_scalar<First>(src, src_w, t, out, px, pb, ext);
 }
 #endif
 
+// interior_taps_avx2() where the CPU has AVX2, else interior_taps_scalar().
 template <bool First>
-inline void interior_taps(const float* src, int src_w, const TapLine& t, Rgba* out, int pa,
-                          int pb, const RowExtents& ext) {
+inline void interior_taps(const float* src, int src_w, int src_h, const TapLine& t, Rgba* out,
+                          int pa, int pb, const RowExtents& ext) {
 #if defined(SHEARCAST_AVX2_DISPATCH)
-    if (cpu_has_avx2()) {
+    // (Its pixel offsets y w + x are 32-bit.)
+    if (cpu_has_avx2() && static_cast<long long>(src_w) * src_h <= INT32_MAX) {
         interior_taps_avx2<First>(src, src_w, t, out, pa, pb, ext);
         return;
     }
+#else
+    (void)src_h;
 #endif
     interior_taps_scalar<First>(src, src_w, t, out, pa, pb, ext);
 }
@@ -372,14 +398,14 @@ std::pair<int, int> affine_taps(const float* src, int src_w, int src_h, const Ho
             for (int px = 0; px < p0; ++px) out[px] = Rgba{};
         }
         for (int px = p0; px < pa; ++px) checked(px);
-        interior_taps<true>(src, src_w, t, out, pa, pb, ext);
+        interior_taps<true>(src, src_w, src_h, t, out, pa, pb, ext);
         for (int px = pb; px < p1; ++px) checked(px);
         if (zero_outside) {
             for (int px = p1; px < dst_w; ++px) out[px] = Rgba{};
         }
     } else {
         for (int px = p0; px < pa; ++px) bilinear(src, src_w, src_h, tap_x(px), tap_y(px), out[px]);
-        interior_taps<false>(src, src_w, t, out, pa, pb, ext);
+        interior_taps<false>(src, src_w, src_h, t, out, pa, pb, ext);
         for (int px = pb; px < p1; ++px) bilinear(src, src_w, src_h, tap_x(px), tap_y(px), out[px]);
     }
     return {p0, p1};
