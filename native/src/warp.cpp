@@ -159,6 +159,28 @@ struct RowExtents {
     std::vector<int> first, last;  // src_h entries (the last row pairs with nothing)
 };
 
+#if defined(SHEARCAST_AVX2_DISPATCH)
+// Whether the eight pixels (128 bytes) at p are all zero (all bits).
+SHEARCAST_AVX2 inline bool zero8(const float* p) {
+    const __m256i* v = reinterpret_cast<const __m256i*>(p);
+    const __m256i a = _mm256_or_si256(_mm256_loadu_si256(v), _mm256_loadu_si256(v + 1));
+    const __m256i b = _mm256_or_si256(_mm256_loadu_si256(v + 2), _mm256_loadu_si256(v + 3));
+    const __m256i any = _mm256_or_si256(a, b);
+    return _mm256_testz_si256(any, any) != 0;
+}
+
+// row_extents()' scans eight pixels at a time: `lo` past the all-zero blocks of `row` from
+// the left (within w), `hi` back past those ending at it (staying above lo).
+SHEARCAST_AVX2 int skip_zero_left8(const float* row, int w, int lo) {
+    while (lo + 8 <= w && zero8(row + 4 * static_cast<std::size_t>(lo))) lo += 8;
+    return lo;
+}
+SHEARCAST_AVX2 int skip_zero_right8(const float* row, int lo, int hi) {
+    while (hi - 7 > lo && zero8(row + 4 * static_cast<std::size_t>(hi - 7))) hi -= 8;
+    return hi;
+}
+#endif
+
 void row_extents(const float* src, int w, int h, RowExtents& e) {
     e.first.resize(static_cast<std::size_t>(h));
     e.last.resize(static_cast<std::size_t>(h));
@@ -168,16 +190,27 @@ void row_extents(const float* src, int w, int h, RowExtents& e) {
         std::memcpy(b, src + 4 * (static_cast<std::size_t>(y) * w + x), sizeof b);
         return (b[0] | b[1]) != 0;
     };
-    // Four pixels (64 bytes) at a time across the empty ends, then pixel by pixel.
+    // Four pixels (64 bytes) at a time across the empty ends, then pixel by pixel; with AVX2
+    // eight (128 bytes) first. Each end stops at the same column whatever the steps.
     auto zero4 = [&](int x, int y) {
         std::uint64_t b[8];
         std::memcpy(b, src + 4 * (static_cast<std::size_t>(y) * w + x), sizeof b);
         return ((b[0] | b[1]) | (b[2] | b[3]) | (b[4] | b[5]) | (b[6] | b[7])) == 0;
     };
+#if defined(SHEARCAST_AVX2_DISPATCH)
+    const bool wide = cpu_has_avx2();
+#endif
     for (int y = 0; y < h; ++y) {
         int lo = 0, hi = w - 1;
+#if defined(SHEARCAST_AVX2_DISPATCH)
+        const float* row = src + 4 * static_cast<std::size_t>(y) * w;
+        if (wide) lo = skip_zero_left8(row, w, lo);
+#endif
         while (lo + 4 <= w && zero4(lo, y)) lo += 4;
         while (lo < w && !nonzero(lo, y)) ++lo;
+#if defined(SHEARCAST_AVX2_DISPATCH)
+        if (wide) hi = skip_zero_right8(row, lo, hi);
+#endif
         while (hi - 3 > lo && zero4(hi - 3, y)) hi -= 4;
         while (hi > lo && !nonzero(hi, y)) --hi;
         e.first[static_cast<std::size_t>(y)] = lo;
