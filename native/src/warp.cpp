@@ -384,12 +384,15 @@ inline void interior_taps(const float* src, int src_w, int src_h, const TapLine&
 // One tap per pixel of an affine map at offset (ox, oy) from the pixel centres of row py
 // (warp_row's tap positions): pixels whose tap has all four neighbours take
 // bilinear_interior() with no checks; the few at the volume's outline go through bilinear().
-// `first`: the row's first tap, written (zero where it misses, unless `zero_outside` is false:
-// then only the returned span is written) so the row need not be cleared; otherwise added, as
-// bilinear() does. Returns the span [p0, p1) of pixels this tap may have made non-zero.
-std::pair<int, int> affine_taps(const float* src, int src_w, int src_h, const Homography& g,
-                                double ox, double oy, Rgba* out, int dst_w, bool first,
-                                bool zero_outside, const RowExtents& ext) {
+// `first`: the row's first tap, written, so the row need not be cleared; otherwise added, as
+// bilinear() does. The span [p0, p1) of pixels this tap may make non-zero is added to the
+// span [lo, hi) of the row written so far (lo >= hi: none). `whole`: the first tap writes the
+// whole row (zero outside its span); otherwise only the span is written, and a later tap first
+// zeroes the pixels it adds to the written span (those no earlier tap reached), so the pixels
+// of [lo, hi) hold the same sums either way and those beyond it are not written.
+void affine_taps(const float* src, int src_w, int src_h, const Homography& g, double ox,
+                 double oy, Rgba* out, int dst_w, bool first, bool whole, const RowExtents& ext,
+                 int& lo, int& hi) {
     const double gx = g.m[0][0], gy = g.m[1][0];
     const double x0 = g.m[0][0] * ox + g.m[0][1] * oy + g.m[0][2];
     const double y0 = g.m[1][0] * ox + g.m[1][1] * oy + g.m[1][2];
@@ -398,12 +401,12 @@ std::pair<int, int> affine_taps(const float* src, int src_w, int src_h, const Ho
     // The interior is an interval of px (the tap moves monotonically along the row): a
     // guess from the exact map, shrunk until both ends pass the float test that bilinear()
     // applies (pixels the guess leaves out still get the checked tap).
-    double lo, hi;
-    tap_interval(x0, gx, y0, gy, 0.0, src_w - 1.0, src_h - 1.0, true, dst_w, lo, hi);
+    double ilo, ihi;
+    tap_interval(x0, gx, y0, gy, 0.0, src_w - 1.0, src_h - 1.0, true, dst_w, ilo, ihi);
     int pa = 0, pb = 0;
-    if (hi > lo) {
-        pa = std::max(0, std::min(dst_w, static_cast<int>(std::ceil(lo))));
-        pb = std::max(pa, std::min(dst_w, static_cast<int>(std::floor(hi)) + 1));
+    if (ihi > ilo) {
+        pa = std::max(0, std::min(dst_w, static_cast<int>(std::ceil(ilo))));
+        pb = std::max(pa, std::min(dst_w, static_cast<int>(std::floor(ihi)) + 1));
         while (pa < pb && !interior(src_w, src_h, tap_x(pa), tap_y(pa))) ++pa;
         while (pb > pa && !interior(src_w, src_h, tap_x(pb - 1), tap_y(pb - 1))) --pb;
     }
@@ -427,46 +430,47 @@ std::pair<int, int> affine_taps(const float* src, int src_w, int src_h, const Ho
             bilinear(src, src_w, src_h, tap_x(px), tap_y(px), v);
             out[px] = v;
         };
-        if (zero_outside) {
-            for (int px = 0; px < p0; ++px) out[px] = Rgba{};
-        }
+        if (whole) std::fill(out, out + p0, Rgba{});
         for (int px = p0; px < pa; ++px) checked(px);
         interior_taps<true>(src, src_w, src_h, t, out, pa, pb, ext);
         for (int px = pb; px < p1; ++px) checked(px);
-        if (zero_outside) {
-            for (int px = p1; px < dst_w; ++px) out[px] = Rgba{};
-        }
+        if (whole) std::fill(out + p1, out + dst_w, Rgba{});
     } else {
+        if (!whole && p0 < p1) {
+            if (lo >= hi) {
+                std::fill(out + p0, out + p1, Rgba{});
+            } else {
+                std::fill(out + std::min(p0, lo), out + lo, Rgba{});
+                std::fill(out + hi, out + std::max(p1, hi), Rgba{});
+            }
+        }
         for (int px = p0; px < pa; ++px) bilinear(src, src_w, src_h, tap_x(px), tap_y(px), out[px]);
         interior_taps<false>(src, src_w, src_h, t, out, pa, pb, ext);
         for (int px = pb; px < p1; ++px) bilinear(src, src_w, src_h, tap_x(px), tap_y(px), out[px]);
     }
-    return {p0, p1};
+    if (p0 < p1) {
+        lo = std::min(lo, p0);
+        hi = std::max(hi, p1);
+    }
 }
 
-// Resample one output row, `ty` tap rows x `tx` taps per pixel, into `out` (zeroed first
-// when several taps are averaged). Affine maps step the source point by a constant per
-// pixel (no division); projective maps step the homogeneous numerators and divide once.
-// Returns the span [lo, hi) outside which the row is zero; with `whole` false (a single
-// affine tap) only that span of `out` is written.
+// Resample one output row, `ty` tap rows x `tx` taps per pixel, into `out` (projective maps:
+// zeroed first when several taps are averaged). Affine maps step the source point by a
+// constant per pixel (no division); projective maps step the homogeneous numerators and
+// divide once. Returns the span [lo, hi) outside which the row is zero; with `whole` false
+// (affine maps) only that span of `out` is written.
 std::pair<int, int> warp_row(const float* src, int src_w, int src_h, const Homography& g,
                              bool affine, int py, int tx, int ty, Rgba* out, int dst_w,
                              const RowExtents& ext, bool whole = true) {
     if (affine) {
-        // One tap: its span is the row's. Several: the first clears the row, the union of
-        // their spans bounds it.
-        const bool zero_outside = whole || tx * ty > 1;
+        // The union of the taps' spans bounds the row (with `whole` false, only it is
+        // written).
         int lo = dst_w, hi = 0;
         for (int sy = 0; sy < ty; ++sy) {
             const double oy = py + (sy + 0.5) / ty - 0.5;
             for (int sx = 0; sx < tx; ++sx) {
-                const std::pair<int, int> span =
-                    affine_taps(src, src_w, src_h, g, (sx + 0.5) / tx - 0.5, oy, out, dst_w,
-                                sx == 0 && sy == 0, zero_outside, ext);
-                if (span.first < span.second) {
-                    lo = std::min(lo, span.first);
-                    hi = std::max(hi, span.second);
-                }
+                affine_taps(src, src_w, src_h, g, (sx + 0.5) / tx - 0.5, oy, out, dst_w,
+                            sx == 0 && sy == 0, whole, ext, lo, hi);
             }
         }
         if (tx * ty > 1) {
