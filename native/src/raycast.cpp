@@ -16,16 +16,9 @@
 #if defined(__SSE2__)
 #include <emmintrin.h>
 #endif
-// Shaded samples interpolate with AVX2 where the CPU has it, chosen at run time once per
-// frame; the default build targets any x86-64. The AVX2 code lives in functions with the
-// target attribute (not a TU compiled with -mavx2), so every inline function of the shared
-// headers keeps one baseline definition whatever inlines it.
-#if defined(__GNUC__) && defined(__SSE2__) && (defined(__x86_64__) || defined(__i386__)) && \
-    !defined(SHEARCAST_NO_AVX2)
-#define SHEARCAST_AVX2_DISPATCH 1
-#include <immintrin.h>
-#define SHEARCAST_AVX2 __attribute__((target("avx2")))
-#endif
+// Shaded samples interpolate with AVX2, and composite frames march in packets of eight rays,
+// where the CPU has it, chosen at run time once per frame (simd.hpp).
+#include "shearcast/simd.hpp"
 
 namespace shearcast {
 
@@ -851,8 +844,8 @@ SHEARCAST_AVX2 __attribute__((flatten)) void march2_avx2(const Frame& f, const R
 
 // -- Eight rays in lockstep (composite without gradient opacity, AVX2) ---------------------
 //
-// The rays of eight neighbouring pixels of a row are marched together, one sample of each per
-// step, the state of each in one lane of 8-wide vectors (Wald et al. 2001, "Interactive
+// The rays of 4 x 2 neighbouring pixels are marched together, one sample of each per step,
+// the state of each in one lane of 8-wide vectors (Wald et al. 2001, "Interactive
 // Rendering with Coherent Ray Tracing", for rays; here the lanes' samples are gathered). All
 // rays of a frame sample one lattice t = m * step (Ray::lattice), so the lanes' sample
 // indices differ by a constant: lane i takes its sample k - off[i] at step k. Every lane
@@ -1225,10 +1218,6 @@ void render_packets(const Frame& f, float* image, int threads) {
     });
 }
 
-bool cpu_has_avx2() {
-    static const bool has = __builtin_cpu_supports("avx2") != 0;
-    return has;
-}
 #endif
 
 // Whether shaded frames interpolate with value_gradient_avx2: on CPUs with AVX2, for volumes

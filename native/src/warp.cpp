@@ -11,6 +11,7 @@
 
 #include "shearcast/compose.hpp"
 #include "shearcast/parallel.hpp"
+#include "shearcast/simd.hpp"
 
 namespace shearcast {
 
@@ -158,6 +159,28 @@ struct RowExtents {
     std::vector<int> first, last;  // src_h entries (the last row pairs with nothing)
 };
 
+#if defined(SHEARCAST_AVX2_DISPATCH)
+// Whether the eight pixels (128 bytes) at p are all zero (all bits).
+SHEARCAST_AVX2 inline bool zero8(const float* p) {
+    const __m256i* v = reinterpret_cast<const __m256i*>(p);
+    const __m256i a = _mm256_or_si256(_mm256_loadu_si256(v), _mm256_loadu_si256(v + 1));
+    const __m256i b = _mm256_or_si256(_mm256_loadu_si256(v + 2), _mm256_loadu_si256(v + 3));
+    const __m256i any = _mm256_or_si256(a, b);
+    return _mm256_testz_si256(any, any) != 0;
+}
+
+// row_extents()' scans eight pixels at a time: `lo` past the all-zero blocks of `row` from
+// the left (within w), `hi` back past those ending at it (staying above lo).
+SHEARCAST_AVX2 int skip_zero_left8(const float* row, int w, int lo) {
+    while (lo + 8 <= w && zero8(row + 4 * static_cast<std::size_t>(lo))) lo += 8;
+    return lo;
+}
+SHEARCAST_AVX2 int skip_zero_right8(const float* row, int lo, int hi) {
+    while (hi - 7 > lo && zero8(row + 4 * static_cast<std::size_t>(hi - 7))) hi -= 8;
+    return hi;
+}
+#endif
+
 void row_extents(const float* src, int w, int h, RowExtents& e) {
     e.first.resize(static_cast<std::size_t>(h));
     e.last.resize(static_cast<std::size_t>(h));
@@ -167,16 +190,27 @@ void row_extents(const float* src, int w, int h, RowExtents& e) {
         std::memcpy(b, src + 4 * (static_cast<std::size_t>(y) * w + x), sizeof b);
         return (b[0] | b[1]) != 0;
     };
-    // Four pixels (64 bytes) at a time across the empty ends, then pixel by pixel.
+    // Four pixels (64 bytes) at a time across the empty ends, then pixel by pixel; with AVX2
+    // eight (128 bytes) first. Each end stops at the same column whatever the steps.
     auto zero4 = [&](int x, int y) {
         std::uint64_t b[8];
         std::memcpy(b, src + 4 * (static_cast<std::size_t>(y) * w + x), sizeof b);
         return ((b[0] | b[1]) | (b[2] | b[3]) | (b[4] | b[5]) | (b[6] | b[7])) == 0;
     };
+#if defined(SHEARCAST_AVX2_DISPATCH)
+    const bool wide = cpu_has_avx2();
+#endif
     for (int y = 0; y < h; ++y) {
         int lo = 0, hi = w - 1;
+#if defined(SHEARCAST_AVX2_DISPATCH)
+        const float* row = src + 4 * static_cast<std::size_t>(y) * w;
+        if (wide) lo = skip_zero_left8(row, w, lo);
+#endif
         while (lo + 4 <= w && zero4(lo, y)) lo += 4;
         while (lo < w && !nonzero(lo, y)) ++lo;
+#if defined(SHEARCAST_AVX2_DISPATCH)
+        if (wide) hi = skip_zero_right8(row, lo, hi);
+#endif
         while (hi - 3 > lo && zero4(hi - 3, y)) hi -= 4;
         while (hi > lo && !nonzero(hi, y)) --hi;
         e.first[static_cast<std::size_t>(y)] = lo;
@@ -210,15 +244,155 @@ inline void tap_interval(double x0, double gx, double y0, double gy, double lowe
     }
 }
 
+// The taps of one affine tap row: pixel px's tap is (x0 + px gx, y0 + px gy), each rounded
+// to float.
+struct TapLine {
+    double x0, gx, y0, gy;
+};
+
+// The interior pixels [pa, pb) of affine_taps (every tap's four neighbours exist): the tap
+// of bilinear_interior(), or 0 without loading the neighbours where the row extents say all
+// four are zero. `First`: written; otherwise added (an empty tap leaves the pixel alone).
+template <bool First>
+inline void interior_taps_scalar(const float* src, int src_w, const TapLine& t, Rgba* out,
+                                 int pa, int pb, const RowExtents& ext) {
+    for (int px = pa; px < pb; ++px) {
+        const float x = static_cast<float>(t.x0 + px * t.gx), y = static_cast<float>(t.y0 + px * t.gy);
+        const int x0 = static_cast<int>(x + 1.0f) - 1, y0 = static_cast<int>(y + 1.0f) - 1;
+        const std::size_t r = static_cast<std::size_t>(y0);
+        // All four neighbours zero: the tap is 0 (= 0 * 4 neighbours, as computed).
+        const bool empty = x0 + 1 < ext.first[r] || x0 > ext.last[r];
+        if (First) {
+            out[px] = empty ? Rgba{} : bilinear_interior(src, src_w, x, y);
+        } else if (!empty) {
+            out[px] += bilinear_interior(src, src_w, x, y);
+        }
+    }
+}
+
+#if defined(SHEARCAST_AVX2_DISPATCH)
+// o + p g for the pixel indices p of lanes 0-3 (`lo`) and 4-7 (`hi`), in double, each rounded
+// to float.
+SHEARCAST_AVX2 inline __m256 tap_coord8(__m256d o, __m256d g, __m256d lo, __m256d hi) {
+    const __m128 a = _mm256_cvtpd_ps(_mm256_add_pd(o, _mm256_mul_pd(lo, g)));
+    const __m128 b = _mm256_cvtpd_ps(_mm256_add_pd(o, _mm256_mul_pd(hi, g)));
+    return _mm256_insertf128_ps(_mm256_castps128_ps256(a), b, 1);
+}
+
+// Pixels p[0] (low half) and p[1] (high half) of a pair.
+SHEARCAST_AVX2 inline __m256 load_pair(const float* a, const float* b) {
+    return _mm256_insertf128_ps(_mm256_castps128_ps256(_mm_loadu_ps(a)), _mm_loadu_ps(b), 1);
+}
+
+// interior_taps_scalar() eight pixels at a time: the taps' positions, their neighbours'
+// indices and the extents test as 8-lane vectors (the same double and float operations per
+// lane: x0 + px gx in double, rounded to float, + 1, truncated, - 1), a block whose eight
+// taps are all empty costing no more; the weights (1 - fx)(1 - fy), fx(1 - fy), (1 - fx)fy,
+// fx fy as 8-lane vectors; then two pixels at a time (one per 128-bit half), their four
+// neighbours' loads, products and sums in bilinear_interior()'s order, an empty pixel of a
+// pair written 0 (`First`) or left alone. Pixel offsets are 32-bit (the caller checks the
+// source's size). The last pb - pa mod 8 pixels take the scalar loop.
+template <bool First>
+SHEARCAST_AVX2 void interior_taps_avx2(const float* src, int src_w, const TapLine& t, Rgba* out,
+                                       int pa, int pb, const RowExtents& ext) {
+    const int* first = ext.first.data();
+    const int* last = ext.last.data();
+    const std::size_t stride = 4 * static_cast<std::size_t>(src_w);
+    const __m256d x0 = _mm256_set1_pd(t.x0), gx = _mm256_set1_pd(t.gx);
+    const __m256d y0 = _mm256_set1_pd(t.y0), gy = _mm256_set1_pd(t.gy);
+    const __m256d eight = _mm256_set1_pd(8.0);
+    const __m256 one = _mm256_set1_ps(1.0f);
+    const __m256i ione = _mm256_set1_epi32(1), two = _mm256_set1_epi32(2);
+    const __m256i width = _mm256_set1_epi32(src_w);
+    // Pixel indices as doubles (exact), lanes 0-3 and 4-7.
+    __m256d plo = _mm256_add_pd(_mm256_set1_pd(pa), _mm256_setr_pd(0.0, 1.0, 2.0, 3.0));
+    __m256d phi = _mm256_add_pd(_mm256_set1_pd(pa), _mm256_setr_pd(4.0, 5.0, 6.0, 7.0));
+    int px = pa;
+    for (; pb - px >= 8; px += 8, plo = _mm256_add_pd(plo, eight), phi = _mm256_add_pd(phi, eight)) {
+        const __m256 x = tap_coord8(x0, gx, plo, phi), y = tap_coord8(y0, gy, plo, phi);
+        const __m256i xi = _mm256_sub_epi32(_mm256_cvttps_epi32(_mm256_add_ps(x, one)), ione);
+        const __m256i yi = _mm256_sub_epi32(_mm256_cvttps_epi32(_mm256_add_ps(y, one)), ione);
+        const __m256i lo = _mm256_i32gather_epi32(first, yi, 4);
+        const __m256i hi = _mm256_i32gather_epi32(last, yi, 4);
+        const __m256i empty = _mm256_or_si256(_mm256_cmpgt_epi32(lo, _mm256_add_epi32(xi, ione)),
+                                              _mm256_cmpgt_epi32(xi, hi));
+        const unsigned live = ~static_cast<unsigned>(_mm256_movemask_ps(_mm256_castsi256_ps(empty))) & 0xffu;
+        float* o = reinterpret_cast<float*>(out + px);
+        if (live == 0) {
+            if (First) {
+                for (int k = 0; k < 4; ++k) _mm256_storeu_ps(o + 8 * k, _mm256_setzero_ps());
+            }
+            continue;
+        }
+        const __m256 fx = _mm256_sub_ps(x, _mm256_cvtepi32_ps(xi));
+        const __m256 fy = _mm256_sub_ps(y, _mm256_cvtepi32_ps(yi));
+        const __m256 gx1 = _mm256_sub_ps(one, fx), gy1 = _mm256_sub_ps(one, fy);
+        const __m256 w00 = _mm256_mul_ps(gx1, gy1), w10 = _mm256_mul_ps(fx, gy1);
+        const __m256 w01 = _mm256_mul_ps(gx1, fy), w11 = _mm256_mul_ps(fx, fy);
+        const __m256i full = _mm256_xor_si256(empty, _mm256_set1_epi32(-1));  // live lanes
+        alignas(32) int at[8];  // y0 w + x0 per lane
+        _mm256_store_si256(reinterpret_cast<__m256i*>(at), _mm256_add_epi32(_mm256_mullo_epi32(yi, width), xi));
+        // Lane k of the block to the pair's low half, lane k + 1 to its high half.
+        __m256i sel = _mm256_setr_epi32(0, 0, 0, 0, 1, 1, 1, 1);
+        for (int k = 0; k < 8; k += 2, sel = _mm256_add_epi32(sel, two)) {
+            float* d = o + 4 * k;
+            if (((live >> k) & 3u) == 0) {
+                if (First) _mm256_storeu_ps(d, _mm256_setzero_ps());
+                continue;
+            }
+            const float* p0 = src + 4 * static_cast<std::size_t>(at[k]);
+            const float* p1 = src + 4 * static_cast<std::size_t>(at[k + 1]);
+            const __m256 s = _mm256_add_ps(
+                _mm256_add_ps(
+                    _mm256_add_ps(
+                        _mm256_mul_ps(_mm256_permutevar8x32_ps(w00, sel), load_pair(p0, p1)),
+                        _mm256_mul_ps(_mm256_permutevar8x32_ps(w10, sel), load_pair(p0 + 4, p1 + 4))),
+                    _mm256_mul_ps(_mm256_permutevar8x32_ps(w01, sel),
+                                  load_pair(p0 + stride, p1 + stride))),
+                _mm256_mul_ps(_mm256_permutevar8x32_ps(w11, sel),
+                              load_pair(p0 + stride + 4, p1 + stride + 4)));
+            // The pair's live halves: an empty pixel's sum (its neighbours are 0) is dropped.
+            const __m256 keep = _mm256_castsi256_ps(_mm256_permutevar8x32_epi32(full, sel));
+            if (First) {
+                _mm256_storeu_ps(d, _mm256_and_ps(s, keep));
+            } else {
+                const __m256 old = _mm256_loadu_ps(d);
+                _mm256_storeu_ps(d, _mm256_blendv_ps(old, _mm256_add_ps(old, s), keep));
+            }
+        }
+    }
+    interior_taps_scalar<First>(src, src_w, t, out, px, pb, ext);
+}
+#endif
+
+// interior_taps_avx2() where the CPU has AVX2, else interior_taps_scalar().
+template <bool First>
+inline void interior_taps(const float* src, int src_w, int src_h, const TapLine& t, Rgba* out,
+                          int pa, int pb, const RowExtents& ext) {
+#if defined(SHEARCAST_AVX2_DISPATCH)
+    // (Its pixel offsets y w + x are 32-bit.)
+    if (cpu_has_avx2() && static_cast<long long>(src_w) * src_h <= INT32_MAX) {
+        interior_taps_avx2<First>(src, src_w, t, out, pa, pb, ext);
+        return;
+    }
+#else
+    (void)src_h;
+#endif
+    interior_taps_scalar<First>(src, src_w, t, out, pa, pb, ext);
+}
+
 // One tap per pixel of an affine map at offset (ox, oy) from the pixel centres of row py
 // (warp_row's tap positions): pixels whose tap has all four neighbours take
 // bilinear_interior() with no checks; the few at the volume's outline go through bilinear().
-// `first`: the row's first tap, written (zero where it misses, unless `zero_outside` is false:
-// then only the returned span is written) so the row need not be cleared; otherwise added, as
-// bilinear() does. Returns the span [p0, p1) of pixels this tap may have made non-zero.
-std::pair<int, int> affine_taps(const float* src, int src_w, int src_h, const Homography& g,
-                                double ox, double oy, Rgba* out, int dst_w, bool first,
-                                bool zero_outside, const RowExtents& ext) {
+// `first`: the row's first tap, written, so the row need not be cleared; otherwise added, as
+// bilinear() does. The span [p0, p1) of pixels this tap may make non-zero is added to the
+// span [lo, hi) of the row written so far (lo >= hi: none). `whole`: the first tap writes the
+// whole row (zero outside its span); otherwise only the span is written, and a later tap first
+// zeroes the pixels it adds to the written span (those no earlier tap reached), so the pixels
+// of [lo, hi) hold the same sums either way and those beyond it are not written.
+void affine_taps(const float* src, int src_w, int src_h, const Homography& g, double ox,
+                 double oy, Rgba* out, int dst_w, bool first, bool whole, const RowExtents& ext,
+                 int& lo, int& hi) {
     const double gx = g.m[0][0], gy = g.m[1][0];
     const double x0 = g.m[0][0] * ox + g.m[0][1] * oy + g.m[0][2];
     const double y0 = g.m[1][0] * ox + g.m[1][1] * oy + g.m[1][2];
@@ -227,12 +401,12 @@ std::pair<int, int> affine_taps(const float* src, int src_w, int src_h, const Ho
     // The interior is an interval of px (the tap moves monotonically along the row): a
     // guess from the exact map, shrunk until both ends pass the float test that bilinear()
     // applies (pixels the guess leaves out still get the checked tap).
-    double lo, hi;
-    tap_interval(x0, gx, y0, gy, 0.0, src_w - 1.0, src_h - 1.0, true, dst_w, lo, hi);
+    double ilo, ihi;
+    tap_interval(x0, gx, y0, gy, 0.0, src_w - 1.0, src_h - 1.0, true, dst_w, ilo, ihi);
     int pa = 0, pb = 0;
-    if (hi > lo) {
-        pa = std::max(0, std::min(dst_w, static_cast<int>(std::ceil(lo))));
-        pb = std::max(pa, std::min(dst_w, static_cast<int>(std::floor(hi)) + 1));
+    if (ihi > ilo) {
+        pa = std::max(0, std::min(dst_w, static_cast<int>(std::ceil(ilo))));
+        pb = std::max(pa, std::min(dst_w, static_cast<int>(std::floor(ihi)) + 1));
         while (pa < pb && !interior(src_w, src_h, tap_x(pa), tap_y(pa))) ++pa;
         while (pb > pa && !interior(src_w, src_h, tap_x(pb - 1), tap_y(pb - 1))) --pb;
     }
@@ -249,64 +423,54 @@ std::pair<int, int> affine_taps(const float* src, int src_w, int src_h, const Ho
         p1 = std::max(p0, std::min(dst_w, static_cast<int>(std::ceil(chi)) + 1));
         pa = pb = p1;
     }
+    const TapLine t{x0, gx, y0, gy};
     if (first) {
         auto checked = [&](int px) {
             Rgba v{};
             bilinear(src, src_w, src_h, tap_x(px), tap_y(px), v);
             out[px] = v;
         };
-        if (zero_outside) {
-            for (int px = 0; px < p0; ++px) out[px] = Rgba{};
-        }
+        if (whole) std::fill(out, out + p0, Rgba{});
         for (int px = p0; px < pa; ++px) checked(px);
-        for (int px = pa; px < pb; ++px) {
-            const float x = tap_x(px), y = tap_y(px);
-            const int x0 = static_cast<int>(x + 1.0f) - 1, y0 = static_cast<int>(y + 1.0f) - 1;
-            const std::size_t r = static_cast<std::size_t>(y0);
-            // All four neighbours zero: the tap is 0 (= 0 * 4 neighbours, as computed).
-            out[px] = x0 + 1 < ext.first[r] || x0 > ext.last[r] ? Rgba{} : bilinear_interior(src, src_w, x, y);
-        }
+        interior_taps<true>(src, src_w, src_h, t, out, pa, pb, ext);
         for (int px = pb; px < p1; ++px) checked(px);
-        if (zero_outside) {
-            for (int px = p1; px < dst_w; ++px) out[px] = Rgba{};
-        }
+        if (whole) std::fill(out + p1, out + dst_w, Rgba{});
     } else {
-        for (int px = p0; px < pa; ++px) bilinear(src, src_w, src_h, tap_x(px), tap_y(px), out[px]);
-        for (int px = pa; px < pb; ++px) {
-            const float x = tap_x(px), y = tap_y(px);
-            const int x0 = static_cast<int>(x + 1.0f) - 1, y0 = static_cast<int>(y + 1.0f) - 1;
-            const std::size_t r = static_cast<std::size_t>(y0);
-            if (x0 + 1 < ext.first[r] || x0 > ext.last[r]) continue;
-            out[px] += bilinear_interior(src, src_w, x, y);
+        if (!whole && p0 < p1) {
+            if (lo >= hi) {
+                std::fill(out + p0, out + p1, Rgba{});
+            } else {
+                std::fill(out + std::min(p0, lo), out + lo, Rgba{});
+                std::fill(out + hi, out + std::max(p1, hi), Rgba{});
+            }
         }
+        for (int px = p0; px < pa; ++px) bilinear(src, src_w, src_h, tap_x(px), tap_y(px), out[px]);
+        interior_taps<false>(src, src_w, src_h, t, out, pa, pb, ext);
         for (int px = pb; px < p1; ++px) bilinear(src, src_w, src_h, tap_x(px), tap_y(px), out[px]);
     }
-    return {p0, p1};
+    if (p0 < p1) {
+        lo = std::min(lo, p0);
+        hi = std::max(hi, p1);
+    }
 }
 
-// Resample one output row, `ty` tap rows x `tx` taps per pixel, into `out` (zeroed first
-// when several taps are averaged). Affine maps step the source point by a constant per
-// pixel (no division); projective maps step the homogeneous numerators and divide once.
-// Returns the span [lo, hi) outside which the row is zero; with `whole` false (a single
-// affine tap) only that span of `out` is written.
+// Resample one output row, `ty` tap rows x `tx` taps per pixel, into `out` (projective maps:
+// zeroed first when several taps are averaged). Affine maps step the source point by a
+// constant per pixel (no division); projective maps step the homogeneous numerators and
+// divide once. Returns the span [lo, hi) outside which the row is zero; with `whole` false
+// (affine maps) only that span of `out` is written.
 std::pair<int, int> warp_row(const float* src, int src_w, int src_h, const Homography& g,
                              bool affine, int py, int tx, int ty, Rgba* out, int dst_w,
                              const RowExtents& ext, bool whole = true) {
     if (affine) {
-        // One tap: its span is the row's. Several: the first clears the row, the union of
-        // their spans bounds it.
-        const bool zero_outside = whole || tx * ty > 1;
+        // The union of the taps' spans bounds the row (with `whole` false, only it is
+        // written).
         int lo = dst_w, hi = 0;
         for (int sy = 0; sy < ty; ++sy) {
             const double oy = py + (sy + 0.5) / ty - 0.5;
             for (int sx = 0; sx < tx; ++sx) {
-                const std::pair<int, int> span =
-                    affine_taps(src, src_w, src_h, g, (sx + 0.5) / tx - 0.5, oy, out, dst_w,
-                                sx == 0 && sy == 0, zero_outside, ext);
-                if (span.first < span.second) {
-                    lo = std::min(lo, span.first);
-                    hi = std::max(hi, span.second);
-                }
+                affine_taps(src, src_w, src_h, g, (sx + 0.5) / tx - 0.5, oy, out, dst_w,
+                            sx == 0 && sy == 0, whole, ext, lo, hi);
             }
         }
         if (tx * ty > 1) {
