@@ -959,6 +959,8 @@ SHEARCAST_AVX2 __attribute__((flatten)) void march8_avx2(const Frame& f, const P
                            static_cast<int>(sm.oz + sm.ox),
                            static_cast<int>(sm.oz + sm.oy),
                            static_cast<int>(sm.oz + sm.oy + sm.ox)};
+    __m256i corner_v[8];
+    for (int n = 0; n < 8; ++n) corner_v[n] = _mm256_set1_epi32(corner[n]);
     const TransferTable& table = f.corrected;
     const float* rgba = table.rgba();
     const __m256 index_scale = _mm256_set1_ps(table.index_scale());
@@ -1090,14 +1092,14 @@ SHEARCAST_AVX2 __attribute__((flatten)) void march8_avx2(const Frame& f, const P
         if constexpr (Shade) {
             for (int n = 0; n < 8; ++n) {
                 lo_words[n] = _mm256_mask_i32gather_epi32(
-                    izero, records, _mm256_add_epi32(base, _mm256_set1_epi32(corner[n])), sample, 8);
+                    izero, records, _mm256_add_epi32(base, corner_v[n]), sample, 8);
                 q[n] = _mm256_cvtepi32_ps(_mm256_and_si256(lo_words[n], _mm256_set1_epi32(0xFFFF)));
             }
         } else {
             // Corner pairs along x from the volume: one 32-bit word each (x0 low, x1 high).
             for (int n = 0; n < 8; n += 2) {
                 const __m256i w = _mm256_mask_i32gather_epi32(
-                    izero, values, _mm256_add_epi32(base, _mm256_set1_epi32(corner[n])), sample, 2);
+                    izero, values, _mm256_add_epi32(base, corner_v[n]), sample, 2);
                 q[n] = _mm256_cvtepi32_ps(_mm256_and_si256(w, _mm256_set1_epi32(0xFFFF)));
                 q[n + 1] = _mm256_cvtepi32_ps(_mm256_srli_epi32(w, 16));
             }
@@ -1126,7 +1128,7 @@ SHEARCAST_AVX2 __attribute__((flatten)) void march8_avx2(const Frame& f, const P
             __m256 gx[8], gy[8], gz[8];
             for (int n = 0; n < 8; ++n) {
                 const __m256i hi = _mm256_mask_i32gather_epi32(
-                    izero, records + 1, _mm256_add_epi32(base, _mm256_set1_epi32(corner[n])), keep,
+                    izero, records + 1, _mm256_add_epi32(base, corner_v[n]), keep,
                     8);
                 gx[n] = _mm256_cvtepi32_ps(_mm256_srai_epi32(lo_words[n], 16));
                 gy[n] = _mm256_cvtepi32_ps(_mm256_srai_epi32(_mm256_slli_epi32(hi, 16), 16));
