@@ -842,7 +842,7 @@ SHEARCAST_AVX2 __attribute__((flatten)) void march2_avx2(const Frame& f, const R
     march2<State, Skip, true>(f, r0, out0, r1, out1);
 }
 
-// -- Eight rays in lockstep (composite without gradient opacity, AVX2) ---------------------
+// -- Eight rays in lockstep (composite, AVX2) -----------------------------------------------
 //
 // The rays of 4 x 2 neighbouring pixels are marched together, one sample of each per step,
 // the state of each in one lane of 8-wide vectors (Wald et al. 2001, "Interactive
@@ -930,7 +930,7 @@ SHEARCAST_AVX2 SHEARCAST_HOT __m256 dot8(const __m256 u[3], const __m256 v[3]) {
                          _mm256_mul_ps(u[2], v[2]));
 }
 
-template <bool Shade, bool Skip>
+template <bool Shade, bool GradOpacity, bool Skip>
 SHEARCAST_AVX2 __attribute__((flatten)) void march8_avx2(const Frame& f, const PacketLanes& p, float out[8][4]) {
     const __m256 zero = _mm256_setzero_ps(), one = _mm256_set1_ps(1.0f);
     const __m256i izero = _mm256_setzero_si256();
@@ -983,6 +983,14 @@ SHEARCAST_AVX2 __attribute__((flatten)) void march8_avx2(const Frame& f, const P
     const float* spec_table = shade ? sh.specular.data() : nullptr;
     const __m256 abs_mask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7FFFFFFF));
     const __m256 max_opacity = _mm256_set1_ps(f.max_ray_opacity);
+    // Gradient opacity (TransferTable::gradient_factor): its table and scale.
+    const std::vector<float>& go_table = table.gradient_factors();
+    const int go_n = GradOpacity ? static_cast<int>(go_table.size()) : 2;
+    const __m256 go_scale = _mm256_set1_ps(GradOpacity ? table.gradient_lookup_scale() : 0.0f);
+    const __m256 go_last_entry = _mm256_set1_ps(static_cast<float>(go_n - 1));
+    const __m256i go_last_segment = _mm256_set1_epi32(go_n - 2);
+    const __m256 go_top = _mm256_set1_ps(GradOpacity ? go_table[go_n - 1] : 1.0f);
+    const float* go_data = GradOpacity ? go_table.data() : nullptr;
     const int* records = reinterpret_cast<const int*>(f.vg);
     const int* values = reinterpret_cast<const int*>(sm.q);
 
@@ -1115,28 +1123,50 @@ SHEARCAST_AVX2 __attribute__((flatten)) void march8_avx2(const Frame& f, const P
         const __m256 fe = _mm256_sub_ps(xc, _mm256_cvtepi32_ps(e));
         const __m256i e4 = _mm256_slli_epi32(e, 2);
         const __m256 keepf = _mm256_castsi256_ps(keep);
-        const __m256 alpha = lerp8(gather8(rgba + 3, e4, keepf), gather8(rgba + 7, e4, keepf), fe);
+        __m256 alpha = lerp8(gather8(rgba + 3, e4, keepf), gather8(rgba + 7, e4, keepf), fe);
         keep = _mm256_and_si256(keep, _mm256_castps_si256(_mm256_cmp_ps(alpha, zero, _CMP_NLE_UQ)));
         if (_mm256_testz_si256(keep, keep)) continue;
+        __m256 g[3] = {zero, zero, zero};
+        if (GradOpacity || shade) {
+            // The gradient (x from the records' first words, y and z from their second).
+            __m256 gx[8], gy[8], gz[8];
+            for (int n = 0; n < 8; ++n) {
+                const __m256i at = _mm256_add_epi32(base, corner_v[n]);
+                if constexpr (!Shade) {
+                    lo_words[n] = _mm256_mask_i32gather_epi32(izero, records, at, keep, 8);
+                }
+                const __m256i hi = _mm256_mask_i32gather_epi32(izero, records + 1, at, keep, 8);
+                gx[n] = _mm256_cvtepi32_ps(_mm256_srai_epi32(lo_words[n], 16));
+                gy[n] = _mm256_cvtepi32_ps(_mm256_srai_epi32(_mm256_slli_epi32(hi, 16), 16));
+                gz[n] = _mm256_cvtepi32_ps(_mm256_srai_epi32(hi, 16));
+            }
+            g[0] = _mm256_mul_ps(trilinear8(gx, frac[0], frac[1], frac[2]), gscale[0]);
+            g[1] = _mm256_mul_ps(trilinear8(gy, frac[0], frac[1], frac[2]), gscale[1]);
+            g[2] = _mm256_mul_ps(trilinear8(gz, frac[0], frac[1], frac[2]), gscale[2]);
+        }
+        if constexpr (GradOpacity) {
+            // alpha *= TransferTable::gradient_factor(|g|).
+            const __m256 mag = _mm256_sqrt_ps(_mm256_add_ps(
+                _mm256_add_ps(_mm256_mul_ps(g[0], g[0]), _mm256_mul_ps(g[1], g[1])),
+                _mm256_mul_ps(g[2], g[2])));
+            const __m256 gxc = _mm256_min_ps(go_last_entry, _mm256_max_ps(zero, _mm256_mul_ps(mag, go_scale)));
+            const __m256i ge = _mm256_cvttps_epi32(gxc);
+            const __m256 at_end = _mm256_castsi256_ps(_mm256_cmpgt_epi32(ge, go_last_segment));
+            const __m256i ge2 = _mm256_min_epi32(ge, go_last_segment);
+            const __m256 gf = _mm256_sub_ps(gxc, _mm256_cvtepi32_ps(ge2));
+            const __m256 kf = _mm256_castsi256_ps(keep);
+            const __m256 factor = _mm256_blendv_ps(
+                lerp8(gather8(go_data, ge2, kf), gather8(go_data + 1, ge2, kf), gf), go_top, at_end);
+            alpha = _mm256_mul_ps(alpha, factor);
+            keep = _mm256_and_si256(keep, _mm256_castps_si256(_mm256_cmp_ps(alpha, zero, _CMP_NLE_UQ)));
+            if (_mm256_testz_si256(keep, keep)) continue;
+        }
         const __m256 vis = _mm256_castsi256_ps(keep);
         __m256 rgb[3];
         for (int ch = 0; ch < 3; ++ch) {
             rgb[ch] = lerp8(gather8(rgba + ch, e4, vis), gather8(rgba + ch + 4, e4, vis), fe);
         }
         if (shade) {
-            // The gradient (x from the words above; y and z from the records' second words).
-            __m256 gx[8], gy[8], gz[8];
-            for (int n = 0; n < 8; ++n) {
-                const __m256i hi = _mm256_mask_i32gather_epi32(
-                    izero, records + 1, _mm256_add_epi32(base, corner_v[n]), keep,
-                    8);
-                gx[n] = _mm256_cvtepi32_ps(_mm256_srai_epi32(lo_words[n], 16));
-                gy[n] = _mm256_cvtepi32_ps(_mm256_srai_epi32(_mm256_slli_epi32(hi, 16), 16));
-                gz[n] = _mm256_cvtepi32_ps(_mm256_srai_epi32(hi, 16));
-            }
-            const __m256 g[3] = {_mm256_mul_ps(trilinear8(gx, frac[0], frac[1], frac[2]), gscale[0]),
-                                 _mm256_mul_ps(trilinear8(gy, frac[0], frac[1], frac[2]), gscale[1]),
-                                 _mm256_mul_ps(trilinear8(gz, frac[0], frac[1], frac[2]), gscale[2])};
             // ShadingSetup::shade.
             const __m256 len2 = _mm256_add_ps(
                 _mm256_add_ps(_mm256_mul_ps(g[0], g[0]), _mm256_mul_ps(g[1], g[1])),
@@ -1179,7 +1209,7 @@ SHEARCAST_AVX2 __attribute__((flatten)) void march8_avx2(const Frame& f, const P
 // x < x1 and y < y1, as one packet (march8_avx2), or ray by ray when their lattice offsets
 // are too far apart for the packet's int steps. Square packets keep the lanes' rays close
 // together, so that more of them sample the same stretch of the volume.
-template <bool Shade, bool Skip>
+template <bool Shade, bool GradOpacity, bool Skip>
 void trace_packet(const Frame& f, int px, int py, int x1, int y1, float* image) {
     Ray rays[8];
     bool hit[8] = {false, false, false, false, false, false, false, false};
@@ -1190,15 +1220,16 @@ void trace_packet(const Frame& f, int px, int py, int x1, int y1, float* image) 
     float res[8][4];
     PacketLanes p;
     if (setup_lanes(f, rays, hit, 8, p)) {
-        march8_avx2<Shade, Skip>(f, p, res);
+        march8_avx2<Shade, GradOpacity, Skip>(f, p, res);
     } else {
         for (int i = 0; i < 8; ++i) {
             res[i][0] = res[i][1] = res[i][2] = res[i][3] = 0.0f;
             if (!hit[i]) continue;
-            if constexpr (Shade) {
-                march_avx2<CompositeRay<Shade, false>, Skip>(f, rays[i], res[i]);
+            using State = CompositeRay<Shade, GradOpacity>;
+            if constexpr (State::kRecords) {
+                march_avx2<State, Skip>(f, rays[i], res[i]);
             } else {
-                march<CompositeRay<Shade, false>, Skip, false>(f, rays[i], res[i]);
+                march<State, Skip, false>(f, rays[i], res[i]);
             }
         }
     }
@@ -1211,11 +1242,11 @@ void trace_packet(const Frame& f, int px, int py, int x1, int y1, float* image) 
     }
 }
 
-template <bool Shade, bool Skip>
+template <bool Shade, bool GradOpacity, bool Skip>
 void render_packets(const Frame& f, float* image, int threads) {
     for_each_tile(f, threads, [&](int x0, int y0, int x1, int y1) {
         for (int y = y0; y < y1; y += 2) {
-            for (int x = x0; x < x1; x += 4) trace_packet<Shade, Skip>(f, x, y, x1, y1, image);
+            for (int x = x0; x < x1; x += 4) trace_packet<Shade, GradOpacity, Skip>(f, x, y, x1, y1, image);
         }
     });
 }
@@ -1308,14 +1339,14 @@ struct Kernels {
     void (*pixel)(const Frame&, int, int, float[4]);
 };
 
-// The states march8_avx2 marches in packets: composite without gradient opacity.
+// The states march8_avx2 marches in packets: composite.
 template <typename State>
 struct PacketState {
-    static constexpr bool kPackets = false, kShade = false;
+    static constexpr bool kPackets = false, kShade = false, kGradOpacity = false;
 };
-template <bool Shade>
-struct PacketState<CompositeRay<Shade, false>> {
-    static constexpr bool kPackets = true, kShade = Shade;
+template <bool Shade, bool GradOpacity>
+struct PacketState<CompositeRay<Shade, GradOpacity>> {
+    static constexpr bool kPackets = true, kShade = Shade, kGradOpacity = GradOpacity;
 };
 
 template <typename State, bool Skip>
@@ -1326,7 +1357,9 @@ Kernels kernels(bool wide, bool packets) {
         if (wide) k = {&render_tiles<State, Skip, true>, &trace_pixel<State, Skip, true>};
     }
     if constexpr (PacketState<State>::kPackets) {
-        if (packets) k.tiles = &render_packets<PacketState<State>::kShade, Skip>;
+        if (packets) {
+            k.tiles = &render_packets<PacketState<State>::kShade, PacketState<State>::kGradOpacity, Skip>;
+        }
     }
 #endif
     (void)wide, (void)packets;
@@ -1338,16 +1371,16 @@ Kernels kernels(bool skip, bool wide, bool packets = false) {
     return skip ? kernels<State, true>(wide, packets) : kernels<State, false>(wide, packets);
 }
 
-// `packets`: composite frames without gradient opacity march eight rays at a time.
+// `packets`: composite frames march eight rays at a time.
 Kernels select_kernels(Mode mode, bool skip, bool shade, bool gradient_opacity, bool wide,
                        bool packets) {
     switch (mode) {
         case Mode::composite:
             if (shade) {
-                return gradient_opacity ? kernels<CompositeRay<true, true>>(skip, wide)
+                return gradient_opacity ? kernels<CompositeRay<true, true>>(skip, wide, packets)
                                         : kernels<CompositeRay<true, false>>(skip, wide, packets);
             }
-            return gradient_opacity ? kernels<CompositeRay<false, true>>(skip, wide)
+            return gradient_opacity ? kernels<CompositeRay<false, true>>(skip, wide, packets)
                                     : kernels<CompositeRay<false, false>>(skip, wide, packets);
         case Mode::mip: return kernels<ExtremumRay<true>>(skip, wide);
         case Mode::minip: return kernels<ExtremumRay<false>>(skip, wide);

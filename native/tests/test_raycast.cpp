@@ -577,12 +577,13 @@ void test_ray_intervals_never_cut_a_visible_sample() {
 }
 
 void test_packets_equal_single_rays() {
-    // Composite frames without gradient opacity march eight rays at a time on CPUs with
-    // AVX2 (4 x 2 pixels); render_pixel marches one ray alone. Every pixel must agree bit for
+    // Composite frames march eight rays at a time on CPUs with AVX2 (4 x 2 pixels);
+    // render_pixel marches one ray alone. Every pixel must agree bit for
     // bit: shaded and unshaded, parallel and perspective, skipping on and off, steps above and
     // below a voxel, crop boxes and clip planes, early termination, image sizes that are not
-    // multiples of the packet, anisotropic spacing, a one-voxel-thick axis, and scattered
-    // voxels in air seen from far (pixels blocks apart, so the packet's lanes skip apart).
+    // multiples of the packet, anisotropic spacing, a one-voxel-thick axis, scattered voxels
+    // in air seen from far (pixels blocks apart, so the packet's lanes skip apart), and
+    // gradient opacity.
     Volume v = blob(31);
     Volume thin(23, 1, 19);
     for (int k = 0; k < thin.nz; ++k)
@@ -593,23 +594,32 @@ void test_packets_equal_single_rays() {
     for (int vol = 0; vol < 3; ++vol) {
         const Volume& data = vol == 0 ? v : (vol == 1 ? thin : dots);
         RayCaster rc(data.grid(), vol == 1 ? scaling(1.0, 2.0, 1.0) : scaling(0.7, 0.7, 1.9), 2.0);
-        rc.set_transfer(table(128, 1600.0, 0.7, [&](double q, float* o) {
+        TransferTable t = table(128, 1600.0, 0.7, [&](double q, float* o) {
             o[0] = static_cast<float>(q / 1600), o[1] = 0.6f, o[2] = static_cast<float>(1 - q / 1600);
             o[3] = q < 450 ? 0.0f : static_cast<float>(std::min(0.8, (q - 450) / 900));
-        }));
-        for (int view_i = 0; view_i < 8; ++view_i) {
-            const bool persp = view_i % 4 == 3;
-            const int size = vol == 2 ? (view_i % 2 ? 6 : 11) : (view_i % 2 ? 19 : 34);
+        });
+        for (int view_i = 0; view_i < 16; ++view_i) {
+            // Views 8..15: the same with gradient opacity (factors 0 to 1 over the low
+            // magnitudes, so some samples lose all their alpha and some keep it).
+            if (view_i % 8 == 0) {
+                TransferTable tv = t;
+                const std::vector<float> factors = {0.0f, 0.3f, 1.0f, 0.7f};
+                if (view_i == 8) tv.set_gradient_opacity(factors.data(), 4, 300.0);
+                rc.set_transfer(tv);
+            }
+            const int vi = view_i % 8;
+            const bool persp = vi % 4 == 3;
+            const int size = vol == 2 ? (vi % 2 ? 6 : 11) : (vi % 2 ? 19 : 34);
             const ViewSpec view = oblique_view(data, 0.8 * view_i, 0.7 * std::sin(1.1 * view_i),
                                                persp, size);
             RenderParams p;
-            p.lighting.enabled = view_i % 3 != 1;
-            p.step = view_i % 3 == 0 ? 0.45 : (view_i % 3 == 1 ? 1.3 : 0.8);
-            p.max_ray_opacity = view_i % 2 ? 0.95f : 0.6f;
-            p.empty_space_skipping = view_i != 5;
-            p.threads = 1 + view_i % 2;
-            if (view_i == 2) p.crop = {-1e30, 15.5, -1e30, 1e30, 4.2, 1e30};
-            if (view_i == 4) p.clip_planes.push_back({0.3, -0.5, 0.8, -2.0});
+            p.lighting.enabled = vi % 3 != 1;
+            p.step = vi % 3 == 0 ? 0.45 : (vi % 3 == 1 ? 1.3 : 0.8);
+            p.max_ray_opacity = vi % 2 ? 0.95f : 0.6f;
+            p.empty_space_skipping = vi != 5;
+            p.threads = 1 + vi % 2;
+            if (vi == 2) p.crop = {-1e30, 15.5, -1e30, 1e30, 4.2, 1e30};
+            if (vi == 4) p.clip_planes.push_back({0.3, -0.5, 0.8, -2.0});
             const auto image = render(rc, view, p);
             for (int y = 0; y < size; ++y) {
                 for (int x = 0; x < size; ++x) {

@@ -46,6 +46,8 @@ class TransferTable {
     bool has_gradient_opacity() const { return !gradient_.empty(); }
     const std::vector<float>& gradient_factors() const { return gradient_; }
     double gradient_max() const { return gradient_max_; }
+    // Scale from gradient magnitude to fractional index into gradient_factors().
+    float gradient_lookup_scale() const { return gradient_scale_; }
 
     // Scale from quantized value to fractional table index.
     float index_scale() const { return index_scale_; }

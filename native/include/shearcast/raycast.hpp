@@ -74,7 +74,7 @@
 // lattice inside [enter, exit] widened by a sample, so no sample moves and none that can be
 // visible is dropped; a ray with an empty interval is transparent without marching.
 //
-// Packets (composite without gradient opacity, on CPUs with AVX2: the usual frame). The rays
+// Packets (composite frames, with or without gradient opacity, on CPUs with AVX2). The rays
 // of 4 x 2 neighbouring pixels are marched together, one sample of each per step, one ray
 // per lane of 8-wide vectors (march8_avx2 in raycast.cpp; the corners, table entries and
 // specular terms gathered). Every ray of a frame samples the same lattice t = m * step, so
