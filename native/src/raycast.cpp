@@ -7,6 +7,7 @@
 #include <cstring>
 #include <limits>
 #include <string>
+#include <type_traits>
 
 #include "shearcast/error.hpp"
 #include "shearcast/parallel.hpp"
@@ -842,6 +843,21 @@ SHEARCAST_AVX2 __attribute__((flatten)) void march2_avx2(const Frame& f, const R
     march2<State, Skip, true>(f, r0, out0, r1, out1);
 }
 
+// The states marched in packets: composite (march8_avx2), MIP and MinIP
+// (march8_extremum_avx2).
+template <typename State>
+struct PacketState {
+    static constexpr bool kPackets = false, kShade = false, kGradOpacity = false;
+};
+template <bool Shade, bool GradOpacity>
+struct PacketState<CompositeRay<Shade, GradOpacity>> {
+    static constexpr bool kPackets = true, kShade = Shade, kGradOpacity = GradOpacity;
+};
+template <bool Max>
+struct PacketState<ExtremumRay<Max>> {
+    static constexpr bool kPackets = true, kShade = false, kGradOpacity = false;
+};
+
 // -- Eight rays in lockstep (composite, AVX2) -----------------------------------------------
 //
 // The rays of 4 x 2 neighbouring pixels are marched together, one sample of each per step,
@@ -930,6 +946,46 @@ SHEARCAST_AVX2 SHEARCAST_HOT __m256 dot8(const __m256 u[3], const __m256 v[3]) {
                          _mm256_mul_ps(u[2], v[2]));
 }
 
+// The packet's per-step pieces shared by its marches. The lanes in their steps at step k
+// (begin <= k < end) among `live`.
+SHEARCAST_AVX2 SHEARCAST_HOT __m256i active8(__m256i live, __m256i begin, __m256i end, __m256i k) {
+    return _mm256_and_si256(live,
+                            _mm256_andnot_si256(_mm256_cmpgt_epi32(begin, k), _mm256_cmpgt_epi32(end, k)));
+}
+
+// Each lane's sample position o + t d at step k (Sampler::cell(ray, s)), t = k - off the
+// lane's own sample index; returns t.
+SHEARCAST_AVX2 SHEARCAST_HOT __m256 position8(const __m256 o[3], const __m256 d[3], __m256i off,
+                                              __m256i k, __m256 pos[3]) {
+    const __m256 t = _mm256_cvtepi32_ps(_mm256_sub_epi32(k, off));
+    for (int a = 0; a < 3; ++a) pos[a] = _mm256_add_ps(o[a], _mm256_mul_ps(t, d[a]));
+    return t;
+}
+
+// The block of each lane's position (block_of): its coordinates into b[3], its index.
+SHEARCAST_AVX2 SHEARCAST_HOT __m256i block8(const __m256 pos[3], const __m256 inv_block[3],
+                                            const __m256 last_block[3], __m256i bx, __m256i by,
+                                            __m256i b[3]) {
+    for (int a = 0; a < 3; ++a) {
+        const __m256 scaled = _mm256_mul_ps(_mm256_max_ps(pos[a], _mm256_setzero_ps()), inv_block[a]);
+        b[a] = _mm256_cvttps_epi32(_mm256_min_ps(scaled, last_block[a]));
+    }
+    return _mm256_add_epi32(
+        _mm256_mullo_epi32(_mm256_add_epi32(_mm256_mullo_epi32(b[2], by), b[1]), bx), b[0]);
+}
+
+// Each lane's trilinear cell (Sampler::cell): the fractions into frac[3], the base index.
+SHEARCAST_AVX2 SHEARCAST_HOT __m256i cell8(const __m256 pos[3], const __m256 top[3], __m256i sy,
+                                           __m256i sz, __m256 frac[3]) {
+    __m256i idx[3];
+    for (int a = 0; a < 3; ++a) {
+        idx[a] = _mm256_cvttps_epi32(_mm256_min_ps(_mm256_max_ps(pos[a], _mm256_setzero_ps()), top[a]));
+        frac[a] = _mm256_sub_ps(pos[a], _mm256_cvtepi32_ps(idx[a]));
+    }
+    return _mm256_add_epi32(
+        idx[0], _mm256_add_epi32(_mm256_mullo_epi32(idx[1], sy), _mm256_mullo_epi32(idx[2], sz)));
+}
+
 template <bool Shade, bool GradOpacity, bool Skip>
 SHEARCAST_AVX2 __attribute__((flatten)) void march8_avx2(const Frame& f, const PacketLanes& p, float out[8][4]) {
     const __m256 zero = _mm256_setzero_ps(), one = _mm256_set1_ps(1.0f);
@@ -999,26 +1055,18 @@ SHEARCAST_AVX2 __attribute__((flatten)) void march8_avx2(const Frame& f, const P
     __m256i live = _mm256_cmpgt_epi32(endv, beginv);
     for (int k = p.first_step; k < p.last_step; ++k) {
         const __m256i kv = _mm256_set1_epi32(k);
-        const __m256i active = _mm256_and_si256(
-            live, _mm256_andnot_si256(_mm256_cmpgt_epi32(beginv, kv), _mm256_cmpgt_epi32(endv, kv)));
+        const __m256i active = active8(live, beginv, endv, kv);
         if (_mm256_testz_si256(active, active)) {
             if (_mm256_testz_si256(live, live)) break;
             continue;
         }
-        // Position o + t d (Sampler::cell(ray, s)), t the lane's own sample index.
-        const __m256 t = _mm256_cvtepi32_ps(_mm256_sub_epi32(kv, offv));
         __m256 pos[3];
-        for (int a = 0; a < 3; ++a) pos[a] = _mm256_add_ps(o[a], _mm256_mul_ps(t, d[a]));
+        const __m256 t = position8(o, d, offv, kv, pos);
         __m256i sample = active;
         if constexpr (Skip) {
             // The block of each lane's sample (block_of) and its distance to a visible block.
             __m256i b[3];
-            for (int a = 0; a < 3; ++a) {
-                const __m256 scaled = _mm256_mul_ps(_mm256_max_ps(pos[a], zero), inv_block[a]);
-                b[a] = _mm256_cvttps_epi32(_mm256_min_ps(scaled, last_block[a]));
-            }
-            const __m256i block = _mm256_add_epi32(
-                _mm256_mullo_epi32(_mm256_add_epi32(_mm256_mullo_epi32(b[2], by), b[1]), bx), b[0]);
+            const __m256i block = block8(pos, inv_block, last_block, bx, by, b);
             const __m256i dist = _mm256_and_si256(
                 _mm256_mask_i32gather_epi32(izero, reinterpret_cast<const int*>(f.distance), block,
                                             active, 1),
@@ -1087,13 +1135,7 @@ SHEARCAST_AVX2 __attribute__((flatten)) void march8_avx2(const Frame& f, const P
         }
         // The cells (Sampler::cell).
         __m256 frac[3];
-        __m256i idx[3];
-        for (int a = 0; a < 3; ++a) {
-            idx[a] = _mm256_cvttps_epi32(_mm256_min_ps(_mm256_max_ps(pos[a], zero), top[a]));
-            frac[a] = _mm256_sub_ps(pos[a], _mm256_cvtepi32_ps(idx[a]));
-        }
-        const __m256i base = _mm256_add_epi32(
-            idx[0], _mm256_add_epi32(_mm256_mullo_epi32(idx[1], sy), _mm256_mullo_epi32(idx[2], sz)));
+        const __m256i base = cell8(pos, top, sy, sz, frac);
         // The value at the eight corners (and the x gradient, from the same words).
         __m256 q[8];
         __m256i lo_words[8];
@@ -1205,11 +1247,100 @@ SHEARCAST_AVX2 __attribute__((flatten)) void march8_avx2(const Frame& f, const P
     }
 }
 
+// MIP (Max) or MinIP in packets: each lane keeps its running extremum, a step samples the
+// lanes whose block can still change it (ExtremumRay::skip, per sample) and takes the
+// extremum with the interpolated value as ExtremumRay::add does; the projection is
+// classified per lane at the end (classify_projection), so images equal the single-ray
+// march's bit for bit.
+template <bool Max, bool Skip>
+SHEARCAST_AVX2 __attribute__((flatten)) void march8_extremum_avx2(const Frame& f,
+                                                                  const PacketLanes& p,
+                                                                  float out[8][4]) {
+    const __m256i izero = _mm256_setzero_si256();
+    const __m256i offv = _mm256_load_si256(reinterpret_cast<const __m256i*>(p.off));
+    const __m256i beginv = _mm256_load_si256(reinterpret_cast<const __m256i*>(p.begin));
+    const __m256i endv = _mm256_load_si256(reinterpret_cast<const __m256i*>(p.end));
+    const Sampler& sm = f.sampler;
+    __m256 o[3], d[3], top[3], inv_block[3], last_block[3];
+    for (int a = 0; a < 3; ++a) {
+        o[a] = _mm256_load_ps(p.o[a]);
+        d[a] = _mm256_load_ps(p.d[a]);
+        top[a] = _mm256_set1_ps(sm.top[a]);
+        inv_block[a] = _mm256_set1_ps(f.inv_block[a]);
+        last_block[a] = _mm256_set1_ps(f.last_block[a]);
+    }
+    const __m256i sy = _mm256_set1_epi32(static_cast<int>(sm.sy));
+    const __m256i sz = _mm256_set1_epi32(static_cast<int>(sm.sz));
+    const __m256i bx = _mm256_set1_epi32(f.bx), by = _mm256_set1_epi32(f.by);
+    // Corner pairs along x (x0 low, x1 high), as in Sampler::value().
+    const __m256i pair[4] = {izero, _mm256_set1_epi32(static_cast<int>(sm.oy)),
+                             _mm256_set1_epi32(static_cast<int>(sm.oz)),
+                             _mm256_set1_epi32(static_cast<int>(sm.oz + sm.oy))};
+    const int* values = reinterpret_cast<const int*>(sm.q);
+    // The block bounds (uint16) gathered as 32-bit words (the arrays are padded by one).
+    const int* bounds = reinterpret_cast<const int*>(Max ? f.block_max : f.block_min);
+    const __m256i live = _mm256_cmpgt_epi32(endv, beginv);
+    __m256 best = _mm256_set1_ps(Max ? -std::numeric_limits<float>::infinity()
+                                     : std::numeric_limits<float>::infinity());
+    for (int k = p.first_step; k < p.last_step; ++k) {
+        const __m256i kv = _mm256_set1_epi32(k);
+        const __m256i active = active8(live, beginv, endv, kv);
+        if (_mm256_testz_si256(active, active)) continue;
+        __m256 pos[3];
+        position8(o, d, offv, kv, pos);
+        __m256i sample = active;
+        if constexpr (Skip) {
+            __m256i b[3];
+            const __m256i block = block8(pos, inv_block, last_block, bx, by, b);
+            const __m256 bound = _mm256_cvtepi32_ps(_mm256_and_si256(
+                _mm256_mask_i32gather_epi32(izero, bounds, block, active, 2), _mm256_set1_epi32(0xFFFF)));
+            // ExtremumRay::skip: the block cannot beat the running extremum.
+            const __m256 skip = _mm256_cmp_ps(bound, best, Max ? _CMP_LE_OQ : _CMP_GE_OQ);
+            sample = _mm256_andnot_si256(_mm256_castps_si256(skip), active);
+            if (_mm256_testz_si256(sample, sample)) continue;
+        }
+        __m256 frac[3];
+        const __m256i base = cell8(pos, top, sy, sz, frac);
+        __m256 q[8];
+        for (int n = 0; n < 4; ++n) {
+            const __m256i w = _mm256_mask_i32gather_epi32(izero, values, _mm256_add_epi32(base, pair[n]),
+                                                          sample, 2);
+            q[2 * n] = _mm256_cvtepi32_ps(_mm256_and_si256(w, _mm256_set1_epi32(0xFFFF)));
+            q[2 * n + 1] = _mm256_cvtepi32_ps(_mm256_srli_epi32(w, 16));
+        }
+        const __m256 v = trilinear8(q, frac[0], frac[1], frac[2]);
+        // best = std::max(best, v) (std::min): v where v beats best.
+        const __m256 better = Max ? _mm256_max_ps(v, best) : _mm256_min_ps(v, best);
+        best = _mm256_blendv_ps(best, better, _mm256_castsi256_ps(sample));
+    }
+    alignas(32) float lanes[8];
+    alignas(32) int hit[8];
+    _mm256_store_ps(lanes, best);
+    _mm256_store_si256(reinterpret_cast<__m256i*>(hit), live);
+    for (int i = 0; i < 8; ++i) {
+        if (hit[i]) {
+            classify_projection(f, lanes[i], out[i]);
+        } else {
+            out[i][0] = out[i][1] = out[i][2] = out[i][3] = 0.0f;
+        }
+    }
+}
+
+// The packet march of a state (composite or extremum).
+template <typename State, bool Skip>
+void march_packet(const Frame& f, const PacketLanes& p, float out[8][4]) {
+    if constexpr (std::is_same_v<State, ExtremumRay<true>> || std::is_same_v<State, ExtremumRay<false>>) {
+        march8_extremum_avx2<std::is_same_v<State, ExtremumRay<true>>, Skip>(f, p, out);
+    } else {
+        march8_avx2<PacketState<State>::kShade, PacketState<State>::kGradOpacity, Skip>(f, p, out);
+    }
+}
+
 // The pixels of a 4 x 2 block from (px, py) (lane i: (px + i % 4, py + i / 4)), clipped to
-// x < x1 and y < y1, as one packet (march8_avx2), or ray by ray when their lattice offsets
+// x < x1 and y < y1, as one packet (march_packet), or ray by ray when their lattice offsets
 // are too far apart for the packet's int steps. Square packets keep the lanes' rays close
 // together, so that more of them sample the same stretch of the volume.
-template <bool Shade, bool GradOpacity, bool Skip>
+template <typename State, bool Skip>
 void trace_packet(const Frame& f, int px, int py, int x1, int y1, float* image) {
     Ray rays[8];
     bool hit[8] = {false, false, false, false, false, false, false, false};
@@ -1220,12 +1351,11 @@ void trace_packet(const Frame& f, int px, int py, int x1, int y1, float* image) 
     float res[8][4];
     PacketLanes p;
     if (setup_lanes(f, rays, hit, 8, p)) {
-        march8_avx2<Shade, GradOpacity, Skip>(f, p, res);
+        march_packet<State, Skip>(f, p, res);
     } else {
         for (int i = 0; i < 8; ++i) {
             res[i][0] = res[i][1] = res[i][2] = res[i][3] = 0.0f;
             if (!hit[i]) continue;
-            using State = CompositeRay<Shade, GradOpacity>;
             if constexpr (State::kRecords) {
                 march_avx2<State, Skip>(f, rays[i], res[i]);
             } else {
@@ -1242,11 +1372,11 @@ void trace_packet(const Frame& f, int px, int py, int x1, int y1, float* image) 
     }
 }
 
-template <bool Shade, bool GradOpacity, bool Skip>
+template <typename State, bool Skip>
 void render_packets(const Frame& f, float* image, int threads) {
     for_each_tile(f, threads, [&](int x0, int y0, int x1, int y1) {
         for (int y = y0; y < y1; y += 2) {
-            for (int x = x0; x < x1; x += 4) trace_packet<Shade, GradOpacity, Skip>(f, x, y, x1, y1, image);
+            for (int x = x0; x < x1; x += 4) trace_packet<State, Skip>(f, x, y, x1, y1, image);
         }
     });
 }
@@ -1339,16 +1469,6 @@ struct Kernels {
     void (*pixel)(const Frame&, int, int, float[4]);
 };
 
-// The states march8_avx2 marches in packets: composite.
-template <typename State>
-struct PacketState {
-    static constexpr bool kPackets = false, kShade = false, kGradOpacity = false;
-};
-template <bool Shade, bool GradOpacity>
-struct PacketState<CompositeRay<Shade, GradOpacity>> {
-    static constexpr bool kPackets = true, kShade = Shade, kGradOpacity = GradOpacity;
-};
-
 template <typename State, bool Skip>
 Kernels kernels(bool wide, bool packets) {
     Kernels k{&render_tiles<State, Skip, false>, &trace_pixel<State, Skip, false>};
@@ -1357,9 +1477,7 @@ Kernels kernels(bool wide, bool packets) {
         if (wide) k = {&render_tiles<State, Skip, true>, &trace_pixel<State, Skip, true>};
     }
     if constexpr (PacketState<State>::kPackets) {
-        if (packets) {
-            k.tiles = &render_packets<PacketState<State>::kShade, PacketState<State>::kGradOpacity, Skip>;
-        }
+        if (packets) k.tiles = &render_packets<State, Skip>;
     }
 #endif
     (void)wide, (void)packets;
@@ -1371,7 +1489,7 @@ Kernels kernels(bool skip, bool wide, bool packets = false) {
     return skip ? kernels<State, true>(wide, packets) : kernels<State, false>(wide, packets);
 }
 
-// `packets`: composite frames march eight rays at a time.
+// `packets`: composite, MIP and MinIP frames march eight rays at a time.
 Kernels select_kernels(Mode mode, bool skip, bool shade, bool gradient_opacity, bool wide,
                        bool packets) {
     switch (mode) {
@@ -1382,8 +1500,8 @@ Kernels select_kernels(Mode mode, bool skip, bool shade, bool gradient_opacity, 
             }
             return gradient_opacity ? kernels<CompositeRay<false, true>>(skip, wide, packets)
                                     : kernels<CompositeRay<false, false>>(skip, wide, packets);
-        case Mode::mip: return kernels<ExtremumRay<true>>(skip, wide);
-        case Mode::minip: return kernels<ExtremumRay<false>>(skip, wide);
+        case Mode::mip: return kernels<ExtremumRay<true>>(skip, wide, packets);
+        case Mode::minip: return kernels<ExtremumRay<false>>(skip, wide, packets);
         case Mode::average: return kernels<AverageRay, false>(wide, false);
         case Mode::isosurface:
             return shade ? kernels<IsoRay<true>>(skip, wide) : kernels<IsoRay<false>>(skip, wide);
@@ -1622,8 +1740,8 @@ RayCaster::RayCaster(VolumeGrid grid, Affine3 index_to_world, double value_scale
     by_ = (grid_.ny + block_[1] - 1) / block_[1];
     bz_ = (grid_.nz + block_[2] - 1) / block_[2];
     const std::size_t blocks = static_cast<std::size_t>(bx_) * by_ * bz_;
-    block_min_.resize(blocks);
-    block_max_.resize(blocks);
+    block_min_.resize(blocks + 1);  // + 1: march8_extremum_avx2 gathers 32-bit words of them
+    block_max_.resize(blocks + 1);
     block_distance_.resize(blocks + 3);  // + 3: march8_avx2 gathers 32-bit words of it
     minmax_blocks(grid_.data, grid_.nz, grid_.ny, grid_.nx, block_[2], block_[1], block_[0],
                   block_min_.data(), block_max_.data(), threads);

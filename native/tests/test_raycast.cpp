@@ -577,8 +577,8 @@ void test_ray_intervals_never_cut_a_visible_sample() {
 }
 
 void test_packets_equal_single_rays() {
-    // Composite frames march eight rays at a time on CPUs with AVX2 (4 x 2 pixels);
-    // render_pixel marches one ray alone. Every pixel must agree bit for
+    // Composite, MIP and MinIP frames march eight rays at a time on CPUs with AVX2 (4 x 2
+    // pixels); render_pixel marches one ray alone. Every pixel must agree bit for
     // bit: shaded and unshaded, parallel and perspective, skipping on and off, steps above and
     // below a voxel, crop boxes and clip planes, early termination, image sizes that are not
     // multiples of the packet, anisotropic spacing, a one-voxel-thick axis, scattered voxels
@@ -620,15 +620,20 @@ void test_packets_equal_single_rays() {
             p.threads = 1 + vi % 2;
             if (vi == 2) p.crop = {-1e30, 15.5, -1e30, 1e30, 4.2, 1e30};
             if (vi == 4) p.clip_planes.push_back({0.3, -0.5, 0.8, -2.0});
-            const auto image = render(rc, view, p);
-            for (int y = 0; y < size; ++y) {
-                for (int x = 0; x < size; ++x) {
-                    float px[4];
-                    rc.render_pixel(view, p, x, y, px);
-                    const float* got = &image[4 * (static_cast<std::size_t>(y) * size + x)];
-                    CHECK(std::memcmp(px, got, sizeof px) == 0);
-                    visible += got[3] > 0.0f;
-                    ++checked;
+            for (Mode mode : {Mode::composite, Mode::mip, Mode::minip}) {
+                p.mode = mode;
+                const auto image = render(rc, view, p);
+                for (int y = 0; y < size; ++y) {
+                    for (int x = 0; x < size; ++x) {
+                        float px[4];
+                        rc.render_pixel(view, p, x, y, px);
+                        const float* got = &image[4 * (static_cast<std::size_t>(y) * size + x)];
+                        CHECK(std::memcmp(px, got, sizeof px) == 0);
+                        if (mode == Mode::composite) {
+                            visible += got[3] > 0.0f;
+                            ++checked;
+                        }
+                    }
                 }
             }
         }

@@ -74,7 +74,8 @@
 // lattice inside [enter, exit] widened by a sample, so no sample moves and none that can be
 // visible is dropped; a ray with an empty interval is transparent without marching.
 //
-// Packets (composite frames, with or without gradient opacity, on CPUs with AVX2). The rays
+// Packets (composite frames, with or without gradient opacity, and MIP / MinIP, on CPUs with
+// AVX2). The rays
 // of 4 x 2 neighbouring pixels are marched together, one sample of each per step, one ray
 // per lane of 8-wide vectors (march8_avx2 in raycast.cpp; the corners, table entries and
 // specular terms gathered). Every ray of a frame samples the same lattice t = m * step, so
@@ -85,7 +86,9 @@
 // visible block (the samples in other blocks are transparent, whichever of them are taken),
 // and a step where every lane is far from visible blocks jumps to the nearest of the lanes'
 // cube exits. Square packets keep the lanes' rays close together, so more of them sample in
-// the same step (rows of 8 pixels were no faster than single rays at 256^2).
+// the same step (rows of 8 pixels were no faster than single rays at 256^2). MIP and MinIP
+// packets sample the lanes whose block can still change their extremum and classify each
+// lane's projection at the end (march8_extremum_avx2).
 //
 // Threads. The image is cut into kTile x kTile tiles handed out by parallel_for; each pixel
 // depends only on its own ray, so images are bit-identical for any thread count. Nothing is
