@@ -28,7 +28,12 @@ int main(int argc, char** argv) {
     VolumeGrid g; g.data=q.data(); g.nx=nx; g.ny=ny; g.nz=nz;
     auto t0 = std::chrono::steady_clock::now();
     RayCaster rc(g, aff(m), vs, threads);
-    rc.set_transfer(TransferTable(rgba.data(), entries, qmax, ref));
+    TransferTable table(rgba.data(), entries, qmax, ref);
+    if (getenv("GO")) {  // a gradient-opacity table: flat regions faint, edges full
+        const float factors[3] = {0.1f, 1.0f, 1.0f};
+        table.set_gradient_opacity(factors, 3, 200.0);
+    }
+    rc.set_transfer(table);
     rc.prepare_gradients(threads);
     auto t1 = std::chrono::steady_clock::now();
     fprintf(stderr, "construct+gradients %.1f ms\n", std::chrono::duration<double,std::milli>(t1-t0).count());
@@ -44,6 +49,11 @@ int main(int argc, char** argv) {
         v.p.step = step; v.p.threads = threads; v.p.lighting.ambient=ka; v.p.lighting.diffuse=kd; v.p.lighting.specular=ks; v.p.lighting.shininess=n;
         v.p.lighting.to_light = {lt[0],lt[1],lt[2]}; v.p.lighting.to_viewer = {lt[3],lt[4],lt[5]};
         if (getenv("NOSHADE")) v.p.lighting.enabled = false;
+        if (const char* mode = getenv("MODE")) {
+            const std::string m = mode;
+            if (m != "mip" && m != "minip") { fprintf(stderr, "MODE must be mip or minip\n"); return 2; }
+            v.p.mode = m == "mip" ? Mode::mip : Mode::minip;
+        }
         views.push_back(v);
     }
     for (int size : {256, 512}) {

@@ -7,6 +7,8 @@
 #   bench/native/run.sh                 # ray caster on CT 512x512x28, one thread, every 3rd view
 #   bench/native/run.sh pool            # parallel_for latency, two threads vs one
 #   CALLGRIND=1 bench/native/run.sh     # the same ray-caster run under callgrind (3 views)
+#   NOSHADE=1 / GO=1 / MODE=mip|minip bench/native/run.sh
+#                                       # unshaded, a gradient-opacity table, MIP or MinIP
 #   bench/native/run.sh encode [N]      # shear-warp preprocessing of bench_volpack.py's
 #                                       # N^2 x (N*84/128) volume (N = 128, 256, 512: default)
 #

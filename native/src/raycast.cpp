@@ -7,7 +7,6 @@
 #include <cstring>
 #include <limits>
 #include <string>
-#include <type_traits>
 
 #include "shearcast/error.hpp"
 #include "shearcast/parallel.hpp"
@@ -847,15 +846,16 @@ SHEARCAST_AVX2 __attribute__((flatten)) void march2_avx2(const Frame& f, const R
 // (march8_extremum_avx2).
 template <typename State>
 struct PacketState {
-    static constexpr bool kPackets = false, kShade = false, kGradOpacity = false;
+    static constexpr bool kPackets = false, kExtremum = false;
 };
 template <bool Shade, bool GradOpacity>
 struct PacketState<CompositeRay<Shade, GradOpacity>> {
-    static constexpr bool kPackets = true, kShade = Shade, kGradOpacity = GradOpacity;
+    static constexpr bool kPackets = true, kExtremum = false, kShade = Shade,
+                          kGradOpacity = GradOpacity;
 };
 template <bool Max>
 struct PacketState<ExtremumRay<Max>> {
-    static constexpr bool kPackets = true, kShade = false, kGradOpacity = false;
+    static constexpr bool kPackets = true, kExtremum = true, kMax = Max;
 };
 
 // -- Eight rays in lockstep (composite, AVX2) -----------------------------------------------
@@ -887,42 +887,43 @@ struct PacketLanes {
     int first_step = 0, last_step = 0;  // the union of the lanes' steps
 };
 
-// Set up the lanes of `lanes` rays (hit[i]: ray i has samples); false when their lattice
-// offsets do not fit the packet's int steps (the caller marches them one by one).
-bool setup_lanes(const Frame& f, const Ray* rays, const bool* hit, int lanes, PacketLanes& p) {
+// Set up the packet's eight lanes from their rays (hit[i]: ray i has samples; the others are
+// lanes without a ray); false when their lattice offsets do not fit the packet's int steps
+// (the caller marches them one by one).
+bool setup_lanes(const Frame& f, const Ray (&rays)[8], const bool (&hit)[8], PacketLanes& p) {
     double base = std::numeric_limits<double>::infinity();
-    for (int i = 0; i < lanes; ++i) {
+    for (int i = 0; i < 8; ++i) {
         if (hit[i]) base = std::min(base, rays[i].lattice);
     }
     p.first_step = std::numeric_limits<int>::max();
     p.last_step = std::numeric_limits<int>::min();
-    constexpr float kInf = std::numeric_limits<float>::infinity();
     for (int i = 0; i < 8; ++i) {
-        const bool live = i < lanes && hit[i];
-        const double rel = live ? rays[i].lattice - base : 0.0;
-        if (!(rel <= (1 << 29))) return false;
-        const Ray& r = rays[live ? i : 0];
-        p.off[i] = static_cast<int>(rel);
-        p.begin[i] = live ? p.off[i] + r.first : 0;
-        p.end[i] = live ? p.off[i] + r.n : 0;
-        if (live) {
-            p.first_step = std::min(p.first_step, p.begin[i]);
-            p.last_step = std::max(p.last_step, p.end[i]);
+        if (!hit[i]) {
+            p.off[i] = p.begin[i] = p.end[i] = 0;
+            for (int a = 0; a < 3; ++a) {
+                p.o[a][i] = p.d[a][i] = p.sign[a][i] = p.origin[a][i] = 0.0f;
+                p.inv_d[a][i] = std::numeric_limits<float>::infinity();
+            }
+            continue;
         }
+        const Ray& r = rays[i];
+        const double rel = r.lattice - base;
+        if (!(rel <= (1 << 29))) return false;
+        p.off[i] = static_cast<int>(rel);
+        p.begin[i] = p.off[i] + r.first;
+        p.end[i] = p.off[i] + r.n;
+        p.first_step = std::min(p.first_step, p.begin[i]);
+        p.last_step = std::max(p.last_step, p.end[i]);
+        const BlockWalk walk(f, r);  // the constants of the lane's cube exits
         for (int a = 0; a < 3; ++a) {
-            p.o[a][i] = live ? r.o[a] : 0.0f;
-            p.d[a][i] = live ? r.d[a] : 0.0f;
-            // BlockWalk's constants of this lane (the same expressions).
-            const bool moves = live && std::fabs(r.inv_d[a]) < kInf;
-            const int dir = !moves ? 0 : (r.d[a] > 0.0f ? 1 : -1);
-            const float edge = static_cast<float>(f.block[a]);
-            const float o = dir > 0 ? edge - kSkipMargin : (dir < 0 ? kSkipMargin - 1.0f : kInf);
-            p.sign[a][i] = static_cast<float>(dir);
-            p.origin[a][i] = live ? r.o[a] - o : 0.0f;
-            p.inv_d[a][i] = moves ? r.inv_d[a] : kInf;
+            p.o[a][i] = r.o[a];
+            p.d[a][i] = r.d[a];
+            p.sign[a][i] = walk.sign[a];
+            p.origin[a][i] = walk.origin[a];
+            p.inv_d[a][i] = walk.inv_d[a];
         }
     }
-    return true;  // with no ray at all, first_step > last_step: march8_avx2 takes no step
+    return true;  // with no ray at all, first_step > last_step: the march takes no step
 }
 
 // Trilinear interpolation of eight lanes' corners c[8] (x fastest) by the fractions: the
@@ -946,67 +947,83 @@ SHEARCAST_AVX2 SHEARCAST_HOT __m256 dot8(const __m256 u[3], const __m256 v[3]) {
                          _mm256_mul_ps(u[2], v[2]));
 }
 
-// The packet's per-step pieces shared by its marches. The lanes in their steps at step k
-// (begin <= k < end) among `live`.
-SHEARCAST_AVX2 SHEARCAST_HOT __m256i active8(__m256i live, __m256i begin, __m256i end, __m256i k) {
-    return _mm256_and_si256(live,
-                            _mm256_andnot_si256(_mm256_cmpgt_epi32(begin, k), _mm256_cmpgt_epi32(end, k)));
+// What every packet march reads per step, as vectors: the lanes' rays and steps (from
+// PacketLanes) and the frame's sampler and block grid.
+struct PacketGeometry {
+    __m256i off, begin, end;         // PacketLanes' steps
+    __m256 o[3], d[3];               // the lanes' rays
+    __m256 top[3];                   // Sampler::top: the last cell along each axis
+    __m256 inv_block[3], last_block[3];
+    __m256i sy, sz, bx, by;          // the volume's strides, the block grid's width and height
+};
+
+SHEARCAST_AVX2 SHEARCAST_HOT void packet_geometry(const Frame& f, const PacketLanes& p,
+                                                  PacketGeometry& g) {
+    g.off = _mm256_load_si256(reinterpret_cast<const __m256i*>(p.off));
+    g.begin = _mm256_load_si256(reinterpret_cast<const __m256i*>(p.begin));
+    g.end = _mm256_load_si256(reinterpret_cast<const __m256i*>(p.end));
+    for (int a = 0; a < 3; ++a) {
+        g.o[a] = _mm256_load_ps(p.o[a]);
+        g.d[a] = _mm256_load_ps(p.d[a]);
+        g.top[a] = _mm256_set1_ps(f.sampler.top[a]);
+        g.inv_block[a] = _mm256_set1_ps(f.inv_block[a]);
+        g.last_block[a] = _mm256_set1_ps(f.last_block[a]);
+    }
+    g.sy = _mm256_set1_epi32(static_cast<int>(f.sampler.sy));
+    g.sz = _mm256_set1_epi32(static_cast<int>(f.sampler.sz));
+    g.bx = _mm256_set1_epi32(f.bx);
+    g.by = _mm256_set1_epi32(f.by);
+}
+
+// The lanes with a ray.
+SHEARCAST_AVX2 SHEARCAST_HOT __m256i rays8(const PacketGeometry& g) {
+    return _mm256_cmpgt_epi32(g.end, g.begin);
+}
+
+// The lanes among `live` in their steps at step k (begin <= k < end).
+SHEARCAST_AVX2 SHEARCAST_HOT __m256i active8(const PacketGeometry& g, __m256i live, __m256i k) {
+    return _mm256_and_si256(
+        live, _mm256_andnot_si256(_mm256_cmpgt_epi32(g.begin, k), _mm256_cmpgt_epi32(g.end, k)));
 }
 
 // Each lane's sample position o + t d at step k (Sampler::cell(ray, s)), t = k - off the
-// lane's own sample index; returns t.
-SHEARCAST_AVX2 SHEARCAST_HOT __m256 position8(const __m256 o[3], const __m256 d[3], __m256i off,
-                                              __m256i k, __m256 pos[3]) {
-    const __m256 t = _mm256_cvtepi32_ps(_mm256_sub_epi32(k, off));
-    for (int a = 0; a < 3; ++a) pos[a] = _mm256_add_ps(o[a], _mm256_mul_ps(t, d[a]));
-    return t;
+// lane's own sample index.
+SHEARCAST_AVX2 SHEARCAST_HOT void position8(const PacketGeometry& g, __m256i k, __m256 pos[3]) {
+    const __m256 t = _mm256_cvtepi32_ps(_mm256_sub_epi32(k, g.off));
+    for (int a = 0; a < 3; ++a) pos[a] = _mm256_add_ps(g.o[a], _mm256_mul_ps(t, g.d[a]));
 }
 
 // The block of each lane's position (block_of): its coordinates into b[3], its index.
-SHEARCAST_AVX2 SHEARCAST_HOT __m256i block8(const __m256 pos[3], const __m256 inv_block[3],
-                                            const __m256 last_block[3], __m256i bx, __m256i by,
+SHEARCAST_AVX2 SHEARCAST_HOT __m256i block8(const PacketGeometry& g, const __m256 pos[3],
                                             __m256i b[3]) {
     for (int a = 0; a < 3; ++a) {
-        const __m256 scaled = _mm256_mul_ps(_mm256_max_ps(pos[a], _mm256_setzero_ps()), inv_block[a]);
-        b[a] = _mm256_cvttps_epi32(_mm256_min_ps(scaled, last_block[a]));
+        const __m256 scaled = _mm256_mul_ps(_mm256_max_ps(pos[a], _mm256_setzero_ps()), g.inv_block[a]);
+        b[a] = _mm256_cvttps_epi32(_mm256_min_ps(scaled, g.last_block[a]));
     }
     return _mm256_add_epi32(
-        _mm256_mullo_epi32(_mm256_add_epi32(_mm256_mullo_epi32(b[2], by), b[1]), bx), b[0]);
+        _mm256_mullo_epi32(_mm256_add_epi32(_mm256_mullo_epi32(b[2], g.by), b[1]), g.bx), b[0]);
 }
 
-// Each lane's trilinear cell (Sampler::cell): the fractions into frac[3], the base index.
-SHEARCAST_AVX2 SHEARCAST_HOT __m256i cell8(const __m256 pos[3], const __m256 top[3], __m256i sy,
-                                           __m256i sz, __m256 frac[3]) {
+// Each lane's trilinear cell (Sampler::cell): the base index, and the fractions into frac[3]
+// unless null.
+SHEARCAST_AVX2 SHEARCAST_HOT __m256i cell8(const PacketGeometry& g, const __m256 pos[3],
+                                           __m256 frac[3]) {
     __m256i idx[3];
     for (int a = 0; a < 3; ++a) {
-        idx[a] = _mm256_cvttps_epi32(_mm256_min_ps(_mm256_max_ps(pos[a], _mm256_setzero_ps()), top[a]));
-        frac[a] = _mm256_sub_ps(pos[a], _mm256_cvtepi32_ps(idx[a]));
+        idx[a] = _mm256_cvttps_epi32(_mm256_min_ps(_mm256_max_ps(pos[a], _mm256_setzero_ps()), g.top[a]));
+        if (frac != nullptr) frac[a] = _mm256_sub_ps(pos[a], _mm256_cvtepi32_ps(idx[a]));
     }
     return _mm256_add_epi32(
-        idx[0], _mm256_add_epi32(_mm256_mullo_epi32(idx[1], sy), _mm256_mullo_epi32(idx[2], sz)));
+        idx[0], _mm256_add_epi32(_mm256_mullo_epi32(idx[1], g.sy), _mm256_mullo_epi32(idx[2], g.sz)));
 }
 
 template <bool Shade, bool GradOpacity, bool Skip>
 SHEARCAST_AVX2 __attribute__((flatten)) void march8_avx2(const Frame& f, const PacketLanes& p, float out[8][4]) {
     const __m256 zero = _mm256_setzero_ps(), one = _mm256_set1_ps(1.0f);
     const __m256i izero = _mm256_setzero_si256();
-    const __m256i offv = _mm256_load_si256(reinterpret_cast<const __m256i*>(p.off));
-    const __m256i beginv = _mm256_load_si256(reinterpret_cast<const __m256i*>(p.begin));
-    const __m256i endv = _mm256_load_si256(reinterpret_cast<const __m256i*>(p.end));
-    __m256 o[3], d[3], top[3], inv_block[3], last_block[3];
-    for (int a = 0; a < 3; ++a) {
-        o[a] = _mm256_load_ps(p.o[a]);
-        d[a] = _mm256_load_ps(p.d[a]);
-        inv_block[a] = _mm256_set1_ps(f.inv_block[a]);
-        last_block[a] = _mm256_set1_ps(f.last_block[a]);
-    }
+    PacketGeometry g;
+    packet_geometry(f, p, g);
     const Sampler& sm = f.sampler;
-    top[0] = _mm256_set1_ps(sm.top[0]);
-    top[1] = _mm256_set1_ps(sm.top[1]);
-    top[2] = _mm256_set1_ps(sm.top[2]);
-    const __m256i sy = _mm256_set1_epi32(static_cast<int>(sm.sy));
-    const __m256i sz = _mm256_set1_epi32(static_cast<int>(sm.sz));
-    const __m256i bx = _mm256_set1_epi32(f.bx), by = _mm256_set1_epi32(f.by);
     const int corner[8] = {0,
                            static_cast<int>(sm.ox),
                            static_cast<int>(sm.oy),
@@ -1052,21 +1069,21 @@ SHEARCAST_AVX2 __attribute__((flatten)) void march8_avx2(const Frame& f, const P
 
     __m256 c[3] = {zero, zero, zero}, acc = zero;
     // Lanes still marching: a ray and not yet opaque.
-    __m256i live = _mm256_cmpgt_epi32(endv, beginv);
+    __m256i live = rays8(g);
     for (int k = p.first_step; k < p.last_step; ++k) {
         const __m256i kv = _mm256_set1_epi32(k);
-        const __m256i active = active8(live, beginv, endv, kv);
+        const __m256i active = active8(g, live, kv);
         if (_mm256_testz_si256(active, active)) {
             if (_mm256_testz_si256(live, live)) break;
             continue;
         }
         __m256 pos[3];
-        const __m256 t = position8(o, d, offv, kv, pos);
+        position8(g, kv, pos);
         __m256i sample = active;
         if constexpr (Skip) {
             // The block of each lane's sample (block_of) and its distance to a visible block.
             __m256i b[3];
-            const __m256i block = block8(pos, inv_block, last_block, bx, by, b);
+            const __m256i block = block8(g, pos, b);
             const __m256i dist = _mm256_and_si256(
                 _mm256_mask_i32gather_epi32(izero, reinterpret_cast<const int*>(f.distance), block,
                                             active, 1),
@@ -1112,16 +1129,10 @@ SHEARCAST_AVX2 __attribute__((flatten)) void march8_avx2(const Frame& f, const P
         // Prefetch the cells kPacketPrefetch steps ahead for every lane (marching waits on
         // memory; in steps where no lane samples, the lanes are in empty space and skip on).
         {
-            const __m256 ta = _mm256_add_ps(t, _mm256_set1_ps(static_cast<float>(kPacketPrefetch)));
-            __m256i ia[3];
-            for (int a = 0; a < 3; ++a) {
-                const __m256 pa = _mm256_add_ps(o[a], _mm256_mul_ps(ta, d[a]));
-                ia[a] = _mm256_cvttps_epi32(_mm256_min_ps(_mm256_max_ps(pa, zero), top[a]));
-            }
+            __m256 pa[3];
+            position8(g, _mm256_add_epi32(kv, _mm256_set1_epi32(kPacketPrefetch)), pa);
             alignas(32) int ahead[8];
-            _mm256_store_si256(reinterpret_cast<__m256i*>(ahead),
-                               _mm256_add_epi32(ia[0], _mm256_add_epi32(_mm256_mullo_epi32(ia[1], sy),
-                                                                        _mm256_mullo_epi32(ia[2], sz))));
+            _mm256_store_si256(reinterpret_cast<__m256i*>(ahead), cell8(g, pa, nullptr));
             const char* at = Shade ? reinterpret_cast<const char*>(records)
                                    : reinterpret_cast<const char*>(values);
             constexpr std::ptrdiff_t kSize = Shade ? 8 : 2;  // bytes per voxel read
@@ -1135,7 +1146,7 @@ SHEARCAST_AVX2 __attribute__((flatten)) void march8_avx2(const Frame& f, const P
         }
         // The cells (Sampler::cell).
         __m256 frac[3];
-        const __m256i base = cell8(pos, top, sy, sz, frac);
+        const __m256i base = cell8(g, pos, frac);
         // The value at the eight corners (and the x gradient, from the same words).
         __m256 q[8];
         __m256i lo_words[8];
@@ -1257,21 +1268,9 @@ SHEARCAST_AVX2 __attribute__((flatten)) void march8_extremum_avx2(const Frame& f
                                                                   const PacketLanes& p,
                                                                   float out[8][4]) {
     const __m256i izero = _mm256_setzero_si256();
-    const __m256i offv = _mm256_load_si256(reinterpret_cast<const __m256i*>(p.off));
-    const __m256i beginv = _mm256_load_si256(reinterpret_cast<const __m256i*>(p.begin));
-    const __m256i endv = _mm256_load_si256(reinterpret_cast<const __m256i*>(p.end));
+    PacketGeometry g;
+    packet_geometry(f, p, g);
     const Sampler& sm = f.sampler;
-    __m256 o[3], d[3], top[3], inv_block[3], last_block[3];
-    for (int a = 0; a < 3; ++a) {
-        o[a] = _mm256_load_ps(p.o[a]);
-        d[a] = _mm256_load_ps(p.d[a]);
-        top[a] = _mm256_set1_ps(sm.top[a]);
-        inv_block[a] = _mm256_set1_ps(f.inv_block[a]);
-        last_block[a] = _mm256_set1_ps(f.last_block[a]);
-    }
-    const __m256i sy = _mm256_set1_epi32(static_cast<int>(sm.sy));
-    const __m256i sz = _mm256_set1_epi32(static_cast<int>(sm.sz));
-    const __m256i bx = _mm256_set1_epi32(f.bx), by = _mm256_set1_epi32(f.by);
     // Corner pairs along x (x0 low, x1 high), as in Sampler::value().
     const __m256i pair[4] = {izero, _mm256_set1_epi32(static_cast<int>(sm.oy)),
                              _mm256_set1_epi32(static_cast<int>(sm.oz)),
@@ -1279,19 +1278,19 @@ SHEARCAST_AVX2 __attribute__((flatten)) void march8_extremum_avx2(const Frame& f
     const int* values = reinterpret_cast<const int*>(sm.q);
     // The block bounds (uint16) gathered as 32-bit words (the arrays are padded by one).
     const int* bounds = reinterpret_cast<const int*>(Max ? f.block_max : f.block_min);
-    const __m256i live = _mm256_cmpgt_epi32(endv, beginv);
+    const __m256i live = rays8(g);
     __m256 best = _mm256_set1_ps(Max ? -std::numeric_limits<float>::infinity()
                                      : std::numeric_limits<float>::infinity());
     for (int k = p.first_step; k < p.last_step; ++k) {
         const __m256i kv = _mm256_set1_epi32(k);
-        const __m256i active = active8(live, beginv, endv, kv);
+        const __m256i active = active8(g, live, kv);
         if (_mm256_testz_si256(active, active)) continue;
         __m256 pos[3];
-        position8(o, d, offv, kv, pos);
+        position8(g, kv, pos);
         __m256i sample = active;
         if constexpr (Skip) {
             __m256i b[3];
-            const __m256i block = block8(pos, inv_block, last_block, bx, by, b);
+            const __m256i block = block8(g, pos, b);
             const __m256 bound = _mm256_cvtepi32_ps(_mm256_and_si256(
                 _mm256_mask_i32gather_epi32(izero, bounds, block, active, 2), _mm256_set1_epi32(0xFFFF)));
             // ExtremumRay::skip: the block cannot beat the running extremum.
@@ -1300,7 +1299,7 @@ SHEARCAST_AVX2 __attribute__((flatten)) void march8_extremum_avx2(const Frame& f
             if (_mm256_testz_si256(sample, sample)) continue;
         }
         __m256 frac[3];
-        const __m256i base = cell8(pos, top, sy, sz, frac);
+        const __m256i base = cell8(g, pos, frac);
         __m256 q[8];
         for (int n = 0; n < 4; ++n) {
             const __m256i w = _mm256_mask_i32gather_epi32(izero, values, _mm256_add_epi32(base, pair[n]),
@@ -1329,8 +1328,8 @@ SHEARCAST_AVX2 __attribute__((flatten)) void march8_extremum_avx2(const Frame& f
 // The packet march of a state (composite or extremum).
 template <typename State, bool Skip>
 void march_packet(const Frame& f, const PacketLanes& p, float out[8][4]) {
-    if constexpr (std::is_same_v<State, ExtremumRay<true>> || std::is_same_v<State, ExtremumRay<false>>) {
-        march8_extremum_avx2<std::is_same_v<State, ExtremumRay<true>>, Skip>(f, p, out);
+    if constexpr (PacketState<State>::kExtremum) {
+        march8_extremum_avx2<PacketState<State>::kMax, Skip>(f, p, out);
     } else {
         march8_avx2<PacketState<State>::kShade, PacketState<State>::kGradOpacity, Skip>(f, p, out);
     }
@@ -1350,7 +1349,7 @@ void trace_packet(const Frame& f, int px, int py, int x1, int y1, float* image) 
     }
     float res[8][4];
     PacketLanes p;
-    if (setup_lanes(f, rays, hit, 8, p)) {
+    if (setup_lanes(f, rays, hit, p)) {
         march_packet<State, Skip>(f, p, res);
     } else {
         for (int i = 0; i < 8; ++i) {
