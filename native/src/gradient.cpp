@@ -3,7 +3,9 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <limits>
+#include <string>
 
 #include "shearcast/error.hpp"
 #include "shearcast/parallel.hpp"
@@ -124,6 +126,218 @@ GradientField compute_gradients(const VolumeGrid& grid, const Mat3& index_to_wor
     });
     for (float& v : slice_max) v = std::sqrt(v);
     field.max_magnitude = *std::max_element(slice_max.begin(), slice_max.end());
+    return field;
+}
+
+namespace {
+
+// round(8 log2 m) for a positive normal float m: the exponent's octaves and the mantissa's
+// eighths, against the half-step thresholds 2^((j + 0.5) / 8).
+// 2^((j + 0.5) / 8), j = 0..7.
+constexpr float kHalfEighths[8] = {1.0442737824f, 1.1387886347f, 1.2418578120f, 1.3542555469f,
+                                   1.4768261459f, 1.6104903319f, 1.7562521603f, 1.9152065613f};
+
+int eighth_octave_level(float m) {
+    std::uint32_t bits;
+    std::memcpy(&bits, &m, sizeof bits);
+    const int e = static_cast<int>(bits >> 23) - 127;
+    const std::uint32_t unit = (bits & 0x7FFFFFu) | 0x3F800000u;  // the mantissa in [1, 2)
+    float mant;
+    std::memcpy(&mant, &unit, sizeof mant);
+    int r = 0;
+    for (float t : kHalfEighths) r += mant >= t ? 1 : 0;
+    return 8 * e + r;
+}
+
+constexpr int kNoLevel = std::numeric_limits<int>::min();
+
+// Level k = max(1, l - top + 63) into bits 26..31 of the records o whose level l is not
+// kNoLevel (those keep level 0).
+void set_levels(std::uint32_t* o, const int* level, int n, int top) {
+    int i = 0;
+#if defined(__SSE2__)
+    const __m128i offset = _mm_set1_epi32(63 - top), one = _mm_set1_epi32(1);
+    const __m128i none = _mm_set1_epi32(kNoLevel);
+    for (; i + 4 <= n; i += 4) {
+        const __m128i l = _mm_loadu_si128(reinterpret_cast<const __m128i*>(level + i));
+        const __m128i k = _mm_add_epi32(l, offset);  // kNoLevel wraps: masked below
+        const __m128i low = _mm_cmplt_epi32(k, one);
+        const __m128i kk = _mm_or_si128(_mm_and_si128(low, one), _mm_andnot_si128(low, k));
+        const __m128i keep = _mm_andnot_si128(_mm_cmpeq_epi32(l, none), _mm_slli_epi32(kk, 26));
+        __m128i* at = reinterpret_cast<__m128i*>(o + i);
+        _mm_storeu_si128(at, _mm_or_si128(_mm_loadu_si128(at), keep));
+    }
+#endif
+    for (; i < n; ++i) {
+        if (level[i] == kNoLevel) continue;
+        o[i] |= static_cast<std::uint32_t>(std::max(1, level[i] - top + 63)) << 26;
+    }
+}
+
+// Levels k > 0 of the records o lowered by `shift` (at least 1).
+void shift_levels(std::uint32_t* o, int n, int shift) {
+    int i = 0;
+#if defined(__SSE2__)
+    const __m128i by = _mm_set1_epi32(shift), one = _mm_set1_epi32(1);
+    const __m128i rest = _mm_set1_epi32(0x03FFFFFF);
+    for (; i + 4 <= n; i += 4) {
+        __m128i* at = reinterpret_cast<__m128i*>(o + i);
+        const __m128i w = _mm_loadu_si128(at);
+        const __m128i k = _mm_srli_epi32(w, 26);
+        const __m128i s = _mm_sub_epi32(k, by);
+        const __m128i low = _mm_cmplt_epi32(s, one);
+        const __m128i ks = _mm_or_si128(_mm_and_si128(low, one), _mm_andnot_si128(low, s));
+        const __m128i flat = _mm_cmpeq_epi32(k, _mm_setzero_si128());
+        _mm_storeu_si128(at, _mm_or_si128(_mm_and_si128(w, rest),
+                                          _mm_andnot_si128(flat, _mm_slli_epi32(ks, 26))));
+    }
+#endif
+    for (; i < n; ++i) {
+        const std::uint32_t k = o[i] >> 26;
+        if (k == 0) continue;
+        o[i] = (o[i] & 0x03FFFFFFu) | static_cast<std::uint32_t>(std::max(1, static_cast<int>(k) - shift)) << 26;
+    }
+}
+
+}  // namespace
+
+PackedGradientField compute_packed_gradients(const VolumeGrid& grid, const Mat3& index_to_world,
+                                             double value_scale, int threads) {
+    const GradientSetup setup = gradient_setup(grid, index_to_world, value_scale, threads);
+    if (setup.q_max > kPackedMaxValue) {
+        throw ParameterError("packed gradient records need quantized values <= " +
+                             std::to_string(kPackedMaxValue) + ", the volume has " +
+                             std::to_string(setup.q_max));
+    }
+    PackedGradientField field;
+    field.nx = grid.nx;
+    field.ny = grid.ny;
+    field.nz = grid.nz;
+    // Not zero-filled: the parallel pass below is the first touch (buffer.hpp).
+    field.r.allocate(grid.voxel_count());
+    std::uint32_t* out = field.r.data();
+    const int nx = grid.nx;
+    // |octahedral point| per direction code (as the four-wide loop computes it).
+    std::vector<float> length(static_cast<std::size_t>(kPackedDirectionSide) * kPackedDirectionSide);
+    for (std::size_t d = 0; d < length.size(); ++d) {
+        float n[3];
+        packed_direction(static_cast<std::uint32_t>(d), n);
+        const float x = std::fabs(n[0]), y = std::fabs(n[1]);
+        length[d] = std::sqrt((x * x + y * y) + n[2] * n[2]);
+    }
+    // Each row's levels are first stored relative to the row's largest level; rows below the
+    // volume's largest are shifted down afterwards, which gives exactly the levels relative
+    // to the volume's (a level clamped to 1 stays 1 either way).
+    const std::size_t rows = grid.voxel_count() / static_cast<std::size_t>(nx);
+    std::vector<int> row_level(rows, kNoLevel);
+    for_each_gradient(grid, setup.m, threads,
+                      [&](int, std::size_t first, const float* gx, const float* gy,
+                          const float* gz) {
+        std::uint32_t* o = out + first;
+        const std::uint16_t* q = grid.data + first;
+        thread_local std::vector<int> level;
+        level.resize(static_cast<std::size_t>(nx));
+        int top = kNoLevel;
+        int i = 0;
+#if defined(__SSE2__)
+        // Four voxels at a time (the encoding only needs to be deterministic, not equal to
+        // the scalar loop's): direction code, level and the zero test as below.
+        {
+            const __m128 sign = _mm_set1_ps(-0.0f), one = _mm_set1_ps(1.0f);
+            const __m128 tiny = _mm_set1_ps(std::numeric_limits<float>::min());
+            __m128i best = _mm_set1_epi32(kNoLevel);
+            for (; i + 4 <= nx; i += 4) {
+                const __m128 x = _mm_loadu_ps(gx + i), y = _mm_loadu_ps(gy + i),
+                             z = _mm_loadu_ps(gz + i);
+                const __m128 m = _mm_sqrt_ps(
+                    _mm_add_ps(_mm_add_ps(_mm_mul_ps(x, x), _mm_mul_ps(y, y)), _mm_mul_ps(z, z)));
+                const __m128 live = _mm_cmpge_ps(m, tiny);
+                const __m128 ax = _mm_andnot_ps(sign, x), ay = _mm_andnot_ps(sign, y);
+                const __m128 l1 = _mm_add_ps(_mm_add_ps(ax, ay), _mm_andnot_ps(sign, z));
+                const __m128 inv = _mm_div_ps(one, _mm_or_ps(l1, _mm_andnot_ps(live, one)));
+                __m128 px = _mm_mul_ps(x, inv), py = _mm_mul_ps(y, inv);
+                const __m128 below = _mm_cmplt_ps(z, _mm_setzero_ps());
+                const __m128 ox = _mm_or_ps(_mm_sub_ps(one, _mm_andnot_ps(sign, py)), _mm_and_ps(px, sign));
+                const __m128 oy = _mm_or_ps(_mm_sub_ps(one, _mm_andnot_ps(sign, px)), _mm_and_ps(py, sign));
+                px = _mm_or_ps(_mm_and_ps(below, ox), _mm_andnot_ps(below, px));
+                py = _mm_or_ps(_mm_and_ps(below, oy), _mm_andnot_ps(below, py));
+                // Nearest grid point: (p * 63 + 63.5) truncated, clamped to 0..126.
+                auto grid_index = [&](__m128 p) {
+                    const __m128 t = _mm_add_ps(_mm_mul_ps(p, _mm_set1_ps(63.0f)), _mm_set1_ps(63.5f));
+                    return _mm_cvttps_epi32(_mm_min_ps(_mm_max_ps(t, _mm_setzero_ps()), _mm_set1_ps(126.0f)));
+                };
+                const __m128i ix = grid_index(px), iy = grid_index(py);
+                // The grid point's length: (ix - 63) / 63 and (iy - 63) / 63, z = 1 - |x| - |y|,
+                // folded where z < 0 (the fold keeps |x| + |y| + |z| = 1 and changes x, y).
+                const __m128 step = _mm_set1_ps(kPackedDirectionStep);
+                const __m128 cx = _mm_mul_ps(_mm_cvtepi32_ps(_mm_sub_epi32(ix, _mm_set1_epi32(63))), step);
+                const __m128 cy = _mm_mul_ps(_mm_cvtepi32_ps(_mm_sub_epi32(iy, _mm_set1_epi32(63))), step);
+                const __m128 acx = _mm_andnot_ps(sign, cx), acy = _mm_andnot_ps(sign, cy);
+                const __m128 cz = _mm_sub_ps(_mm_sub_ps(one, acx), acy);
+                const __m128 fold = _mm_cmplt_ps(cz, _mm_setzero_ps());
+                const __m128 fx = _mm_or_ps(_mm_and_ps(fold, _mm_sub_ps(one, acy)), _mm_andnot_ps(fold, acx));
+                const __m128 fy = _mm_or_ps(_mm_and_ps(fold, _mm_sub_ps(one, acx)), _mm_andnot_ps(fold, acy));
+                const __m128 len = _mm_sqrt_ps(_mm_add_ps(_mm_add_ps(_mm_mul_ps(fx, fx), _mm_mul_ps(fy, fy)),
+                                                          _mm_mul_ps(cz, cz)));
+                // round(8 log2(m / len)): eighth_octave_level, four at a time.
+                const __m128 r = _mm_div_ps(_mm_or_ps(m, _mm_andnot_ps(live, one)), len);
+                const __m128i bits = _mm_castps_si128(r);
+                const __m128i e = _mm_sub_epi32(_mm_srli_epi32(bits, 23), _mm_set1_epi32(127));
+                const __m128 mant = _mm_castsi128_ps(_mm_or_si128(
+                    _mm_and_si128(bits, _mm_set1_epi32(0x7FFFFF)), _mm_set1_epi32(0x3F800000)));
+                __m128i steps = _mm_setzero_si128();
+                for (float t : kHalfEighths) {
+                    steps = _mm_sub_epi32(steps, _mm_castps_si128(_mm_cmpge_ps(mant, _mm_set1_ps(t))));
+                }
+                __m128i l = _mm_add_epi32(_mm_slli_epi32(e, 3), steps);
+                const __m128i on = _mm_castps_si128(live);
+                l = _mm_or_si128(_mm_and_si128(on, l), _mm_andnot_si128(on, _mm_set1_epi32(kNoLevel)));
+                _mm_storeu_si128(reinterpret_cast<__m128i*>(level.data() + i), l);
+                // Largest level (signed 32-bit max without SSE4.1).
+                const __m128i gt = _mm_cmpgt_epi32(l, best);
+                best = _mm_or_si128(_mm_and_si128(gt, l), _mm_andnot_si128(gt, best));
+                // Direction code iy * 127 + ix (exact in float), with the value.
+                const __m128i d = _mm_cvtps_epi32(_mm_add_ps(
+                    _mm_mul_ps(_mm_cvtepi32_ps(iy), _mm_set1_ps(static_cast<float>(kPackedDirectionSide))),
+                    _mm_cvtepi32_ps(ix)));
+                const __m128i qv = _mm_unpacklo_epi16(
+                    _mm_loadl_epi64(reinterpret_cast<const __m128i*>(q + i)), _mm_setzero_si128());
+                const __m128i word = _mm_or_si128(qv, _mm_and_si128(on, _mm_slli_epi32(d, 12)));
+                _mm_storeu_si128(reinterpret_cast<__m128i*>(o + i), word);
+            }
+            alignas(16) int lanes[4];
+            _mm_store_si128(reinterpret_cast<__m128i*>(lanes), best);
+            top = std::max(std::max(lanes[0], lanes[1]), std::max(lanes[2], lanes[3]));
+        }
+#endif
+        for (; i < nx; ++i) {
+            const float m = std::sqrt(gx[i] * gx[i] + gy[i] * gy[i] + gz[i] * gz[i]);
+            if (!(m >= std::numeric_limits<float>::min())) {  // zero (or below normal floats)
+                o[i] = q[i];
+                level[static_cast<std::size_t>(i)] = kNoLevel;
+                continue;
+            }
+            const std::uint32_t d = packed_direction_code(gx[i], gy[i], gz[i]);
+            o[i] = q[i] | d << 12;
+            const int l = eighth_octave_level(m / length[d]);
+            level[static_cast<std::size_t>(i)] = l;
+            top = std::max(top, l);
+        }
+        if (top != kNoLevel) set_levels(o, level.data(), nx, top);
+        row_level[first / static_cast<std::size_t>(nx)] = top;
+    });
+    const int top = *std::max_element(row_level.begin(), row_level.end());
+    if (top == kNoLevel) {  // no gradient anywhere: every level is 0
+        field.scale = 1.0f;
+        return field;
+    }
+    parallel_for(static_cast<long>(rows), threads, [&](long row, int) {
+        const int level = row_level[static_cast<std::size_t>(row)];
+        if (level == kNoLevel || level == top) return;
+        const int shift = top - level;
+        shift_levels(out + static_cast<std::size_t>(row) * static_cast<std::size_t>(nx), nx, shift);
+    });
+    field.scale = static_cast<float>(std::exp2(top / 8.0));
     return field;
 }
 

@@ -55,6 +55,11 @@ struct Ray {
     double lattice = 0.0;
 };
 
+// What a march reads per sample besides the volume: nothing (the values alone), the 8-byte
+// (q, gx, gy, gz) records or the 4-byte packed gradient records (gradient.hpp; shaded frames
+// without gradient opacity of volumes whose values fit 12 bits).
+enum class Records { none, gradients, packed };
+
 // The per-sample helpers must inline into the march (GCC otherwise keeps some out of line).
 #if defined(__GNUC__)
 #define SHEARCAST_HOT inline __attribute__((always_inline))
@@ -152,17 +157,24 @@ struct Sampler {
 #endif
     }
 
-    // Prefetch the cache lines a cell reads: the (value, gradient) records of vg when Records,
-    // else the volume's.
-    template <bool Records>
-    SHEARCAST_HOT void prefetch(const Cell& c, const std::int16_t* vg) const {
+    // Prefetch the cache lines a cell reads: the (value, gradient) records of vg, the packed
+    // records of vp or the volume's values, as R says.
+    template <Records R>
+    SHEARCAST_HOT void prefetch(const Cell& c, const std::int16_t* vg,
+                                const std::uint32_t* vp) const {
 #if defined(__GNUC__)
-        if constexpr (Records) {
+        if constexpr (R == Records::gradients) {
             const std::int16_t* h = vg + 4 * c.base;
             __builtin_prefetch(h);
             __builtin_prefetch(h + 4 * oy);
             __builtin_prefetch(h + 4 * oz);
             __builtin_prefetch(h + 4 * (oz + oy));
+        } else if constexpr (R == Records::packed) {
+            const std::uint32_t* h = vp + c.base;
+            __builtin_prefetch(h);
+            __builtin_prefetch(h + oy);
+            __builtin_prefetch(h + oz);
+            __builtin_prefetch(h + oz + oy);
         } else {
             const std::uint16_t* p = q + c.base;
             __builtin_prefetch(p);
@@ -171,7 +183,7 @@ struct Sampler {
             __builtin_prefetch(p + oz + oy);
         }
 #endif
-        (void)c, (void)vg;
+        (void)c, (void)vg, (void)vp;
     }
 
     SHEARCAST_HOT float value(const Cell& c) const {
@@ -253,6 +265,46 @@ struct Sampler {
         }
     }
 
+    // value_gradient() from the packed records vp (gradient.hpp): each corner decoded to
+    // (q, gx, gy, gz) before the field's scale (decode_packed_gradient), then the same
+    // interpolation and scaling, lane by lane as the packets' (march8_avx2).
+    SHEARCAST_HOT void value_packed(const Cell& c, const std::uint32_t* vp, const float scale[4],
+                                    float out[4]) const {
+        const std::uint32_t* p = vp + c.base;
+        auto corner = [](std::uint32_t w, float o[4]) {
+            o[0] = static_cast<float>(w & 0xFFFu);
+            decode_packed_gradient(w, o + 1);
+        };
+#if defined(__SSE2__)
+        auto lerp4 = [](__m128 a, __m128 b, __m128 t) {
+            return _mm_add_ps(a, _mm_mul_ps(t, _mm_sub_ps(b, a)));
+        };
+        auto load = [&](std::ptrdiff_t at) {
+            alignas(16) float o[4];
+            corner(p[at], o);
+            return _mm_load_ps(o);
+        };
+        const __m128 fx = _mm_set1_ps(c.f[0]), fy = _mm_set1_ps(c.f[1]);
+        auto pair = [&](std::ptrdiff_t at) { return lerp4(load(at), load(at + ox), fx); };
+        const __m128 lo = lerp4(pair(0), pair(oy), fy);
+        const __m128 hi = lerp4(pair(oz), pair(oz + oy), fy);
+        const __m128 r = lerp4(lo, hi, _mm_set1_ps(c.f[2]));
+        _mm_storeu_ps(out, _mm_mul_ps(r, _mm_loadu_ps(scale)));
+#else
+        float k[8][4];
+        const std::ptrdiff_t at[8] = {0, ox, oy, oy + ox, oz, oz + ox, oz + oy, oz + oy + ox};
+        for (int n = 0; n < 8; ++n) corner(p[at[n]], k[n]);
+        for (int r = 0; r < 4; ++r) {
+            const float c00 = lerp(k[0][r], k[1][r], c.f[0]);
+            const float c10 = lerp(k[2][r], k[3][r], c.f[0]);
+            const float c01 = lerp(k[4][r], k[5][r], c.f[0]);
+            const float c11 = lerp(k[6][r], k[7][r], c.f[0]);
+            const float v = lerp(lerp(c00, c10, c.f[1]), lerp(c01, c11, c.f[1]), c.f[2]);
+            out[r] = v * scale[r];
+        }
+#endif
+    }
+
 #if defined(SHEARCAST_AVX2_DISPATCH)
     // value_gradient() with AVX2: the two corner pairs along x of each z slice are
     // interpolated as one 8-wide vector, y as one more, z 4-wide. Every lane computes the
@@ -293,7 +345,9 @@ struct RayCaster::Frame {
 
     // Sampling and classification.
     Sampler sampler;
-    const std::int16_t* vg = nullptr;  // (q, gx, gy, gz) per voxel, when gradients are needed
+    // The per-voxel records of shaded or gradient-opacity frames (one of the two).
+    const std::int16_t* vg = nullptr;   // (q, gx, gy, gz)
+    const std::uint32_t* vp = nullptr;  // packed gradient records (gradient.hpp)
     float gradient_scale[4] = {1.0f, 0.0f, 0.0f, 0.0f};  // (1, s, s, s): see value_gradient()
     TransferTable corrected;           // alpha per sample (composite)
     // Per segment e of `corrected` (entries e, e + 1): 0 when both alphas are 0, so that every
@@ -548,16 +602,20 @@ struct BlockWalk {
     }
 };
 
-// Per-mode ray state. Each provides: kRecords (whether a sample is read from the value and
-// gradient records, s = (value, gradient), or from the volume, s = (value)),
+// Per-mode ray state. Each provides: kRecords (whether a sample is read from the exact or
+// the packed value and gradient records, s = (value, gradient), or from the volume,
+// s = (value)),
 // skip(f, block) (-1 when the block must be sampled, else the radius r >= 0 of an
 // all-skippable cube of blocks around it), add(f, ray, cell, s, m) (take sample m; returns
 // true to stop the ray) and finish(out).
-template <bool Shade, bool GradOpacity>
+template <bool Shade, bool GradOpacity, bool Packed>
 struct CompositeRay {
     // Shaded samples read value and gradient together (one 4-wide interpolation costs less
-    // than the scalar value alone, so transparent samples do not read the volume first).
-    static constexpr bool kRecords = Shade || GradOpacity;
+    // than the scalar value alone, so transparent samples do not read the volume first), from
+    // the packed records when Packed (not with gradient opacity).
+    static constexpr Records kRecords =
+        (Shade || GradOpacity) ? (Packed && !GradOpacity ? Records::packed : Records::gradients)
+                               : Records::none;
     float c[3] = {0.0f, 0.0f, 0.0f};
     float a = 0.0f;
 
@@ -573,7 +631,7 @@ struct CompositeRay {
         float alpha = f.corrected.alpha_at(e, t);
         if (alpha <= 0.0f) return false;
         float g[3];
-        if constexpr (kRecords) g[0] = s[1], g[1] = s[2], g[2] = s[3];
+        if constexpr (kRecords != Records::none) g[0] = s[1], g[1] = s[2], g[2] = s[3];
         if constexpr (GradOpacity) {
             alpha *= f.corrected.gradient_factor(std::sqrt(g[0] * g[0] + g[1] * g[1] + g[2] * g[2]));
             if (alpha <= 0.0f) return false;
@@ -609,7 +667,7 @@ inline void classify_projection(const Frame& f, float v, float out[4]) {
 
 template <bool Max>
 struct ExtremumRay {
-    static constexpr bool kRecords = false;
+    static constexpr Records kRecords = Records::none;
     float best = Max ? -std::numeric_limits<float>::infinity()
                      : std::numeric_limits<float>::infinity();
 
@@ -629,7 +687,7 @@ struct ExtremumRay {
 };
 
 struct AverageRay {
-    static constexpr bool kRecords = false;
+    static constexpr Records kRecords = Records::none;
     float sum = 0.0f;
     int skip(const Frame&, int) const { return -1; }
     bool add(const Frame&, const Ray&, const Cell&, const float* s, int) {
@@ -643,7 +701,7 @@ struct AverageRay {
 
 template <bool Shade>
 struct IsoRay {
-    static constexpr bool kRecords = false;  // the gradient is read at the refined hit only
+    static constexpr Records kRecords = Records::none;  // the normal is read at the hit only
     float out_rgba[4] = {0.0f, 0.0f, 0.0f, 0.0f};
 
     int skip(const Frame& f, int block) const { return static_cast<int>(f.distance[block]) - 1; }
@@ -666,7 +724,11 @@ struct IsoRay {
         f.raw->lookup(f.iso, rgba);
         if constexpr (Shade) {
             float vg[4];
-            f.sampler.value_gradient(hit, f.vg, f.gradient_scale, vg);
+            if (f.vp != nullptr) {
+                f.sampler.value_packed(hit, f.vp, f.gradient_scale, vg);
+            } else {
+                f.sampler.value_gradient(hit, f.vg, f.gradient_scale, vg);
+            }
             f.shading.shade(vg + 1, rgba, out_rgba);
         } else {
             (void)hit;
@@ -718,13 +780,15 @@ struct Marcher {
             const Cell& cell = ring[m & kMask];
             Cell& ahead = ring[ready & kMask];
             ahead = cell_at(ready);
-            f.sampler.template prefetch<State::kRecords>(ahead, f.vg);
+            f.sampler.template prefetch<State::kRecords>(ahead, f.vg, f.vp);
             float s[4];
-            if constexpr (Wide) {
+            if constexpr (State::kRecords == Records::packed) {
+                f.sampler.value_packed(cell, f.vp, f.gradient_scale, s);
+            } else if constexpr (Wide) {
 #if defined(SHEARCAST_AVX2_DISPATCH)
                 f.sampler.value_gradient_avx2(cell, f.vg, f.gradient_scale, s);
 #endif
-            } else if constexpr (State::kRecords) {
+            } else if constexpr (State::kRecords == Records::gradients) {
                 f.sampler.value_gradient(cell, f.vg, f.gradient_scale, s);
             } else {
                 s[0] = f.sampler.value(cell);
@@ -777,7 +841,7 @@ struct Marcher {
         ready = std::max(ready, m);
         for (; ready < m + kPrefetch; ++ready) {
             ring[ready & kMask] = cell_at(ready);
-            f.sampler.template prefetch<State::kRecords>(ring[ready & kMask], f.vg);
+            f.sampler.template prefetch<State::kRecords>(ring[ready & kMask], f.vg, f.vp);
         }
         end = next;
         return true;
@@ -848,10 +912,10 @@ template <typename State>
 struct PacketState {
     static constexpr bool kPackets = false, kExtremum = false;
 };
-template <bool Shade, bool GradOpacity>
-struct PacketState<CompositeRay<Shade, GradOpacity>> {
+template <bool Shade, bool GradOpacity, bool Packed>
+struct PacketState<CompositeRay<Shade, GradOpacity, Packed>> {
     static constexpr bool kPackets = true, kExtremum = false, kShade = Shade,
-                          kGradOpacity = GradOpacity;
+                          kGradOpacity = GradOpacity, kPacked = Packed;
 };
 template <bool Max>
 struct PacketState<ExtremumRay<Max>> {
@@ -947,6 +1011,38 @@ SHEARCAST_AVX2 SHEARCAST_HOT __m256 dot8(const __m256 u[3], const __m256 v[3]) {
                          _mm256_mul_ps(u[2], v[2]));
 }
 
+// decode_packed_gradient of eight records: the same float operations in the same order (the
+// fold as copysign, 1 - |y| being positive; level 0 as length 0).
+SHEARCAST_AVX2 SHEARCAST_HOT void decode_packed8(__m256i w, __m256 g[3]) {
+    const __m256 one = _mm256_set1_ps(1.0f), half = _mm256_set1_ps(0.5f);
+    const __m256 sign = _mm256_castsi256_ps(_mm256_set1_epi32(static_cast<int>(0x80000000u)));
+    const __m256i d = _mm256_and_si256(_mm256_srli_epi32(w, 12), _mm256_set1_epi32(0x3FFF));
+    const __m256i iy = _mm256_cvttps_epi32(_mm256_mul_ps(
+        _mm256_add_ps(_mm256_cvtepi32_ps(d), half), _mm256_set1_ps(1.0f / kPackedDirectionSide)));
+    const __m256i ix = _mm256_sub_epi32(d, _mm256_mullo_epi32(iy, _mm256_set1_epi32(kPackedDirectionSide)));
+    const __m256i centre = _mm256_set1_epi32(63);
+    const __m256 step = _mm256_set1_ps(kPackedDirectionStep);
+    const __m256 px = _mm256_mul_ps(_mm256_cvtepi32_ps(_mm256_sub_epi32(ix, centre)), step);
+    const __m256 py = _mm256_mul_ps(_mm256_cvtepi32_ps(_mm256_sub_epi32(iy, centre)), step);
+    const __m256 ax = _mm256_andnot_ps(sign, px), ay = _mm256_andnot_ps(sign, py);
+    const __m256 pz = _mm256_sub_ps(_mm256_sub_ps(one, ax), ay);
+    const __m256 fold = _mm256_cmp_ps(pz, _mm256_setzero_ps(), _CMP_LT_OQ);
+    const __m256 fx = _mm256_or_ps(_mm256_sub_ps(one, ay), _mm256_and_ps(px, sign));
+    const __m256 fy = _mm256_or_ps(_mm256_sub_ps(one, ax), _mm256_and_ps(py, sign));
+    // packed_length: kEighthOctave[(k + 1) & 7] * 2^((k + 1) / 8 - 8), 0 for k = 0.
+    const __m256i k = _mm256_srli_epi32(w, 26);
+    const __m256i k1 = _mm256_add_epi32(k, _mm256_set1_epi32(1));
+    const __m256 pow2 = _mm256_castsi256_ps(_mm256_slli_epi32(
+        _mm256_add_epi32(_mm256_srli_epi32(k1, 3), _mm256_set1_epi32(127 - 8)), 23));
+    const __m256 eighths = _mm256_permutevar8x32_ps(_mm256_loadu_ps(kEighthOctave),
+                                                    _mm256_and_si256(k1, _mm256_set1_epi32(7)));
+    const __m256 flat = _mm256_castsi256_ps(_mm256_cmpeq_epi32(k, _mm256_setzero_si256()));
+    const __m256 len = _mm256_andnot_ps(flat, _mm256_mul_ps(eighths, pow2));
+    g[0] = _mm256_mul_ps(_mm256_blendv_ps(px, fx, fold), len);
+    g[1] = _mm256_mul_ps(_mm256_blendv_ps(py, fy, fold), len);
+    g[2] = _mm256_mul_ps(pz, len);
+}
+
 // What every packet march reads per step, as vectors: the lanes' rays and steps (from
 // PacketLanes) and the frame's sampler and block grid.
 struct PacketGeometry {
@@ -1017,7 +1113,7 @@ SHEARCAST_AVX2 SHEARCAST_HOT __m256i cell8(const PacketGeometry& g, const __m256
         idx[0], _mm256_add_epi32(_mm256_mullo_epi32(idx[1], g.sy), _mm256_mullo_epi32(idx[2], g.sz)));
 }
 
-template <bool Shade, bool GradOpacity, bool Skip>
+template <bool Shade, bool GradOpacity, bool Packed, bool Skip>
 SHEARCAST_AVX2 __attribute__((flatten)) void march8_avx2(const Frame& f, const PacketLanes& p, float out[8][4]) {
     const __m256 zero = _mm256_setzero_ps(), one = _mm256_set1_ps(1.0f);
     const __m256i izero = _mm256_setzero_si256();
@@ -1064,8 +1160,15 @@ SHEARCAST_AVX2 __attribute__((flatten)) void march8_avx2(const Frame& f, const P
     const __m256i go_last_segment = _mm256_set1_epi32(go_n - 2);
     const __m256 go_top = _mm256_set1_ps(GradOpacity ? go_table[go_n - 1] : 1.0f);
     const float* go_data = GradOpacity ? go_table.data() : nullptr;
-    const int* records = reinterpret_cast<const int*>(f.vg);
+    // Shaded frames read the packed records (4 bytes a voxel) when Packed, otherwise (and
+    // with gradient opacity) the (q, gx, gy, gz) records (8 bytes).
+    constexpr bool kPacked = Packed && Shade && !GradOpacity;
+    const int* records = kPacked ? reinterpret_cast<const int*>(f.vp)
+                                 : reinterpret_cast<const int*>(f.vg);
+    constexpr int kRecordScale = kPacked ? 4 : 8;  // bytes per record
+    const __m256i value_mask = _mm256_set1_epi32(kPacked ? 0xFFF : 0xFFFF);
     const int* values = reinterpret_cast<const int*>(sm.q);
+    const __m256i low16 = _mm256_set1_epi32(0xFFFF);
 
     __m256 c[3] = {zero, zero, zero}, acc = zero;
     // Lanes still marching: a ray and not yet opaque.
@@ -1135,7 +1238,7 @@ SHEARCAST_AVX2 __attribute__((flatten)) void march8_avx2(const Frame& f, const P
             _mm256_store_si256(reinterpret_cast<__m256i*>(ahead), cell8(g, pa, nullptr));
             const char* at = Shade ? reinterpret_cast<const char*>(records)
                                    : reinterpret_cast<const char*>(values);
-            constexpr std::ptrdiff_t kSize = Shade ? 8 : 2;  // bytes per voxel read
+            constexpr std::ptrdiff_t kSize = Shade ? kRecordScale : 2;  // bytes per voxel read
             for (int i = 0; i < 8; ++i) {
                 const char* c0 = at + ahead[i] * kSize;
                 __builtin_prefetch(c0);
@@ -1153,15 +1256,15 @@ SHEARCAST_AVX2 __attribute__((flatten)) void march8_avx2(const Frame& f, const P
         if constexpr (Shade) {
             for (int n = 0; n < 8; ++n) {
                 lo_words[n] = _mm256_mask_i32gather_epi32(
-                    izero, records, _mm256_add_epi32(base, corner_v[n]), sample, 8);
-                q[n] = _mm256_cvtepi32_ps(_mm256_and_si256(lo_words[n], _mm256_set1_epi32(0xFFFF)));
+                    izero, records, _mm256_add_epi32(base, corner_v[n]), sample, kRecordScale);
+                q[n] = _mm256_cvtepi32_ps(_mm256_and_si256(lo_words[n], value_mask));
             }
         } else {
             // Corner pairs along x from the volume: one 32-bit word each (x0 low, x1 high).
             for (int n = 0; n < 8; n += 2) {
                 const __m256i w = _mm256_mask_i32gather_epi32(
                     izero, values, _mm256_add_epi32(base, corner_v[n]), sample, 2);
-                q[n] = _mm256_cvtepi32_ps(_mm256_and_si256(w, _mm256_set1_epi32(0xFFFF)));
+                q[n] = _mm256_cvtepi32_ps(_mm256_and_si256(w, low16));
                 q[n + 1] = _mm256_cvtepi32_ps(_mm256_srli_epi32(w, 16));
             }
         }
@@ -1180,7 +1283,19 @@ SHEARCAST_AVX2 __attribute__((flatten)) void march8_avx2(const Frame& f, const P
         keep = _mm256_and_si256(keep, _mm256_castps_si256(_mm256_cmp_ps(alpha, zero, _CMP_NLE_UQ)));
         if (_mm256_testz_si256(keep, keep)) continue;
         __m256 g[3] = {zero, zero, zero};
-        if (GradOpacity || shade) {
+        if constexpr (kPacked) {
+            // The gradient (Sampler::value_packed): the corners decoded from the words already
+            // read, interpolated and scaled as the exact records' gradients.
+            __m256 gc[3][8];
+            for (int n = 0; n < 8; ++n) {
+                __m256 d[3];
+                decode_packed8(lo_words[n], d);
+                gc[0][n] = d[0], gc[1][n] = d[1], gc[2][n] = d[2];
+            }
+            for (int a = 0; a < 3; ++a) {
+                g[a] = _mm256_mul_ps(trilinear8(gc[a], frac[0], frac[1], frac[2]), gscale[a]);
+            }
+        } else if (GradOpacity || shade) {
             // The gradient (x from the records' first words, y and z from their second).
             __m256 gx[8], gy[8], gz[8];
             for (int n = 0; n < 8; ++n) {
@@ -1331,7 +1446,8 @@ void march_packet(const Frame& f, const PacketLanes& p, float out[8][4]) {
     if constexpr (PacketState<State>::kExtremum) {
         march8_extremum_avx2<PacketState<State>::kMax, Skip>(f, p, out);
     } else {
-        march8_avx2<PacketState<State>::kShade, PacketState<State>::kGradOpacity, Skip>(f, p, out);
+        march8_avx2<PacketState<State>::kShade, PacketState<State>::kGradOpacity,
+                    PacketState<State>::kPacked, Skip>(f, p, out);
     }
 }
 
@@ -1355,7 +1471,7 @@ void trace_packet(const Frame& f, int px, int py, int x1, int y1, float* image) 
         for (int i = 0; i < 8; ++i) {
             res[i][0] = res[i][1] = res[i][2] = res[i][3] = 0.0f;
             if (!hit[i]) continue;
-            if constexpr (State::kRecords) {
+            if constexpr (State::kRecords != Records::none) {
                 march_avx2<State, Skip>(f, rays[i], res[i]);
             } else {
                 march<State, Skip, false>(f, rays[i], res[i]);
@@ -1472,7 +1588,7 @@ template <typename State, bool Skip>
 Kernels kernels(bool wide, bool packets) {
     Kernels k{&render_tiles<State, Skip, false>, &trace_pixel<State, Skip, false>};
 #if defined(SHEARCAST_AVX2_DISPATCH)
-    if constexpr (State::kRecords) {
+    if constexpr (State::kRecords != Records::none) {
         if (wide) k = {&render_tiles<State, Skip, true>, &trace_pixel<State, Skip, true>};
     }
     if constexpr (PacketState<State>::kPackets) {
@@ -1488,17 +1604,19 @@ Kernels kernels(bool skip, bool wide, bool packets = false) {
     return skip ? kernels<State, true>(wide, packets) : kernels<State, false>(wide, packets);
 }
 
-// `packets`: composite, MIP and MinIP frames march eight rays at a time.
+// `packets`: composite, MIP and MinIP frames march eight rays at a time; `packed`: shaded
+// composite frames without gradient opacity read the packed records.
 Kernels select_kernels(Mode mode, bool skip, bool shade, bool gradient_opacity, bool wide,
-                       bool packets) {
+                       bool packets, bool packed) {
     switch (mode) {
         case Mode::composite:
             if (shade) {
-                return gradient_opacity ? kernels<CompositeRay<true, true>>(skip, wide, packets)
-                                        : kernels<CompositeRay<true, false>>(skip, wide, packets);
+                if (gradient_opacity) return kernels<CompositeRay<true, true, false>>(skip, wide, packets);
+                return packed ? kernels<CompositeRay<true, false, true>>(skip, wide, packets)
+                              : kernels<CompositeRay<true, false, false>>(skip, wide, packets);
             }
-            return gradient_opacity ? kernels<CompositeRay<false, true>>(skip, wide, packets)
-                                    : kernels<CompositeRay<false, false>>(skip, wide, packets);
+            return gradient_opacity ? kernels<CompositeRay<false, true, false>>(skip, wide, packets)
+                                    : kernels<CompositeRay<false, false, false>>(skip, wide, packets);
         case Mode::mip: return kernels<ExtremumRay<true>>(skip, wide, packets);
         case Mode::minip: return kernels<ExtremumRay<false>>(skip, wide, packets);
         case Mode::average: return kernels<AverageRay, false>(wide, false);
@@ -1692,10 +1810,15 @@ void ray_intervals(const Frame& f, const std::vector<RayCaster::BlockBox>& boxes
     });
 }
 
-bool needs_gradients(const RenderParams& p, const TransferTable& t) {
+// The records a frame's samples read: gradient opacity the exact gradient, other shaded
+// composite and isosurface frames the packed records where the values fit them.
+Records records_needed(const RenderParams& p, const TransferTable& t, bool packable) {
     const bool shade = p.lighting.enabled;
-    if (p.mode == Mode::composite) return shade || t.has_gradient_opacity();
-    return p.mode == Mode::isosurface && shade;
+    if (p.mode == Mode::composite && t.has_gradient_opacity()) return Records::gradients;
+    if ((p.mode == Mode::composite || p.mode == Mode::isosurface) && shade) {
+        return packable ? Records::packed : Records::gradients;
+    }
+    return Records::none;
 }
 
 }  // namespace
@@ -1744,6 +1867,9 @@ RayCaster::RayCaster(VolumeGrid grid, Affine3 index_to_world, double value_scale
     block_distance_.resize(blocks + 3);  // + 3: march8_avx2 gathers 32-bit words of it
     minmax_blocks(grid_.data, grid_.nz, grid_.ny, grid_.nx, block_[2], block_[1], block_[0],
                   block_min_.data(), block_max_.data(), threads);
+    // The blocks' maxima cover every voxel: whether the values fit the packed records.
+    packable_ = *std::max_element(block_max_.begin(), block_max_.begin() + static_cast<long>(blocks)) <=
+                kPackedMaxValue;
 }
 
 RayCaster::~RayCaster() = default;
@@ -1764,12 +1890,25 @@ void RayCaster::ensure_gradients(int threads) {
     }
 }
 
-void RayCaster::prepare_gradients(int threads) {
-    std::lock_guard<std::mutex> lock(mutex_);
-    ensure_gradients(threads);
+void RayCaster::ensure_packed(int threads) {
+    if (!packed_) {
+        packed_ = std::make_unique<PackedGradientField>(
+            compute_packed_gradients(grid_, index_to_world_.linear, value_scale_, threads));
+    }
 }
 
-std::size_t RayCaster::gradient_bytes() const { return gradients_ ? gradients_->bytes() : 0; }
+void RayCaster::prepare_gradients(int threads) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if ((has_table_ && table_.has_gradient_opacity()) || !packable_) {
+        ensure_gradients(threads);
+    } else {
+        ensure_packed(threads);
+    }
+}
+
+std::size_t RayCaster::gradient_bytes() const {
+    return (gradients_ ? gradients_->bytes() : 0) + (packed_ ? packed_->bytes() : 0);
+}
 
 std::size_t RayCaster::memory_bytes() const {
     return (block_min_.size() + block_max_.size()) * sizeof(std::uint16_t) +
@@ -1834,10 +1973,15 @@ void RayCaster::setup_frame(const ViewSpec& view, const RenderParams& params, Fr
     f.shading = ShadingSetup(params.lighting);
     f.max_ray_opacity = static_cast<float>(params.max_ray_opacity);
     f.iso = params.iso_value;
-    if (needs_gradients(params, table_)) {
+    const Records records = records_needed(params, table_, packable_);
+    if (records == Records::gradients) {
         ensure_gradients(params.threads);
         f.vg = gradients_->g.data();
         for (int c = 1; c < 4; ++c) f.gradient_scale[c] = gradients_->scale;
+    } else if (records == Records::packed) {
+        ensure_packed(params.threads);
+        f.vp = packed_->r.data();
+        for (int c = 1; c < 4; ++c) f.gradient_scale[c] = packed_->scale;
     }
 
     // Min-max blocks: which are visible under this table (or threshold), unless known
@@ -1892,7 +2036,8 @@ void RayCaster::render(const ViewSpec& view, const RenderParams& params, float* 
     }
     const Kernels k = select_kernels(params.mode, params.empty_space_skipping,
                                      params.lighting.enabled, table_.has_gradient_opacity(),
-                                     wide_interpolation(grid_), packet_marching(grid_));
+                                     wide_interpolation(grid_), packet_marching(grid_),
+                                     f.vp != nullptr);
     if (params.empty_space_skipping && f.projection == Projection::parallel &&
         (params.mode == Mode::composite || params.mode == Mode::isosurface)) {
         enter_.resize(pixels);
@@ -1923,7 +2068,7 @@ void RayCaster::render_pixel(const ViewSpec& view, const RenderParams& params, i
     }
     const Kernels k = select_kernels(params.mode, params.empty_space_skipping,
                                      params.lighting.enabled, table_.has_gradient_opacity(),
-                                     wide_interpolation(grid_), false);
+                                     wide_interpolation(grid_), false, f.vp != nullptr);
     k.pixel(f, px, py, out);
 }
 

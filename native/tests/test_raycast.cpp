@@ -129,6 +129,23 @@ bool same(const std::vector<float>& a, const std::vector<float>& b) {
     return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(float)) == 0;
 }
 
+// Anisotropic spacing with an uncorrected tilt's shear.
+Affine3 tilted_scaling() {
+    Affine3 a = scaling(0.7, 1.1, 2.5);
+    a.linear.m[0][2] = 0.4;
+    return a;
+}
+
+// An n[0] x n[1] x n[2] volume of pseudo-random values masked by `mask`.
+Volume random_volume(const int n[3], std::uint32_t& seed, std::uint16_t mask) {
+    Volume v(n[0], n[1], n[2]);
+    for (auto& x : v.q) {
+        seed = seed * 1664525u + 1013904223u;
+        x = static_cast<std::uint16_t>((seed >> 16) & mask);
+    }
+    return v;
+}
+
 // A smooth blob with some structure, for oblique views.
 Volume blob(int n) {
     Volume v(n, n + 3, n - 5);
@@ -382,7 +399,9 @@ void test_determinism_and_skipping() {
             CHECK(std::memcmp(px, &ref[4 * (23 * 45 + 20)], sizeof px) == 0);
         }
     }
-    CHECK(rc.gradient_bytes() == 8 * v.q.size());  // (q, gx, gy, gz) records
+    // The (q, gx, gy, gz) records of the gradient-opacity composite frames (8 bytes a voxel)
+    // and the value-normal records of the shaded isosurfaces (4 bytes).
+    CHECK(rc.gradient_bytes() == 12 * v.q.size());
     CHECK(rc.memory_bytes() > rc.gradient_bytes());
 }
 
@@ -488,15 +507,10 @@ void test_gradient_records() {
     // gradient field's components (the vectorized and scalar paths agree), and both match
     // central differences (one-sided at the borders) mapped by L^-T, to within a count.
     const int sizes[][3] = {{1, 1, 1}, {2, 3, 1}, {3, 1, 4}, {5, 4, 3}, {17, 6, 5}};
-    Affine3 a = scaling(0.7, 1.1, 2.5);
-    a.linear.m[0][2] = 0.4;  // an uncorrected tilt's shear
+    const Affine3 a = tilted_scaling();
     std::uint32_t seed = 12345;
     for (const auto& n : sizes) {
-        Volume v(n[0], n[1], n[2]);
-        for (auto& x : v.q) {
-            seed = seed * 1664525u + 1013904223u;
-            x = static_cast<std::uint16_t>(seed >> 16);  // the full uint16 range
-        }
+        Volume v = random_volume(n, seed, 0xFFFF);  // the full uint16 range
         const GradientField g3 = compute_gradients(v.grid(), a.linear, 1.0, 2);
         const GradientField g4 = compute_gradients(v.grid(), a.linear, 1.0, 2, true);
         CHECK(g3.components == 3 && g4.components == 4);
@@ -530,6 +544,77 @@ void test_gradient_records() {
                 }
         CHECK(std::fabs(g3.max_magnitude - largest) <= 2.0f * g3.scale + 1e-3f * largest);
     }
+}
+
+void test_packed_gradient_records() {
+    // The packed records (gradient.hpp) hold the value's 12 bits and the gradient of
+    // compute_gradients to within the encoding's steps (direction about 1.4 degrees apart,
+    // length an eighth of an octave), the same for any thread count; axis-aligned gradients
+    // keep their direction exactly; zero gradients decode to zero; values above 4095 are
+    // refused, and a caster on such a volume shades from the 8-byte records instead.
+    const int sizes[][3] = {{1, 1, 1}, {2, 3, 1}, {3, 1, 4}, {5, 4, 3}, {17, 6, 5}, {33, 9, 7}};
+    const Affine3 a = tilted_scaling();
+    std::uint32_t seed = 777;
+    for (const auto& n : sizes) {
+        Volume v = random_volume(n, seed, 0xFFF);  // 12-bit values
+        if (n[0] == 17) std::fill(v.q.begin(), v.q.begin() + 40, std::uint16_t{100});  // flat
+        const PackedGradientField p1 = compute_packed_gradients(v.grid(), a.linear, 1.0, 1);
+        const PackedGradientField p3 = compute_packed_gradients(v.grid(), a.linear, 1.0, 3);
+        CHECK(p1.bytes() == 4 * v.q.size() && p1.scale == p3.scale);
+        CHECK(std::memcmp(p1.r.data(), p3.r.data(), p1.bytes()) == 0);
+        const GradientField g = compute_gradients(v.grid(), a.linear, 1.0, 1);
+        for (std::size_t idx = 0; idx < v.q.size(); ++idx) {
+            const std::uint32_t w = p1.r[idx];
+            CHECK((w & 0xFFFu) == v.q[idx]);
+            float d[3];
+            decode_packed_gradient(w, d);
+            double e[3], len2 = 0.0, err2 = 0.0;
+            for (int r = 0; r < 3; ++r) {
+                e[r] = static_cast<double>(g.at(idx)[r]) * g.scale;
+                len2 += e[r] * e[r];
+            }
+            if (len2 == 0.0 && g.max_magnitude > 0.0f) {
+                // A flat neighbourhood (the int16 quantization keeps exact zeros).
+                CHECK((w >> 26) == 0 && d[0] == 0.0f && d[1] == 0.0f && d[2] == 0.0f);
+                continue;
+            }
+            // Above the clamped bottom level (2^-7.75 of the largest): within 1.4 degrees
+            // and 2^(1/16) in length, plus the int16 reference's own rounding.
+            if (std::sqrt(len2) < g.max_magnitude / 200.0) continue;
+            for (int r = 0; r < 3; ++r) err2 += std::pow(d[r] * p1.scale - e[r], 2);
+            CHECK(std::sqrt(err2) <= 0.07 * std::sqrt(len2) + 2.0 * g.scale);
+        }
+    }
+    // A ramp along each axis (identity affine): the direction is the axis, exactly.
+    for (int axis = 0; axis < 3; ++axis) {
+        Volume v(6, 6, 6);
+        for (int k = 0; k < 6; ++k)
+            for (int j = 0; j < 6; ++j)
+                for (int i = 0; i < 6; ++i) {
+                    const int c[3] = {i, j, k};
+                    v.at(i, j, k) = static_cast<std::uint16_t>(300 - 40 * c[axis]);
+                }
+        const PackedGradientField p = compute_packed_gradients(v.grid(), scaling(1, 1, 1).linear, 1.0, 2);
+        float d[3];
+        decode_packed_gradient(p.r[(2 * 6 + 3) * 6 + 2], d);
+        for (int r = 0; r < 3; ++r) CHECK(r == axis ? d[r] * p.scale < -39.0f : d[r] == 0.0f);
+        CHECK_NEAR(d[axis] * p.scale, -40.0, 40.0 * 0.045);
+    }
+    // Values above 4095: no packed records; shaded frames read the (q, gx, gy, gz) records.
+    Volume wide = blob(21);
+    for (auto& x : wide.q) x = static_cast<std::uint16_t>(x * 3);
+    CHECK_THROWS(ParameterError, compute_packed_gradients(wide.grid(), scaling(1, 1, 1).linear, 1.0, 1));
+    RayCaster rc(wide.grid(), scaling(1, 1, 1), 1.0);
+    rc.set_transfer(table(64, 4500.0, 1.0, [](double q, float* o) {
+        o[0] = o[1] = o[2] = 0.8f;
+        o[3] = q > 2000 ? 0.5f : 0.0f;
+    }));
+    RenderParams shaded;
+    const auto img = render(rc, oblique_view(wide, 0.4, 0.3, false, 24), shaded);
+    double alpha = 0.0;
+    for (std::size_t i = 3; i < img.size(); i += 4) alpha += img[i];
+    CHECK(alpha > 1.0);
+    CHECK(rc.gradient_bytes() == 8 * wide.q.size());
 }
 
 void test_ray_intervals_never_cut_a_visible_sample() {
@@ -582,17 +667,19 @@ void test_packets_equal_single_rays() {
     // bit: shaded and unshaded, parallel and perspective, skipping on and off, steps above and
     // below a voxel, crop boxes and clip planes, early termination, image sizes that are not
     // multiples of the packet, anisotropic spacing, a one-voxel-thick axis, scattered voxels
-    // in air seen from far (pixels blocks apart, so the packet's lanes skip apart), and
-    // gradient opacity.
+    // in air seen from far (pixels blocks apart, so the packet's lanes skip apart), gradient
+    // opacity, and values above 4095 (the packed records' limit: the 8-byte records).
     Volume v = blob(31);
     Volume thin(23, 1, 19);
     for (int k = 0; k < thin.nz; ++k)
         for (int i = 0; i < thin.nx; ++i) thin.at(i, 0, k) = static_cast<std::uint16_t>(40 * (i + k));
     Volume dots(41, 37, 33);
     for (int n = 0; n < 40; ++n) dots.at((n * 17) % 41, (n * 23 + 5) % 37, (n * 13 + 2) % 33) = 1500;
+    Volume wide = blob(23);  // values above 4095: shaded from the 8-byte records
+    for (auto& x : wide.q) x = static_cast<std::uint16_t>(x * 3);
     int visible = 0, checked = 0;
-    for (int vol = 0; vol < 3; ++vol) {
-        const Volume& data = vol == 0 ? v : (vol == 1 ? thin : dots);
+    for (int vol = 0; vol < 4; ++vol) {
+        const Volume& data = vol == 0 ? v : (vol == 1 ? thin : (vol == 2 ? dots : wide));
         RayCaster rc(data.grid(), vol == 1 ? scaling(1.0, 2.0, 1.0) : scaling(0.7, 0.7, 1.9), 2.0);
         TransferTable t = table(128, 1600.0, 0.7, [&](double q, float* o) {
             o[0] = static_cast<float>(q / 1600), o[1] = 0.6f, o[2] = static_cast<float>(1 - q / 1600);
@@ -651,6 +738,7 @@ int main() {
     test_visibility_cache_follows_the_table_mode_and_threshold();
     test_bad_parameters();
     test_gradient_records();
+    test_packed_gradient_records();
     test_ray_intervals_never_cut_a_visible_sample();
     test_packets_equal_single_rays();
     return TEST_MAIN_RESULT();

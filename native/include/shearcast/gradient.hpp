@@ -11,8 +11,11 @@
 // sample reads one 8-byte record per corner (the ray caster's shaded march).
 #pragma once
 
+#include <algorithm>
+#include <cmath>
 #include <cstddef>
 #include <cstdint>
+#include <cstring>
 #include <vector>
 
 #include "shearcast/buffer.hpp"
@@ -36,6 +39,106 @@ struct GradientField {
 // `index_to_world` is the affine's linear part (columns: the i, j, k step vectors in mm).
 GradientField compute_gradients(const VolumeGrid& grid, const Mat3& index_to_world,
                                 double value_scale, int threads, bool with_values = false);
+
+// Packed gradient records (the ray caster's shaded frames without gradient opacity, for
+// volumes whose quantized values fit 12 bits, q_max <= 4095: CT in HU, most MR): per voxel
+// one 32-bit word holding the value and its gradient in half the bytes of the (q, gx, gy,
+// gz) records, so a sample's eight corners read half as many cache lines (what a frame of a
+// volume larger than the cache waits for):
+//
+//     bits  0..11  q, the quantized value
+//     bits 12..25  the gradient's direction: the nearest of 127 x 127 points of the
+//                  octahedral map (Meyer et al. 2010), x, y = (i - 63) / 63 for i = 0..126,
+//                  about 1.4 degrees apart; code = iy * 127 + ix. The six axis directions
+//                  are points of the grid, so axis-aligned gradients keep their direction.
+//     bits 26..31  its length, level k: 0 where the gradient vanishes, else 1..63 in steps
+//                  of an eighth of an octave, the gradient being
+//                  octahedral_point(code) * 2^((k - 63) / 8) * scale
+//
+// octahedral_point is that point of |x| + |y| + |z| = 1 (not unit length, so the level
+// encodes |gradient| / |octahedral_point|) and scale = 2^(E / 8), E the
+// largest level of the volume before the offset. Interpolating these gradients weighs the
+// corners by their lengths as the exact records do (unit normals would give the weak, noisy
+// gradients of flat regions the weight of a surface's); against the brute-force reference
+// the images differ by about 5e-4 on average (tests/test_reference.py).
+constexpr std::uint16_t kPackedMaxValue = 4095;
+constexpr int kPackedDirectionSide = 127;
+constexpr float kPackedDirectionStep = 1.0f / 63.0f;  // 63 times it is exactly 1.0f
+
+// The direction code of gradient g != 0: the octahedral map (the lower hemisphere folded
+// over the diagonals), each coordinate rounded to the nearest grid point (the operations of
+// compute_packed_gradients' four-wide loop).
+inline std::uint32_t packed_direction_code(float gx, float gy, float gz) {
+    const float inv = 1.0f / (std::fabs(gx) + std::fabs(gy) + std::fabs(gz));
+    float px = gx * inv, py = gy * inv;
+    if (gz < 0.0f) {
+        const float ox = std::copysign(1.0f - std::fabs(py), px);
+        const float oy = std::copysign(1.0f - std::fabs(px), py);
+        px = ox;
+        py = oy;
+    }
+    // (p * 63 + 63.5) truncated: the nearest of the points (i - 63) / 63.
+    auto index = [](float p) {
+        return static_cast<int>(std::min(std::max(p * 63.0f + 63.5f, 0.0f), 126.0f));
+    };
+    return static_cast<std::uint32_t>(index(py) * kPackedDirectionSide + index(px));
+}
+
+// The octahedral point of direction code d (< 127 * 127) and the length factor
+// 2^((k - 63) / 8) of level k (0 for k = 0): the ray caster's AVX2 march computes them for
+// eight corners at once with the same float operations (raycast.cpp). d / 127 as
+// (d + 0.5) / 127 truncated is exact for d < 2^14 (its distance to an integer exceeds the
+// product's rounding error).
+inline void packed_direction(std::uint32_t d, float out[3]) {
+    const int iy = static_cast<int>((static_cast<float>(d) + 0.5f) * (1.0f / kPackedDirectionSide));
+    const int ix = static_cast<int>(d) - kPackedDirectionSide * iy;
+    float px = static_cast<float>(ix - 63) * kPackedDirectionStep;
+    float py = static_cast<float>(iy - 63) * kPackedDirectionStep;
+    const float ax = std::fabs(px), ay = std::fabs(py);
+    const float z = (1.0f - ax) - ay;
+    if (z < 0.0f) {  // the lower hemisphere, folded over the octahedron's diagonals
+        px = std::copysign(1.0f - ay, px);
+        py = std::copysign(1.0f - ax, py);
+    }
+    out[0] = px;
+    out[1] = py;
+    out[2] = z;
+}
+// 2^(r / 8), r = 0..7.
+constexpr float kEighthOctave[8] = {1.0f,         1.0905077327f, 1.1892071150f, 1.2968395547f,
+                                    1.4142135624f, 1.5422108254f, 1.6817928305f, 1.8340080864f};
+inline float packed_length(std::uint32_t k) {
+    if (k == 0) return 0.0f;
+    // 2^((k + 1) / 8 - 8): an eighth-octave step times a power of two built in the exponent.
+    const std::uint32_t bits = ((k + 1) >> 3) + 127u - 8u;
+    float pow2;
+    const std::uint32_t word = bits << 23;
+    std::memcpy(&pow2, &word, sizeof pow2);
+    return kEighthOctave[(k + 1) & 7u] * pow2;
+}
+
+// The gradient of one record, before the field's scale: out = octahedral point * length.
+inline void decode_packed_gradient(std::uint32_t w, float out[3]) {
+    float n[3];
+    packed_direction((w >> 12) & 0x3FFFu, n);
+    const float f = packed_length(w >> 26);
+    out[0] = n[0] * f;
+    out[1] = n[1] * f;
+    out[2] = n[2] * f;
+}
+
+struct PackedGradientField {
+    int nx = 0, ny = 0, nz = 0;
+    VoxelBuffer<std::uint32_t> r;  // one record per voxel, voxel order as the volume
+    float scale = 0.0f;            // 2^(E / 8): value units per mm at level 63
+
+    std::size_t bytes() const { return r.size() * sizeof(std::uint32_t); }
+};
+
+// Throws ParameterError when a quantized value exceeds kPackedMaxValue (the caller keeps
+// the 8-byte records for such volumes), and what gradient_setup throws.
+PackedGradientField compute_packed_gradients(const VolumeGrid& grid, const Mat3& index_to_world,
+                                             double value_scale, int threads);
 
 // What every gradient pass needs: m = value_scale * index_to_world^-T (float) and the bound
 // on any component of a gradient (value_scale * max q * the largest row sum of |L^-T|).

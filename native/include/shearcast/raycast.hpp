@@ -24,13 +24,25 @@
 // classified (post-classification, Engel et al. 2001) with a transfer table whose opacity is
 // corrected once per frame for the sample distance: alpha' = 1 - (1 - alpha)^(step / ref)
 // (classify.hpp). Gradients (gradient.hpp, patient space) are interpolated trilinearly from
-// the per-voxel field, computed lazily the first time a frame needs them. That field keeps
-// each voxel's value beside its gradient, (q, gx, gy, gz) in 8 bytes, so a shaded sample
-// reads one 16-byte corner pair per (y, z) corner and interpolates value and gradient as one
-// 4-wide vector (SSE2, the x86-64 baseline; a scalar loop elsewhere, the same arithmetic).
-// On CPUs with AVX2 (detected at run time; the build itself targets any x86-64) the march of
-// shaded frames interpolates two corner pairs per 8-wide vector: the same float operations
-// lane by lane, no FMA, so the images are bit-identical.
+// per-voxel records that keep each voxel's value beside its gradient, computed lazily the
+// first time a frame needs them, in one of two forms:
+//   packed   4 bytes: the value's 12 bits, the gradient's direction on a 127 x 127
+//            octahedral grid and its length in eighth-octave steps (gradient.hpp). Shaded
+//            composite and isosurface frames without gradient opacity read these for volumes
+//            whose quantized values fit 12 bits (CT in HU, most MR): a sample's corners read
+//            half the cache lines of the exact records, which is what a frame of a volume
+//            larger than the cache waits for (a 512 x 512 x 300 CT's records: 315 MB against
+//            629 MB). Each corner is decoded to (q, gx, gy, gz) and interpolated as below, so
+//            the interpolation still weighs corners by their gradients' lengths; against the
+//            brute-force reference the images differ by about 5e-4 on average.
+//   exact    8 bytes, (q, gx, gy, gz) as int16: gradient opacity (whose factor depends on the
+//            gradient's length) and volumes with larger values. A shaded sample reads one
+//            16-byte corner pair per (y, z) corner and interpolates value and gradient as one
+//            4-wide vector (SSE2, the x86-64 baseline; a scalar loop elsewhere, the same
+//            arithmetic). On CPUs with AVX2 (detected at run time; the build itself targets
+//            any x86-64) the single-ray march interpolates two corner pairs per 8-wide vector.
+// Every path does the same float operations lane by lane (no FMA), so packets and single
+// rays give bit-identical images for either form.
 //
 // Modes (one ray-march skeleton, templated on the mode; dispatched once per frame):
 //   composite   front-to-back "over" in premultiplied colour (Levoy 1988 §4; Porter & Duff
@@ -145,11 +157,14 @@ class RayCaster {
     void render_pixel(const ViewSpec& view, const RenderParams& params, int px, int py,
                       float out[4]);
 
-    // Compute the gradient field now (otherwise done by the first frame that needs it).
+    // Compute the per-voxel records the current transfer table's shaded frames read now
+    // (otherwise done by the first frame that needs them): the value-normal records, or the
+    // (value, gradient) records when the table has gradient opacity.
     void prepare_gradients(int threads = 0);
 
-    // Bytes of acceleration structures: min-max blocks, their visibility and the gradient
-    // field (8 bytes per voxel: the value and the gradient).
+    // Bytes of acceleration structures: min-max blocks, their visibility and the per-voxel
+    // records (gradient_bytes: 4 bytes per voxel for the value-normal records, 8 for the
+    // (value, gradient) records of gradient opacity; each built when a frame first needs it).
     std::size_t memory_bytes() const;
     std::size_t gradient_bytes() const;
 
@@ -170,6 +185,7 @@ class RayCaster {
   private:
     void setup_frame(const ViewSpec& view, const RenderParams& params, Frame& f);
     void ensure_gradients(int threads);
+    void ensure_packed(int threads);
 
     VolumeGrid grid_;
     Affine3 index_to_world_;
@@ -205,7 +221,9 @@ class RayCaster {
     std::uint64_t table_generation_ = 0;         // bumped by set_transfer
     bool has_visibility_ = false;
     VisibilityKey visibility_key_;
-    std::unique_ptr<GradientField> gradients_;   // lazily computed
+    std::unique_ptr<GradientField> gradients_;   // lazily computed: gradient opacity
+    std::unique_ptr<PackedGradientField> packed_;  // lazily computed: other shaded frames
+    bool packable_ = false;  // the quantized values fit the packed records (<= kPackedMaxValue)
     std::mutex mutex_;                           // serializes frames and the lazy gradients
 };
 
