@@ -217,8 +217,9 @@ PackedGradientField compute_packed_gradients(const VolumeGrid& grid, const Mat3&
     field.r.allocate(grid.voxel_count());
     std::uint32_t* out = field.r.data();
     const int nx = grid.nx;
-    // |octahedral point| per direction code (as the four-wide loop computes it).
-    std::vector<float> length(static_cast<std::size_t>(kPackedDirectionSide) * kPackedDirectionSide);
+    // |octahedral point| per direction code (as the four-wide loop computes it; codes with
+    // ix = 127 do not occur).
+    std::vector<float> length(static_cast<std::size_t>(128) * kPackedDirectionSide);
     for (std::size_t d = 0; d < length.size(); ++d) {
         float n[3];
         packed_direction(static_cast<std::uint32_t>(d), n);
@@ -296,10 +297,8 @@ PackedGradientField compute_packed_gradients(const VolumeGrid& grid, const Mat3&
                 // Largest level (signed 32-bit max without SSE4.1).
                 const __m128i gt = _mm_cmpgt_epi32(l, best);
                 best = _mm_or_si128(_mm_and_si128(gt, l), _mm_andnot_si128(gt, best));
-                // Direction code iy * 127 + ix (exact in float), with the value.
-                const __m128i d = _mm_cvtps_epi32(_mm_add_ps(
-                    _mm_mul_ps(_mm_cvtepi32_ps(iy), _mm_set1_ps(static_cast<float>(kPackedDirectionSide))),
-                    _mm_cvtepi32_ps(ix)));
+                // Direction code iy * 128 + ix, with the value.
+                const __m128i d = _mm_or_si128(_mm_slli_epi32(iy, 7), ix);
                 const __m128i qv = _mm_unpacklo_epi16(
                     _mm_loadl_epi64(reinterpret_cast<const __m128i*>(q + i)), _mm_setzero_si128());
                 const __m128i word = _mm_or_si128(qv, _mm_and_si128(on, _mm_slli_epi32(d, 12)));

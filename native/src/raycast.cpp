@@ -1014,12 +1014,11 @@ SHEARCAST_AVX2 SHEARCAST_HOT __m256 dot8(const __m256 u[3], const __m256 v[3]) {
 // decode_packed_gradient of eight records: the same float operations in the same order (the
 // fold as copysign, 1 - |y| being positive; level 0 as length 0).
 SHEARCAST_AVX2 SHEARCAST_HOT void decode_packed8(__m256i w, __m256 g[3]) {
-    const __m256 one = _mm256_set1_ps(1.0f), half = _mm256_set1_ps(0.5f);
+    const __m256 one = _mm256_set1_ps(1.0f);
     const __m256 sign = _mm256_castsi256_ps(_mm256_set1_epi32(static_cast<int>(0x80000000u)));
     const __m256i d = _mm256_and_si256(_mm256_srli_epi32(w, 12), _mm256_set1_epi32(0x3FFF));
-    const __m256i iy = _mm256_cvttps_epi32(_mm256_mul_ps(
-        _mm256_add_ps(_mm256_cvtepi32_ps(d), half), _mm256_set1_ps(1.0f / kPackedDirectionSide)));
-    const __m256i ix = _mm256_sub_epi32(d, _mm256_mullo_epi32(iy, _mm256_set1_epi32(kPackedDirectionSide)));
+    const __m256i ix = _mm256_and_si256(d, _mm256_set1_epi32(127));
+    const __m256i iy = _mm256_srli_epi32(d, 7);
     const __m256i centre = _mm256_set1_epi32(63);
     const __m256 step = _mm256_set1_ps(kPackedDirectionStep);
     const __m256 px = _mm256_mul_ps(_mm256_cvtepi32_ps(_mm256_sub_epi32(ix, centre)), step);

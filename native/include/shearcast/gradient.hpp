@@ -49,7 +49,7 @@ GradientField compute_gradients(const VolumeGrid& grid, const Mat3& index_to_wor
 //     bits  0..11  q, the quantized value
 //     bits 12..25  the gradient's direction: the nearest of 127 x 127 points of the
 //                  octahedral map (Meyer et al. 2010), x, y = (i - 63) / 63 for i = 0..126,
-//                  about 1.4 degrees apart; code = iy * 127 + ix. The six axis directions
+//                  about 1.4 degrees apart; code = iy * 128 + ix. The six axis directions
 //                  are points of the grid, so axis-aligned gradients keep their direction.
 //     bits 26..31  its length, level k: 0 where the gradient vanishes, else 1..63 in steps
 //                  of an eighth of an octave, the gradient being
@@ -81,17 +81,14 @@ inline std::uint32_t packed_direction_code(float gx, float gy, float gz) {
     auto index = [](float p) {
         return static_cast<int>(std::min(std::max(p * 63.0f + 63.5f, 0.0f), 126.0f));
     };
-    return static_cast<std::uint32_t>(index(py) * kPackedDirectionSide + index(px));
+    return static_cast<std::uint32_t>(index(py) << 7 | index(px));
 }
 
-// The octahedral point of direction code d (< 127 * 127) and the length factor
-// 2^((k - 63) / 8) of level k (0 for k = 0): the ray caster's AVX2 march computes them for
-// eight corners at once with the same float operations (raycast.cpp). d / 127 as
-// (d + 0.5) / 127 truncated is exact for d < 2^14 (its distance to an integer exceeds the
-// product's rounding error).
+// The octahedral point of direction code d (iy * 128 + ix, both < 127) and the length
+// factor 2^((k - 63) / 8) of level k (0 for k = 0): the ray caster's AVX2 march computes them
+// for eight corners at once with the same float operations (raycast.cpp).
 inline void packed_direction(std::uint32_t d, float out[3]) {
-    const int iy = static_cast<int>((static_cast<float>(d) + 0.5f) * (1.0f / kPackedDirectionSide));
-    const int ix = static_cast<int>(d) - kPackedDirectionSide * iy;
+    const int ix = static_cast<int>(d & 127u), iy = static_cast<int>(d >> 7);
     float px = static_cast<float>(ix - 63) * kPackedDirectionStep;
     float py = static_cast<float>(iy - 63) * kPackedDirectionStep;
     const float ax = std::fabs(px), ay = std::fabs(py);
