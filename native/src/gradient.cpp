@@ -131,22 +131,21 @@ GradientField compute_gradients(const VolumeGrid& grid, const Mat3& index_to_wor
 
 namespace {
 
-// round(8 log2 m) for a positive normal float m: the exponent's octaves and the mantissa's
-// eighths, against the half-step thresholds 2^((j + 0.5) / 8).
-// 2^((j + 0.5) / 8), j = 0..7.
-constexpr float kHalfEighths[8] = {1.0442737824f, 1.1387886347f, 1.2418578120f, 1.3542555469f,
-                                   1.4768261459f, 1.6104903319f, 1.7562521603f, 1.9152065613f};
+// round(8 log2 m) = round(4 log2 m^2) from m2 = m^2, a positive normal float (no square
+// root): the exponent's quarter levels and the mantissa's, against the half-step thresholds
+// 2^((j + 0.5) / 4), j = 0..3.
+constexpr float kHalfQuarters[4] = {1.0905077327f, 1.2968395547f, 1.5422108254f, 1.8340080864f};
 
-int eighth_octave_level(float m) {
+int eighth_octave_level_of_square(float m2) {
     std::uint32_t bits;
-    std::memcpy(&bits, &m, sizeof bits);
+    std::memcpy(&bits, &m2, sizeof bits);
     const int e = static_cast<int>(bits >> 23) - 127;
     const std::uint32_t unit = (bits & 0x7FFFFFu) | 0x3F800000u;  // the mantissa in [1, 2)
     float mant;
     std::memcpy(&mant, &unit, sizeof mant);
     int r = 0;
-    for (float t : kHalfEighths) r += mant >= t ? 1 : 0;
-    return 8 * e + r;
+    for (float t : kHalfQuarters) r += mant >= t ? 1 : 0;
+    return 4 * e + r;
 }
 
 constexpr int kNoLevel = std::numeric_limits<int>::min();
@@ -217,14 +216,14 @@ PackedGradientField compute_packed_gradients(const VolumeGrid& grid, const Mat3&
     field.r.allocate(grid.voxel_count());
     std::uint32_t* out = field.r.data();
     const int nx = grid.nx;
-    // |octahedral point| per direction code (as the four-wide loop computes it; codes with
+    // |octahedral point|^2 per direction code (as the four-wide loop computes it; codes with
     // ix = 127 do not occur).
-    std::vector<float> length(static_cast<std::size_t>(128) * kPackedDirectionSide);
-    for (std::size_t d = 0; d < length.size(); ++d) {
+    std::vector<float> length2(static_cast<std::size_t>(128) * kPackedDirectionSide);
+    for (std::size_t d = 0; d < length2.size(); ++d) {
         float n[3];
         packed_direction(static_cast<std::uint32_t>(d), n);
         const float x = std::fabs(n[0]), y = std::fabs(n[1]);
-        length[d] = std::sqrt((x * x + y * y) + n[2] * n[2]);
+        length2[d] = (x * x + y * y) + n[2] * n[2];
     }
     // Each row's levels are first stored relative to the row's largest level; rows below the
     // volume's largest are shifted down afterwards, which gives exactly the levels relative
@@ -250,9 +249,9 @@ PackedGradientField compute_packed_gradients(const VolumeGrid& grid, const Mat3&
             for (; i + 4 <= nx; i += 4) {
                 const __m128 x = _mm_loadu_ps(gx + i), y = _mm_loadu_ps(gy + i),
                              z = _mm_loadu_ps(gz + i);
-                const __m128 m = _mm_sqrt_ps(
-                    _mm_add_ps(_mm_add_ps(_mm_mul_ps(x, x), _mm_mul_ps(y, y)), _mm_mul_ps(z, z)));
-                const __m128 live = _mm_cmpge_ps(m, tiny);
+                const __m128 m2 =
+                    _mm_add_ps(_mm_add_ps(_mm_mul_ps(x, x), _mm_mul_ps(y, y)), _mm_mul_ps(z, z));
+                const __m128 live = _mm_cmpge_ps(m2, tiny);
                 const __m128 ax = _mm_andnot_ps(sign, x), ay = _mm_andnot_ps(sign, y);
                 const __m128 l1 = _mm_add_ps(_mm_add_ps(ax, ay), _mm_andnot_ps(sign, z));
                 const __m128 inv = _mm_div_ps(one, _mm_or_ps(l1, _mm_andnot_ps(live, one)));
@@ -278,19 +277,19 @@ PackedGradientField compute_packed_gradients(const VolumeGrid& grid, const Mat3&
                 const __m128 fold = _mm_cmplt_ps(cz, _mm_setzero_ps());
                 const __m128 fx = _mm_or_ps(_mm_and_ps(fold, _mm_sub_ps(one, acy)), _mm_andnot_ps(fold, acx));
                 const __m128 fy = _mm_or_ps(_mm_and_ps(fold, _mm_sub_ps(one, acx)), _mm_andnot_ps(fold, acy));
-                const __m128 len = _mm_sqrt_ps(_mm_add_ps(_mm_add_ps(_mm_mul_ps(fx, fx), _mm_mul_ps(fy, fy)),
-                                                          _mm_mul_ps(cz, cz)));
-                // round(8 log2(m / len)): eighth_octave_level, four at a time.
-                const __m128 r = _mm_div_ps(_mm_or_ps(m, _mm_andnot_ps(live, one)), len);
+                const __m128 len2 = _mm_add_ps(_mm_add_ps(_mm_mul_ps(fx, fx), _mm_mul_ps(fy, fy)),
+                                               _mm_mul_ps(cz, cz));
+                // round(8 log2(m / len)): eighth_octave_level_of_square, four at a time.
+                const __m128 r = _mm_div_ps(_mm_or_ps(m2, _mm_andnot_ps(live, one)), len2);
                 const __m128i bits = _mm_castps_si128(r);
                 const __m128i e = _mm_sub_epi32(_mm_srli_epi32(bits, 23), _mm_set1_epi32(127));
                 const __m128 mant = _mm_castsi128_ps(_mm_or_si128(
                     _mm_and_si128(bits, _mm_set1_epi32(0x7FFFFF)), _mm_set1_epi32(0x3F800000)));
                 __m128i steps = _mm_setzero_si128();
-                for (float t : kHalfEighths) {
+                for (float t : kHalfQuarters) {
                     steps = _mm_sub_epi32(steps, _mm_castps_si128(_mm_cmpge_ps(mant, _mm_set1_ps(t))));
                 }
-                __m128i l = _mm_add_epi32(_mm_slli_epi32(e, 3), steps);
+                __m128i l = _mm_add_epi32(_mm_slli_epi32(e, 2), steps);
                 const __m128i on = _mm_castps_si128(live);
                 l = _mm_or_si128(_mm_and_si128(on, l), _mm_andnot_si128(on, _mm_set1_epi32(kNoLevel)));
                 _mm_storeu_si128(reinterpret_cast<__m128i*>(level.data() + i), l);
@@ -310,15 +309,15 @@ PackedGradientField compute_packed_gradients(const VolumeGrid& grid, const Mat3&
         }
 #endif
         for (; i < nx; ++i) {
-            const float m = std::sqrt(gx[i] * gx[i] + gy[i] * gy[i] + gz[i] * gz[i]);
-            if (!(m >= std::numeric_limits<float>::min())) {  // zero (or below normal floats)
+            const float m2 = (gx[i] * gx[i] + gy[i] * gy[i]) + gz[i] * gz[i];
+            if (!(m2 >= std::numeric_limits<float>::min())) {  // zero (or below normal floats)
                 o[i] = q[i];
                 level[static_cast<std::size_t>(i)] = kNoLevel;
                 continue;
             }
             const std::uint32_t d = packed_direction_code(gx[i], gy[i], gz[i]);
             o[i] = q[i] | d << 12;
-            const int l = eighth_octave_level(m / length[d]);
+            const int l = eighth_octave_level_of_square(m2 / length2[d]);
             level[static_cast<std::size_t>(i)] = l;
             top = std::max(top, l);
         }
