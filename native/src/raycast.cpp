@@ -415,9 +415,10 @@ bool trim_to_interval(const Frame& f, int px, int py, double m0, Ray& ray) {
     return true;
 }
 
-// Set up pixel (px, py)'s ray and clip it to the crop box, the volume and the clip planes.
-// Returns false when no sample of the lattice lies inside.
-bool setup_ray(const Frame& f, int px, int py, Ray& ray) {
+// Set up pixel (px, py)'s ray and clip it to the crop box, the volume and the clip planes,
+// not yet to the pixel's interval (setup_ray). Returns false when no sample of the lattice
+// lies inside.
+bool setup_ray_in_box(const Frame& f, int px, int py, Ray& ray) {
     const double ex = px + 0.5 - 0.5 * f.width, ey = py + 0.5 - 0.5 * f.height;
     Vec3 o, d;
     double t0, t1 = std::numeric_limits<double>::infinity();
@@ -472,7 +473,32 @@ bool setup_ray(const Frame& f, int px, int py, Ray& ray) {
     ray.o[3] = ray.d[3] = 0.0f;
     ray.first = 0;
     ray.lattice = m0;
-    return f.enter == nullptr || trim_to_interval(f, px, py, m0, ray);
+    return true;
+}
+
+// setup_ray_in_box, then the cut to the pixel's interval when the frame has them.
+bool setup_ray(const Frame& f, int px, int py, Ray& ray) {
+    if (!setup_ray_in_box(f, px, py, ray)) return false;
+    return f.enter == nullptr || trim_to_interval(f, px, py, ray.lattice, ray);
+}
+
+// The same for the rays of a packet: their ends' block distances, which trim_to_interval
+// reads and which are mostly cache misses, are all requested before the first is needed.
+void setup_rays(const Frame& f, const int (&px)[8], const int (&py)[8], const bool (&in)[8],
+                Ray (&rays)[8], bool (&hit)[8]) {
+    for (int i = 0; i < 8; ++i) hit[i] = in[i] && setup_ray_in_box(f, px[i], py[i], rays[i]);
+    if (f.enter == nullptr) return;
+#if defined(__GNUC__)
+    for (int i = 0; i < 8; ++i) {
+        if (!hit[i]) continue;
+        int b[4];
+        __builtin_prefetch(f.distance + block_of(f, rays[i], 0, b));
+        __builtin_prefetch(f.distance + block_of(f, rays[i], rays[i].n - 1, b));
+    }
+#endif
+    for (int i = 0; i < 8; ++i) {
+        if (hit[i]) hit[i] = trim_to_interval(f, px[i], py[i], rays[i].lattice, rays[i]);
+    }
 }
 
 // The block holding sample s of ray r (see raycast.hpp for its safe region): its
@@ -1457,11 +1483,14 @@ void march_packet(const Frame& f, const PacketLanes& p, float out[8][4]) {
 template <typename State, bool Skip>
 void trace_packet(const Frame& f, int px, int py, int x1, int y1, float* image) {
     Ray rays[8];
-    bool hit[8] = {false, false, false, false, false, false, false, false};
+    bool hit[8];
+    int xs[8], ys[8];
+    bool in[8];
     for (int i = 0; i < 8; ++i) {
-        const int x = px + (i & 3), y = py + (i >> 2);
-        if (x < x1 && y < y1) hit[i] = setup_ray(f, x, y, rays[i]);
+        xs[i] = px + (i & 3), ys[i] = py + (i >> 2);
+        in[i] = xs[i] < x1 && ys[i] < y1;
     }
+    setup_rays(f, xs, ys, in, rays, hit);
     float res[8][4];
     PacketLanes p;
     if (setup_lanes(f, rays, hit, p)) {
