@@ -9,6 +9,7 @@
 
 #include "shearcast/error.hpp"
 #include "shearcast/parallel.hpp"
+#include "shearcast/simd.hpp"
 
 #if defined(__SSE2__)
 #include <emmintrin.h>
@@ -198,6 +199,76 @@ void shift_levels(std::uint32_t* o, int n, int shift) {
     }
 }
 
+#if defined(SHEARCAST_AVX2_DISPATCH)
+// The nearest grid point (p * 63 + 63.5) truncated, clamped to 0..126, eight at a time.
+SHEARCAST_AVX2 inline __attribute__((always_inline)) __m256i grid_index8(__m256 p) {
+    const __m256 t = _mm256_add_ps(_mm256_mul_ps(p, _mm256_set1_ps(63.0f)), _mm256_set1_ps(63.5f));
+    return _mm256_cvttps_epi32(
+        _mm256_min_ps(_mm256_max_ps(t, _mm256_setzero_ps()), _mm256_set1_ps(126.0f)));
+}
+
+// compute_packed_gradients' four-wide loop eight voxels at a time (the same float operations
+// lane by lane, so the records are the same on every CPU): the records o[0, n8) and their
+// levels, n8 = n rounded down to a multiple of 8; returns the largest level (kNoLevel if none).
+SHEARCAST_AVX2 int encode_packed_avx2(const float* gx, const float* gy, const float* gz,
+                                      const std::uint16_t* q, std::uint32_t* o, int* level, int n) {
+    const __m256 sign = _mm256_set1_ps(-0.0f), one = _mm256_set1_ps(1.0f);
+    const __m256 zero = _mm256_setzero_ps();
+    const __m256 tiny = _mm256_set1_ps(std::numeric_limits<float>::min());
+    const __m256 step = _mm256_set1_ps(kPackedDirectionStep);
+    const __m256i centre = _mm256_set1_epi32(63), none = _mm256_set1_epi32(kNoLevel);
+    __m256i best = none;
+    for (int i = 0; i + 8 <= n; i += 8) {
+        const __m256 x = _mm256_loadu_ps(gx + i), y = _mm256_loadu_ps(gy + i),
+                     z = _mm256_loadu_ps(gz + i);
+        const __m256 m2 = _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(x, x), _mm256_mul_ps(y, y)),
+                                        _mm256_mul_ps(z, z));
+        const __m256 live = _mm256_cmp_ps(m2, tiny, _CMP_GE_OS);
+        const __m256 l1 = _mm256_add_ps(_mm256_add_ps(_mm256_andnot_ps(sign, x), _mm256_andnot_ps(sign, y)),
+                                        _mm256_andnot_ps(sign, z));
+        const __m256 inv = _mm256_div_ps(one, _mm256_or_ps(l1, _mm256_andnot_ps(live, one)));
+        __m256 px = _mm256_mul_ps(x, inv), py = _mm256_mul_ps(y, inv);
+        const __m256 below = _mm256_cmp_ps(z, zero, _CMP_LT_OS);
+        const __m256 ox = _mm256_or_ps(_mm256_sub_ps(one, _mm256_andnot_ps(sign, py)), _mm256_and_ps(px, sign));
+        const __m256 oy = _mm256_or_ps(_mm256_sub_ps(one, _mm256_andnot_ps(sign, px)), _mm256_and_ps(py, sign));
+        px = _mm256_or_ps(_mm256_and_ps(below, ox), _mm256_andnot_ps(below, px));
+        py = _mm256_or_ps(_mm256_and_ps(below, oy), _mm256_andnot_ps(below, py));
+        const __m256i ix = grid_index8(px), iy = grid_index8(py);
+        const __m256 cx = _mm256_mul_ps(_mm256_cvtepi32_ps(_mm256_sub_epi32(ix, centre)), step);
+        const __m256 cy = _mm256_mul_ps(_mm256_cvtepi32_ps(_mm256_sub_epi32(iy, centre)), step);
+        const __m256 acx = _mm256_andnot_ps(sign, cx), acy = _mm256_andnot_ps(sign, cy);
+        const __m256 cz = _mm256_sub_ps(_mm256_sub_ps(one, acx), acy);
+        const __m256 fold = _mm256_cmp_ps(cz, zero, _CMP_LT_OS);
+        const __m256 fx = _mm256_or_ps(_mm256_and_ps(fold, _mm256_sub_ps(one, acy)), _mm256_andnot_ps(fold, acx));
+        const __m256 fy = _mm256_or_ps(_mm256_and_ps(fold, _mm256_sub_ps(one, acx)), _mm256_andnot_ps(fold, acy));
+        const __m256 len2 = _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(fx, fx), _mm256_mul_ps(fy, fy)),
+                                          _mm256_mul_ps(cz, cz));
+        const __m256 r = _mm256_div_ps(_mm256_or_ps(m2, _mm256_andnot_ps(live, one)), len2);
+        const __m256i bits = _mm256_castps_si256(r);
+        const __m256i e = _mm256_sub_epi32(_mm256_srli_epi32(bits, 23), _mm256_set1_epi32(127));
+        const __m256 mant = _mm256_castsi256_ps(_mm256_or_si256(
+            _mm256_and_si256(bits, _mm256_set1_epi32(0x7FFFFF)), _mm256_set1_epi32(0x3F800000)));
+        __m256i steps = _mm256_setzero_si256();
+        for (float t : kHalfQuarters) {
+            steps = _mm256_sub_epi32(steps, _mm256_castps_si256(_mm256_cmp_ps(mant, _mm256_set1_ps(t), _CMP_GE_OS)));
+        }
+        const __m256i on = _mm256_castps_si256(live);
+        const __m256i l = _mm256_blendv_epi8(none, _mm256_add_epi32(_mm256_slli_epi32(e, 2), steps), on);
+        _mm256_storeu_si256(reinterpret_cast<__m256i*>(level + i), l);
+        best = _mm256_max_epi32(best, l);
+        const __m256i d = _mm256_or_si256(_mm256_slli_epi32(iy, 7), ix);
+        const __m256i qv = _mm256_cvtepu16_epi32(_mm_loadu_si128(reinterpret_cast<const __m128i*>(q + i)));
+        _mm256_storeu_si256(reinterpret_cast<__m256i*>(o + i),
+                            _mm256_or_si256(qv, _mm256_and_si256(on, _mm256_slli_epi32(d, 12))));
+    }
+    alignas(32) int lanes[8];
+    _mm256_store_si256(reinterpret_cast<__m256i*>(lanes), best);
+    int top = kNoLevel;
+    for (int v : lanes) top = v > top ? v : top;
+    return top;
+}
+#endif
+
 }  // namespace
 
 PackedGradientField compute_packed_gradients(const VolumeGrid& grid, const Mat3& index_to_world,
@@ -230,6 +301,9 @@ PackedGradientField compute_packed_gradients(const VolumeGrid& grid, const Mat3&
     // to the volume's (a level clamped to 1 stays 1 either way).
     const std::size_t rows = grid.voxel_count() / static_cast<std::size_t>(nx);
     std::vector<int> row_level(rows, kNoLevel);
+#if defined(SHEARCAST_AVX2_DISPATCH)
+    const bool wide = cpu_has_avx2();
+#endif
     for_each_gradient(grid, setup.m, threads,
                       [&](int, std::size_t first, const float* gx, const float* gy,
                           const float* gz) {
@@ -239,13 +313,19 @@ PackedGradientField compute_packed_gradients(const VolumeGrid& grid, const Mat3&
         level.resize(static_cast<std::size_t>(nx));
         int top = kNoLevel;
         int i = 0;
+#if defined(SHEARCAST_AVX2_DISPATCH)
+        if (wide) {
+            top = encode_packed_avx2(gx, gy, gz, q, o, level.data(), nx);
+            i = nx / 8 * 8;
+        }
+#endif
 #if defined(__SSE2__)
         // Four voxels at a time (the encoding only needs to be deterministic, not equal to
         // the scalar loop's): direction code, level and the zero test as below.
         {
             const __m128 sign = _mm_set1_ps(-0.0f), one = _mm_set1_ps(1.0f);
             const __m128 tiny = _mm_set1_ps(std::numeric_limits<float>::min());
-            __m128i best = _mm_set1_epi32(kNoLevel);
+            __m128i best = _mm_set1_epi32(top);
             for (; i + 4 <= nx; i += 4) {
                 const __m128 x = _mm_loadu_ps(gx + i), y = _mm_loadu_ps(gy + i),
                              z = _mm_loadu_ps(gz + i);
