@@ -207,8 +207,9 @@ SHEARCAST_AVX2 inline __attribute__((always_inline)) __m256i grid_index8(__m256 
         _mm256_min_ps(_mm256_max_ps(t, _mm256_setzero_ps()), _mm256_set1_ps(126.0f)));
 }
 
-// compute_packed_gradients' four-wide loop eight voxels at a time (the same float operations
-// lane by lane, so the records are the same on every CPU): the records o[0, n8) and their
+// compute_packed_gradients' per-voxel loop eight voxels at a time (the same float operations
+// lane by lane: packed_direction_code, the length2 table's formula, the level of the squared
+// ratio; so the records are the same on every CPU, with or without AVX2): the records o[0, n8) and their
 // levels, n8 = n rounded down to a multiple of 8; returns the largest level (kNoLevel if none).
 SHEARCAST_AVX2 int encode_packed_avx2(const float* gx, const float* gy, const float* gz,
                                       const std::uint16_t* q, std::uint32_t* o, int* level, int n) {
@@ -287,7 +288,7 @@ PackedGradientField compute_packed_gradients(const VolumeGrid& grid, const Mat3&
     field.r.allocate(grid.voxel_count());
     std::uint32_t* out = field.r.data();
     const int nx = grid.nx;
-    // |octahedral point|^2 per direction code (as the four-wide loop computes it; codes with
+    // |octahedral point|^2 per direction code (as encode_packed_avx2 computes it; codes with
     // ix = 127 do not occur).
     std::vector<float> length2(static_cast<std::size_t>(128) * kPackedDirectionSide);
     for (std::size_t d = 0; d < length2.size(); ++d) {
@@ -317,75 +318,6 @@ PackedGradientField compute_packed_gradients(const VolumeGrid& grid, const Mat3&
         if (wide) {
             top = encode_packed_avx2(gx, gy, gz, q, o, level.data(), nx);
             i = nx / 8 * 8;
-        }
-#endif
-#if defined(__SSE2__)
-        // Four voxels at a time (the encoding only needs to be deterministic, not equal to
-        // the scalar loop's): direction code, level and the zero test as below.
-        {
-            const __m128 sign = _mm_set1_ps(-0.0f), one = _mm_set1_ps(1.0f);
-            const __m128 tiny = _mm_set1_ps(std::numeric_limits<float>::min());
-            __m128i best = _mm_set1_epi32(top);
-            for (; i + 4 <= nx; i += 4) {
-                const __m128 x = _mm_loadu_ps(gx + i), y = _mm_loadu_ps(gy + i),
-                             z = _mm_loadu_ps(gz + i);
-                const __m128 m2 =
-                    _mm_add_ps(_mm_add_ps(_mm_mul_ps(x, x), _mm_mul_ps(y, y)), _mm_mul_ps(z, z));
-                const __m128 live = _mm_cmpge_ps(m2, tiny);
-                const __m128 ax = _mm_andnot_ps(sign, x), ay = _mm_andnot_ps(sign, y);
-                const __m128 l1 = _mm_add_ps(_mm_add_ps(ax, ay), _mm_andnot_ps(sign, z));
-                const __m128 inv = _mm_div_ps(one, _mm_or_ps(l1, _mm_andnot_ps(live, one)));
-                __m128 px = _mm_mul_ps(x, inv), py = _mm_mul_ps(y, inv);
-                const __m128 below = _mm_cmplt_ps(z, _mm_setzero_ps());
-                const __m128 ox = _mm_or_ps(_mm_sub_ps(one, _mm_andnot_ps(sign, py)), _mm_and_ps(px, sign));
-                const __m128 oy = _mm_or_ps(_mm_sub_ps(one, _mm_andnot_ps(sign, px)), _mm_and_ps(py, sign));
-                px = _mm_or_ps(_mm_and_ps(below, ox), _mm_andnot_ps(below, px));
-                py = _mm_or_ps(_mm_and_ps(below, oy), _mm_andnot_ps(below, py));
-                // Nearest grid point: (p * 63 + 63.5) truncated, clamped to 0..126.
-                auto grid_index = [&](__m128 p) {
-                    const __m128 t = _mm_add_ps(_mm_mul_ps(p, _mm_set1_ps(63.0f)), _mm_set1_ps(63.5f));
-                    return _mm_cvttps_epi32(_mm_min_ps(_mm_max_ps(t, _mm_setzero_ps()), _mm_set1_ps(126.0f)));
-                };
-                const __m128i ix = grid_index(px), iy = grid_index(py);
-                // The grid point's length: (ix - 63) / 63 and (iy - 63) / 63, z = 1 - |x| - |y|,
-                // folded where z < 0 (the fold keeps |x| + |y| + |z| = 1 and changes x, y).
-                const __m128 step = _mm_set1_ps(kPackedDirectionStep);
-                const __m128 cx = _mm_mul_ps(_mm_cvtepi32_ps(_mm_sub_epi32(ix, _mm_set1_epi32(63))), step);
-                const __m128 cy = _mm_mul_ps(_mm_cvtepi32_ps(_mm_sub_epi32(iy, _mm_set1_epi32(63))), step);
-                const __m128 acx = _mm_andnot_ps(sign, cx), acy = _mm_andnot_ps(sign, cy);
-                const __m128 cz = _mm_sub_ps(_mm_sub_ps(one, acx), acy);
-                const __m128 fold = _mm_cmplt_ps(cz, _mm_setzero_ps());
-                const __m128 fx = _mm_or_ps(_mm_and_ps(fold, _mm_sub_ps(one, acy)), _mm_andnot_ps(fold, acx));
-                const __m128 fy = _mm_or_ps(_mm_and_ps(fold, _mm_sub_ps(one, acx)), _mm_andnot_ps(fold, acy));
-                const __m128 len2 = _mm_add_ps(_mm_add_ps(_mm_mul_ps(fx, fx), _mm_mul_ps(fy, fy)),
-                                               _mm_mul_ps(cz, cz));
-                // round(8 log2(m / len)): eighth_octave_level_of_square, four at a time.
-                const __m128 r = _mm_div_ps(_mm_or_ps(m2, _mm_andnot_ps(live, one)), len2);
-                const __m128i bits = _mm_castps_si128(r);
-                const __m128i e = _mm_sub_epi32(_mm_srli_epi32(bits, 23), _mm_set1_epi32(127));
-                const __m128 mant = _mm_castsi128_ps(_mm_or_si128(
-                    _mm_and_si128(bits, _mm_set1_epi32(0x7FFFFF)), _mm_set1_epi32(0x3F800000)));
-                __m128i steps = _mm_setzero_si128();
-                for (float t : kHalfQuarters) {
-                    steps = _mm_sub_epi32(steps, _mm_castps_si128(_mm_cmpge_ps(mant, _mm_set1_ps(t))));
-                }
-                __m128i l = _mm_add_epi32(_mm_slli_epi32(e, 2), steps);
-                const __m128i on = _mm_castps_si128(live);
-                l = _mm_or_si128(_mm_and_si128(on, l), _mm_andnot_si128(on, _mm_set1_epi32(kNoLevel)));
-                _mm_storeu_si128(reinterpret_cast<__m128i*>(level.data() + i), l);
-                // Largest level (signed 32-bit max without SSE4.1).
-                const __m128i gt = _mm_cmpgt_epi32(l, best);
-                best = _mm_or_si128(_mm_and_si128(gt, l), _mm_andnot_si128(gt, best));
-                // Direction code iy * 128 + ix, with the value.
-                const __m128i d = _mm_or_si128(_mm_slli_epi32(iy, 7), ix);
-                const __m128i qv = _mm_unpacklo_epi16(
-                    _mm_loadl_epi64(reinterpret_cast<const __m128i*>(q + i)), _mm_setzero_si128());
-                const __m128i word = _mm_or_si128(qv, _mm_and_si128(on, _mm_slli_epi32(d, 12)));
-                _mm_storeu_si128(reinterpret_cast<__m128i*>(o + i), word);
-            }
-            alignas(16) int lanes[4];
-            _mm_store_si128(reinterpret_cast<__m128i*>(lanes), best);
-            top = std::max(std::max(lanes[0], lanes[1]), std::max(lanes[2], lanes[3]));
         }
 #endif
         for (; i < nx; ++i) {

@@ -387,26 +387,32 @@ using Frame = RayCaster::Frame;
 SHEARCAST_HOT int block_of(const Frame& f, const Ray& r, int s, int b[4]);
 
 // Whether sample s of ray r lies in or next to a visible block (distance < 2).
-bool near_visible(const Frame& f, const Ray& r, int s) {
+// The blocks of ray r's first and last samples (block_of).
+struct RayEnds {
+    int first, last;
+};
+RayEnds end_blocks(const Frame& f, const Ray& r) {
     int b[4];
-    return f.distance[block_of(f, r, s, b)] < 2;
+    const int first = block_of(f, r, 0, b);
+    return {first, block_of(f, r, r.n - 1, b)};
 }
 
-// Cut ray r of pixel (px, py), whose sample 0 sits at t = m0 * step, to the pixel's interval
+// Cut ray r of pixel (px, py), whose sample 0 sits at t = m0 * step (m0 = r.lattice) and
+// whose first and last samples lie in the blocks `ends`, to the pixel's interval
 // [enter, exit] (ray_intervals): samples outside it lie in blocks that are not visible, so
 // they are transparent and the march need not reach them. The interval is found from the
 // boundary blocks, through which a ray enters (leaves) the visible blocks only when it
 // starts (ends) outside them: a ray whose first (last) sample is in or next to a visible
 // block keeps that end. One sample of slack at either end. Returns false when no sample is
 // left: the pixel is transparent.
-bool trim_to_interval(const Frame& f, int px, int py, double m0, Ray& ray) {
+bool trim_to_interval(const Frame& f, int px, int py, const RayEnds& ends, Ray& ray) {
     const std::size_t at = static_cast<std::size_t>(py) * f.width + px;
-    const double n = ray.n;
+    const double n = ray.n, m0 = ray.lattice;
     double first = 0.0, last = n;
-    if (!near_visible(f, ray, 0)) {
+    if (f.distance[ends.first] >= 2) {  // the first sample is far from visible blocks
         first = std::min(n, std::max(0.0, std::ceil(f.enter[at] / f.step - m0) - 1.0));
     }
-    if (!near_visible(f, ray, ray.n - 1)) {
+    if (f.distance[ends.last] >= 2) {
         last = std::max(0.0, std::min(n, std::floor(f.exit[at] / f.step - m0) + 2.0));
     }
     if (!(first < last)) return false;
@@ -479,7 +485,7 @@ bool setup_ray_in_box(const Frame& f, int px, int py, Ray& ray) {
 // setup_ray_in_box, then the cut to the pixel's interval when the frame has them.
 bool setup_ray(const Frame& f, int px, int py, Ray& ray) {
     if (!setup_ray_in_box(f, px, py, ray)) return false;
-    return f.enter == nullptr || trim_to_interval(f, px, py, ray.lattice, ray);
+    return f.enter == nullptr || trim_to_interval(f, px, py, end_blocks(f, ray), ray);
 }
 
 // The same for the rays of a packet: their ends' block distances, which trim_to_interval
@@ -488,16 +494,17 @@ void setup_rays(const Frame& f, const int (&px)[8], const int (&py)[8], const bo
                 Ray (&rays)[8], bool (&hit)[8]) {
     for (int i = 0; i < 8; ++i) hit[i] = in[i] && setup_ray_in_box(f, px[i], py[i], rays[i]);
     if (f.enter == nullptr) return;
-#if defined(__GNUC__)
+    RayEnds ends[8];
     for (int i = 0; i < 8; ++i) {
         if (!hit[i]) continue;
-        int b[4];
-        __builtin_prefetch(f.distance + block_of(f, rays[i], 0, b));
-        __builtin_prefetch(f.distance + block_of(f, rays[i], rays[i].n - 1, b));
-    }
+        ends[i] = end_blocks(f, rays[i]);
+#if defined(__GNUC__)
+        __builtin_prefetch(f.distance + ends[i].first);
+        __builtin_prefetch(f.distance + ends[i].last);
 #endif
+    }
     for (int i = 0; i < 8; ++i) {
-        if (hit[i]) hit[i] = trim_to_interval(f, px[i], py[i], rays[i].lattice, rays[i]);
+        if (hit[i]) hit[i] = trim_to_interval(f, px[i], py[i], ends[i], rays[i]);
     }
 }
 
@@ -1840,11 +1847,17 @@ void ray_intervals(const Frame& f, const std::vector<RayCaster::BlockBox>& boxes
 
 // The records a frame's samples read: gradient opacity the exact gradient, other shaded
 // composite and isosurface frames the packed records where the values fit them.
+// The records of frames that read them: the exact ones for gradient opacity or values
+// beyond the packed records' 12 bits, else the packed ones.
+Records shaded_records(bool gradient_opacity, bool packable) {
+    return gradient_opacity || !packable ? Records::gradients : Records::packed;
+}
+
 Records records_needed(const RenderParams& p, const TransferTable& t, bool packable) {
-    const bool shade = p.lighting.enabled;
-    if (p.mode == Mode::composite && t.has_gradient_opacity()) return Records::gradients;
-    if ((p.mode == Mode::composite || p.mode == Mode::isosurface) && shade) {
-        return packable ? Records::packed : Records::gradients;
+    const bool composite = p.mode == Mode::composite, iso = p.mode == Mode::isosurface;
+    const bool gradient_opacity = composite && t.has_gradient_opacity();
+    if (gradient_opacity || ((composite || iso) && p.lighting.enabled)) {
+        return shaded_records(gradient_opacity, packable);
     }
     return Records::none;
 }
@@ -1927,7 +1940,8 @@ void RayCaster::ensure_packed(int threads) {
 
 void RayCaster::prepare_gradients(int threads) {
     std::lock_guard<std::mutex> lock(mutex_);
-    if ((has_table_ && table_.has_gradient_opacity()) || !packable_) {
+    const bool gradient_opacity = has_table_ && table_.has_gradient_opacity();
+    if (shaded_records(gradient_opacity, packable_) == Records::gradients) {
         ensure_gradients(threads);
     } else {
         ensure_packed(threads);

@@ -547,8 +547,9 @@ void test_gradient_records() {
 }
 
 void test_packed_gradient_records() {
-    // The packed records (gradient.hpp) hold the value's 12 bits and the gradient of
-    // compute_gradients to within the encoding's steps (direction about 1.4 degrees apart,
+    // The packed records (gradient.hpp) hold the value's 12 bits, the direction code of the
+    // scalar packed_direction_code and the gradient of compute_gradients to within the
+    // encoding's steps (direction about 1.4 degrees apart,
     // length an eighth of an octave), the same for any thread count; axis-aligned gradients
     // keep their direction exactly; zero gradients decode to zero; values above 4095 are
     // refused, and a caster on such a volume shades from the 8-byte records instead.
@@ -562,6 +563,17 @@ void test_packed_gradient_records() {
         const PackedGradientField p3 = compute_packed_gradients(v.grid(), a.linear, 1.0, 3);
         CHECK(p1.bytes() == 4 * v.q.size() && p1.scale == p3.scale);
         CHECK(std::memcmp(p1.r.data(), p3.r.data(), p1.bytes()) == 0);
+        // Every direction code is packed_direction_code of the voxel's float gradient (on
+        // CPUs with AVX2 the records come from the eight-wide encoder: the same operations).
+        const GradientSetup setup = gradient_setup(v.grid(), a.linear, 1.0, 1);
+        for_each_gradient(v.grid(), setup.m, 1, [&](int, std::size_t first, const float* gx,
+                                                   const float* gy, const float* gz) {
+            for (int i = 0; i < v.nx; ++i) {
+                const std::uint32_t w = p1.r[first + i];
+                if ((w >> 26) == 0) continue;  // no gradient
+                CHECK(((w >> 12) & 0x3FFFu) == packed_direction_code(gx[i], gy[i], gz[i]));
+            }
+        });
         const GradientField g = compute_gradients(v.grid(), a.linear, 1.0, 1);
         for (std::size_t idx = 0; idx < v.q.size(); ++idx) {
             const std::uint32_t w = p1.r[idx];

@@ -67,7 +67,7 @@ constexpr float kPackedDirectionStep = 1.0f / 63.0f;  // 63 times it is exactly 
 
 // The direction code of gradient g != 0: the octahedral map (the lower hemisphere folded
 // over the diagonals), each coordinate rounded to the nearest grid point (the operations of
-// compute_packed_gradients' four-wide loop).
+// compute_packed_gradients' AVX2 loop, lane by lane).
 inline std::uint32_t packed_direction_code(float gx, float gy, float gz) {
     const float inv = 1.0f / (std::fabs(gx) + std::fabs(gy) + std::fabs(gz));
     float px = gx * inv, py = gy * inv;
