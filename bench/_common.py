@@ -431,3 +431,23 @@ def shearcast_status(algorithm: str = "ray-cast") -> str | None:
         return f"shearcast cannot render with {algorithm!r} yet ({type(exc).__name__}: {exc})"
     del api
     return None
+
+
+def frame_options(
+    lighting: Any, *, step: float = 1.0, max_ray_opacity: float = 0.95
+) -> dict[str, Any]:
+    """Every per-frame keyword of ``Renderer.render`` at its default but these (the options
+    dict ``Renderer._frame_inputs`` takes; the native drivers' dump scripts use it)."""
+    return dict(
+        lighting=lighting,
+        step=step,
+        mode="composite",
+        shading=True,
+        max_ray_opacity=max_ray_opacity,
+        threads=None,
+        background=(0, 0, 0, 1),
+        iso_value=None,
+        crop=None,
+        clip_plane=None,
+        empty_space_skipping=True,
+    )

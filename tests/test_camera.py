@@ -3,12 +3,13 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
-from shearcast import Camera, ParameterError, Volume
+from shearcast import Camera, ParameterError, Volume, _native
 from shearcast.camera import STANDARD_VIEWS, validate_size
 
 VOL = Volume.from_array(
@@ -174,6 +175,24 @@ def test_view_spec_to_native_carries_every_field() -> None:
         assert (native.pixel_size, native.focal) == (spec.pixel_size, spec.focal)
         assert (native.width, native.height) == (64, 48)
         assert spec.to_native() is native  # read-only matrix: built once
+        assert not spec.index_to_eye.flags.writeable
+
+
+def test_view_spec_native_rows_follow_the_matrix() -> None:
+    # The per-frame path hands the matrix to the core as 12 floats: a spec made from another
+    # one with a different matrix must not reuse them.
+    spec = Camera(azimuth=30.0).view_spec(VOL, (64, 48))
+    other = np.eye(4)
+    other[:3, 3] = (1.0, 2.0, 3.0)
+    moved = dataclasses.replace(spec, index_to_eye=other)
+    np.testing.assert_array_equal(moved.to_native().index_to_eye, other)
+    rows = tuple(float(x) for x in spec.index_to_eye[:3].ravel())
+    native = _native.ViewSpec.from_rows("parallel", rows, 1.0, 1.0, 8, 8)
+    np.testing.assert_array_equal(native.index_to_eye, spec.index_to_eye)
+    with pytest.raises(ParameterError, match="finite"):
+        _native.ViewSpec.from_rows("parallel", (math.nan, *rows[1:]), 1.0, 1.0, 8, 8)
+    with pytest.raises(ParameterError, match="projection"):
+        _native.ViewSpec.from_rows("fisheye", rows, 1.0, 1.0, 8, 8)
 
 
 def test_parallel_zoom_one_touches_the_shorter_side() -> None:

@@ -115,6 +115,14 @@ def test_class_members_match(cls: ast.ClassDef) -> None:
             )
         else:
             assert isinstance(node, ast.FunctionDef)
+            static = any(
+                isinstance(d, ast.Name) and d.id == "staticmethod" for d in node.decorator_list
+            )
+            assert isinstance(member, staticmethod) == static, (
+                f"{cls.name}.{name}: the stub says {'static' if static else 'a method'}"
+            )
+            if static:
+                member = member.__func__
             assert _stub_params(node) == _compiled_params(member, name), f"{cls.name}.{name}"
 
 

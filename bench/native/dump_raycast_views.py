@@ -42,19 +42,7 @@ def main(out_dir: str, which: str = "28") -> None:
     q.tofile(f"{base}.q")
     rgba = np.ascontiguousarray(cls.tables.rgba, dtype=np.float32)
     rgba.tofile(f"{base}.tf")
-    options = dict(
-        lighting=light,
-        step=br.STEP,
-        mode="composite",
-        shading=True,
-        max_ray_opacity=0.95,
-        threads=None,
-        background=(0, 0, 0, 1),
-        iso_value=None,
-        crop=None,
-        clip_plane=None,
-        empty_space_skipping=True,
-    )
+    options = common.frame_options(light, step=br.STEP)
     with open(f"{base}.meta", "w") as f:
         f.write(f"{q.shape[2]} {q.shape[1]} {q.shape[0]} {p.value_scale!r}\n")
         f.write(" ".join(repr(float(x)) for x in np.asarray(p.index_to_world).ravel()) + "\n")

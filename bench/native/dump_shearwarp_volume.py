@@ -7,8 +7,10 @@ Usage::
     .venv-dev/bin/python bench/native/dump_shearwarp_volume.py OUT_DIR [128|256|512]
 
 writes ``OUT_DIR/brain{N}.q`` (uint16, (z, y, x) C order), ``brain{N}.{opaque,translucent}.tf``
-(float32 RGBA table rows) and ``brain{N}.meta`` (nx ny nz value_scale, the 4x4 index-to-world
-matrix, then per ramp: entries q_max reference_length).
+(float32 RGBA table rows), ``brain{N}.meta`` (nx ny nz value_scale, the 4x4 index-to-world
+matrix, then per ramp: entries q_max reference_length) and ``brain{N}.views`` (the bench's
+sweep for ``shearwarp_driver``: one line per view, 36 azimuths at elevation -15 at 256^2 and
+512^2: size, pixel size, index_to_eye, light and view directions, Phong coefficients).
 """
 
 from __future__ import annotations
@@ -44,6 +46,21 @@ def main(out_dir: str, n: str = "512") -> None:
         rgba.tofile(f"{base}.{ramp}.tf")
         lines.append(f"{rgba.shape[0]} {cls.tables.q_max!r} {cls.reference_length!r}")
     Path(f"{base}.meta").write_text("\n".join(lines) + "\n")
+    options = common.frame_options(ours.lighting, max_ray_opacity=bv.MAX_RAY_OPACITY)
+    views = []
+    for size in (256, 512):
+        for az in common.FULL_AZIMUTHS:
+            cam = ours.sc.Camera(azimuth=float(az), elevation=bv.ELEVATION)
+            view, params = r._frame_inputs(cam, size, size, options)
+            lg = params.lighting
+            views.append(
+                f"{size} {view.pixel_size!r} "
+                + " ".join(repr(float(x)) for x in np.asarray(view.index_to_eye).ravel())
+                + " "
+                + " ".join(repr(float(x)) for x in (*params.to_light, *params.to_viewer))
+                + f" {lg.ambient} {lg.diffuse} {lg.specular} {lg.shininess}"
+            )
+    Path(f"{base}.views").write_text("\n".join(views) + "\n")
 
 
 if __name__ == "__main__":

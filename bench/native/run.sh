@@ -11,6 +11,8 @@
 #                                       # unshaded, a gradient-opacity table, MIP or MinIP
 #   bench/native/run.sh encode [N]      # shear-warp preprocessing of bench_volpack.py's
 #                                       # N^2 x (N*84/128) volume (N = 128, 256, 512: default)
+#   bench/native/run.sh shearwarp [N]   # shear-warp frames of bench_volpack.py's sweep on that
+#                                       # volume (N = 128: default); THREADS, REPEATS, SIZE, RAMP
 #
 # Built at -O3 with the default flags (no -march) against native/src into build/bench-native;
 # the inputs come from dump_raycast_views.py (the views and transfer function of
@@ -31,6 +33,13 @@ if [ "${1:-raycast}" = encode ]; then
         -o "$out/encode_driver" -lpthread
     [ -f "$out/brain$n.q" ] || .venv-dev/bin/python bench/native/dump_shearwarp_volume.py "$out" "$n"
     exec "$out/encode_driver" "$out/brain$n" "${THREADS:-0}" "${REPEATS:-3}"
+fi
+if [ "${1:-raycast}" = shearwarp ]; then
+    n=${2:-128}
+    "$CXX" -O3 -g -DNDEBUG -std=c++17 -Inative/include bench/native/shearwarp_driver.cpp native/src/*.cpp \
+        -o "$out/shearwarp_driver" -lpthread
+    [ -f "$out/brain$n.views" ] || .venv-dev/bin/python bench/native/dump_shearwarp_volume.py "$out" "$n"
+    exec "$out/shearwarp_driver" "$out/brain$n" "${THREADS:-0}" "${REPEATS:-5}" "${SIZE:-0}" "${RAMP:-opaque}"
 fi
 "$CXX" -O3 -g -DNDEBUG -std=c++17 -Inative/include bench/native/raycast_driver.cpp native/src/*.cpp \
     -o "$out/raycast_driver" -lpthread

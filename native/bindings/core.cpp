@@ -197,6 +197,32 @@ void bind_core(py::module_& m) {
              py::arg("focal") = default_view.focal, py::arg("width") = default_view.width,
              py::arg("height") = default_view.height,
              "All fields keyword-only; index_to_eye None is the identity.")
+        .def_static(
+            "from_rows",
+            [](const std::string& projection, const std::array<double, 12>& rows, double pixel_size,
+               double focal, int width, int height) {
+                // The per-frame path of Camera: the matrix's first three rows as 12 floats
+                // (no array to check; finiteness is checked here, the rest by validate()).
+                ViewSpec v;
+                v.projection = parse_projection(projection);
+                for (double d : rows) {
+                    if (!std::isfinite(d)) throw ParameterError("index_to_eye must be finite");
+                }
+                double m[16];
+                std::copy(rows.begin(), rows.end(), m);
+                m[12] = m[13] = m[14] = 0.0;
+                m[15] = 1.0;
+                v.index_to_eye = Affine3::from_rows(m);
+                v.pixel_size = pixel_size;
+                v.focal = focal;
+                v.width = width;
+                v.height = height;
+                return v;
+            },
+            py::arg("projection"), py::arg("rows"), py::arg("pixel_size"), py::arg("focal"),
+            py::arg("width"), py::arg("height"),
+            "The same ViewSpec from index_to_eye's first three rows, 12 floats in row order "
+            "(positional: the per-frame path).")
         .def_property(
             "projection", [](const ViewSpec& v) { return projection_name(v.projection); },
             [](ViewSpec& v, const std::string& s) { v.projection = parse_projection(s); })

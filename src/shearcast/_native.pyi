@@ -75,6 +75,15 @@ class ViewSpec:
         width: int = 0,
         height: int = 0,
     ) -> None: ...
+    @staticmethod
+    def from_rows(
+        projection: str,
+        rows: tuple[float, ...],
+        pixel_size: float,
+        focal: float,
+        width: int,
+        height: int,
+    ) -> ViewSpec: ...
     def validate(self) -> None: ...
 
 class RenderParams:

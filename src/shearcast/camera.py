@@ -147,6 +147,19 @@ class ViewSpec:
             return cached
         from shearcast import _native
 
+        rows = self.__dict__.get("_rows")
+        if rows is not None:
+            # Made by Camera.view_spec: the read-only matrix's rows as floats, passed as such.
+            v = _native.ViewSpec.from_rows(
+                self.projection,
+                rows,
+                float(self.pixel_size),
+                float(self.focal),
+                int(self.width),
+                int(self.height),
+            )
+            self.__dict__["_native"] = v
+            return v
         v = _native.ViewSpec(
             projection=self.projection,
             index_to_eye=np.ascontiguousarray(self.index_to_eye, dtype=np.float64),
@@ -328,7 +341,8 @@ class Camera:
         """
         return self._view_matrix(VolumeFrame.of(volume))
 
-    def _view_matrix(self, frame: VolumeFrame) -> np.ndarray:
+    def _view_rows(self, frame: VolumeFrame) -> list[tuple[float, float, float, float]]:
+        """The first three rows of :meth:`view_matrix` for ``frame`` (plain floats)."""
         centre, radius = frame.centre, frame.radius
         d = radius / math.sin(math.radians(self.fov) / 2.0)
         if self.projection == "parallel":
@@ -336,12 +350,31 @@ class Camera:
         else:
             half_extent = d * math.tan(math.radians(self.fov) / 2.0) / self.zoom
         shift = (2.0 * half_extent * self.pan[0], 2.0 * half_extent * self.pan[1], d)
-        rows = [
-            [*r, shift[n] - (r[0] * centre[0] + r[1] * centre[1] + r[2] * centre[2])]
+        return [
+            (*r, shift[n] - (r[0] * centre[0] + r[1] * centre[1] + r[2] * centre[2]))
             for n, r in enumerate(self._rotation_rows)
         ]
-        rows.append([0.0, 0.0, 0.0, 1.0])
-        return np.array(rows)
+
+    def _view_matrix(self, frame: VolumeFrame) -> np.ndarray:
+        return np.array([*self._view_rows(frame), (0.0, 0.0, 0.0, 1.0)])
+
+    def _index_to_eye_rows(self, frame: VolumeFrame) -> tuple[float, ...]:
+        """The first three rows of ``view_matrix @ affine``, 12 floats in row order.
+
+        Plain floats rather than numpy: computed every frame, where numpy's small-array calls
+        (a matrix product and its dispatch) cost tens of microseconds with the caches a frame
+        leaves behind, and the arithmetic a few hundred nanoseconds.
+        """
+        a0, a1, a2 = frame.rows
+        out: list[float] = []
+        for v0, v1, v2, t in self._view_rows(frame):
+            out += (
+                v0 * a0[0] + v1 * a1[0] + v2 * a2[0],
+                v0 * a0[1] + v1 * a1[1] + v2 * a2[1],
+                v0 * a0[2] + v1 * a1[2] + v2 * a2[2],
+                v0 * a0[3] + v1 * a1[3] + v2 * a2[3] + t,
+            )
+        return tuple(out)
 
     def eye_position(self, volume: Volume) -> np.ndarray:
         """LPS position of the eye (the perspective centre of projection)."""
@@ -363,9 +396,10 @@ class Camera:
         short = min(w, h)
         pixel_size = 2.0 * frame.radius / (self.zoom * short)
         focal = self.zoom * short / (2.0 * math.tan(math.radians(self.fov) / 2.0))
-        index_to_eye = self._view_matrix(frame) @ frame.affine
+        rows = self._index_to_eye_rows(frame)
+        index_to_eye = np.array((rows[0:4], rows[4:8], rows[8:12], (0.0, 0.0, 0.0, 1.0)))
         index_to_eye.flags.writeable = False
-        return ViewSpec(
+        spec = ViewSpec(
             projection=self.projection,
             index_to_eye=index_to_eye,
             pixel_size=pixel_size,
@@ -373,6 +407,8 @@ class Camera:
             width=w,
             height=h,
         )
+        spec.__dict__["_rows"] = rows  # the same matrix for to_native (frozen: no __setattr__)
+        return spec
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -386,10 +422,13 @@ class VolumeFrame:
     affine: np.ndarray
     centre: tuple[float, float, float]
     radius: float
+    #: The affine's first three rows as plain floats (the per-frame product's operand).
+    rows: tuple[tuple[float, ...], ...]
 
     @classmethod
     def of(cls, volume: Volume) -> VolumeFrame:
         centre, radius = Camera.bounding_sphere(volume)
         affine = np.array(volume.affine, dtype=np.float64)
         affine.flags.writeable = False
-        return cls(affine, (float(centre[0]), float(centre[1]), float(centre[2])), radius)
+        rows = tuple(tuple(float(x) for x in affine[r]) for r in range(3))
+        return cls(affine, (float(centre[0]), float(centre[1]), float(centre[2])), radius, rows)
