@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 import threading
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -795,14 +796,51 @@ def test_renderer_uses_a_backends_render_rgba8_and_falls_back_without() -> None:
             r.render(size=(9, 7))
     finally:
         unregister_renderer("fused-test")
-    # The ray caster has no render_rgba8: render + compose, timed as compositing.
-    rc = Renderer(_smooth_phantom(), TransferFunction(opacity=[(100.0, 0.0), (900.0, 0.3)]))
-    assert not hasattr(rc.backend, "render_rgba8")
-    cam = Camera(azimuth=30.0)
-    assert np.array_equal(
-        rc.render(cam, size=(9, 7), background=(0.1, 0.9, 0.3, 0.6)),
-        compose(rc.render_float(cam, size=(9, 7)), (0.1, 0.9, 0.3, 0.6)),
-    )
+    # A backend without render_rgba8: render + compose, timed as compositing.
+    register_renderer("float-test", _FloatOnlyBackend, replace=True)  # type: ignore[arg-type]
+    try:
+        r = Renderer(_smooth_phantom(), tf, algorithm="float-test")
+        assert not hasattr(r.backend, "render_rgba8")
+        img = r.render(size=(9, 7), background=bg)
+        assert r.backend.calls == ["render"]  # type: ignore[attr-defined]
+        t = r.last_timing
+        assert t is not None and t.compose_ms > 0.0
+        assert np.array_equal(img, compose(r.render_float(size=(9, 7)), bg))
+    finally:
+        unregister_renderer("float-test")
+
+
+class _FloatOnlyBackend(_FusedBackend):
+    """_FusedBackend without ``render_rgba8``."""
+
+    render_rgba8 = property()  # type: ignore[assignment]  # hasattr() is False
+
+
+@pytest.mark.parametrize("antialias", [1, 2])
+@pytest.mark.parametrize(
+    "background", [(0.0, 0.0, 0.0, 1.0), (0.1, 0.9, 0.3, 0.6), (1.0, 1.0, 1.0, 0.0)]
+)
+def test_ray_caster_rgba8_frames_are_the_composed_float_frames(
+    antialias: int, background: tuple[float, ...]
+) -> None:
+    # The native caster composes each tile as it finishes it: the same bytes as composing its
+    # float frame, for every mode, both projections, a crop box that empties the frame and
+    # sizes that are not multiples of the 16-pixel tiles.
+    vol = _smooth_phantom()
+    rc = Renderer(vol, TransferFunction(opacity=[(100.0, 0.0), (900.0, 0.3)]))
+    rc.backend.antialias = antialias  # type: ignore[attr-defined]
+    for cam in (Camera(azimuth=30.0), Camera(elevation=50.0, projection="perspective")):
+        for mode in ("composite", "mip", "average", "isosurface"):
+            kw: dict[str, Any] = {"mode": mode}
+            if mode == "isosurface":
+                kw["iso_value"] = 500.0
+            for size in ((37, 21), (16, 16)):
+                img = rc.render(cam, size=size, background=background, threads=3, **kw)
+                ref = compose(rc.render_float(cam, size=size, threads=1, **kw), background)
+                np.testing.assert_array_equal(img, ref, err_msg=f"{cam} {mode} {size}")
+    empty = rc.render(size=(20, 18), background=background, crop=(0, 1, 0, 1, 0, 1e-9))
+    ref = compose(np.zeros((18, 20, 4), np.float32), background)
+    assert np.array_equal(empty, ref)
 
 
 def _compose_reference(image: np.ndarray, background: tuple[float, ...]) -> np.ndarray:

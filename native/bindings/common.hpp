@@ -147,4 +147,20 @@ py::array_t<float> render_frame(Renderer& self, const ViewSpec& view, const Rend
     return out;
 }
 
+// The same frame composed over params.background: uint8 (height, width, 4) straight RGBA, byte
+// for byte compose_rgba8 of render_frame's floats (the renderer composes as it renders).
+template <typename Renderer>
+py::array_t<std::uint8_t> render_frame_rgba8(Renderer& self, const ViewSpec& view,
+                                             const RenderParams& params) {
+    view.validate();
+    py::array_t<std::uint8_t> out(
+        {static_cast<py::ssize_t>(view.height), static_cast<py::ssize_t>(view.width), py::ssize_t{4}});
+    std::uint8_t* dst = out.mutable_data();
+    {
+        py::gil_scoped_release release;
+        self.render_rgba8(view, params, dst);
+    }
+    return out;
+}
+
 }  // namespace shearcast::bindings

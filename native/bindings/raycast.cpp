@@ -29,6 +29,13 @@ void bind_raycast(py::module_& m) {
             py::arg("view"), py::arg("params"),
             "Render one frame: float32 (height, width, 4) premultiplied RGBA.")
         .def(
+            "render_rgba8",
+            &render_frame_rgba8<RayCaster>,
+            py::arg("view"), py::arg("params"),
+            "Render one frame composed over params.background: uint8 (height, width, 4) "
+            "straight RGBA, byte for byte compose_rgba8(render(view, params), background), "
+            "each image tile composed as soon as its rays are done.")
+        .def(
             "render_pixel",
             [](RayCaster& self, const ViewSpec& view, const RenderParams& params, int px, int py) {
                 float rgba[4];

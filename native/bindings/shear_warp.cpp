@@ -124,17 +124,7 @@ void bind_shear_warp(py::module_& m) {
             "Render one frame: float32 (height, width, 4) premultiplied RGBA.")
         .def(
             "render_rgba8",
-            [](ShearWarp& self, const ViewSpec& view, const RenderParams& params) {
-                view.validate();
-                py::array_t<std::uint8_t> out({static_cast<py::ssize_t>(view.height),
-                                               static_cast<py::ssize_t>(view.width), py::ssize_t{4}});
-                std::uint8_t* dst = out.mutable_data();
-                {
-                    py::gil_scoped_release release;
-                    self.render_rgba8(view, params, dst);
-                }
-                return out;
-            },
+            &render_frame_rgba8<ShearWarp>,
             py::arg("view"), py::arg("params"),
             "Render one frame composed over params.background: uint8 (height, width, 4) "
             "straight RGBA, byte for byte compose_rgba8(render(view, params), background), "

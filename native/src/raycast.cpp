@@ -8,6 +8,7 @@
 #include <limits>
 #include <string>
 
+#include "shearcast/compose.hpp"
 #include "shearcast/error.hpp"
 #include "shearcast/parallel.hpp"
 #include "shearcast/shading.hpp"
@@ -329,6 +330,23 @@ struct Sampler {
 
 }  // namespace
 
+// The transfer table corrected for one sample distance, and what the samples test before they
+// interpolate it, kept across the frames of one step and one table (recomputing it took ~90 us
+// a frame: a pow per entry).
+struct RayCaster::Corrected {
+    std::uint64_t generation = 0;  // table_generation_ it was made for
+    double step = 0.0;
+    TransferTable table;
+    // Per segment e of `table` (entries e, e + 1): 0 when both alphas are 0, so that every
+    // value in it is transparent; a transparent sample then skips the alpha interpolation,
+    // which shortens the dependency chain of most samples.
+    std::vector<std::uint8_t> segment_visible;
+    // The first segment with a visible end, as a float (-infinity when it is segment 0,
+    // +infinity when there is none): a sample whose scaled value lies below it is transparent,
+    // told by one comparison (most transparent samples are air, below every visible entry).
+    float transparent_below = 0.0f;
+};
+
 // Everything a frame's rays read, prepared once per frame.
 struct RayCaster::Frame {
     // Geometry.
@@ -349,16 +367,15 @@ struct RayCaster::Frame {
     const std::int16_t* vg = nullptr;   // (q, gx, gy, gz)
     const std::uint32_t* vp = nullptr;  // packed gradient records (gradient.hpp)
     float gradient_scale[4] = {1.0f, 0.0f, 0.0f, 0.0f};  // (1, s, s, s): see value_gradient()
-    TransferTable corrected;           // alpha per sample (composite)
-    // Per segment e of `corrected` (entries e, e + 1): 0 when both alphas are 0, so that every
-    // value in it is transparent; a transparent sample then skips the alpha interpolation,
-    // which shortens the dependency chain of most samples.
-    std::vector<std::uint8_t> segment_visible;
-    // The first segment with a visible end, as a float (-infinity when it is segment 0,
-    // +infinity when there is none): a sample whose scaled value lies below it is transparent,
-    // told by one comparison (most transparent samples are air, below every visible entry).
+    // The table corrected for the step and its segments' visibility (RayCaster::Corrected,
+    // kept across frames of one step and table).
+    const TransferTable* corrected = nullptr;  // alpha per sample (composite)
+    const std::uint8_t* segment_visible = nullptr;
     float transparent_below = 0.0f;
     const TransferTable* raw = nullptr;  // alpha per reference length (mip, minip, average)
+    // render_rgba8: each finished tile of the float image composed into `out8` (same size).
+    const Compositor* compositor = nullptr;
+    std::uint8_t* out8 = nullptr;
     ShadingSetup shading;
     float max_ray_opacity = 0.95f;
     float iso = 0.0f;
@@ -657,20 +674,20 @@ struct CompositeRay {
     bool add(const Frame& f, const Ray&, const Cell&, const float* s, int) {
         // Classify the interpolated value (alpha first: most samples are transparent).
         const float v = s[0];
-        if (v * f.corrected.index_scale() < f.transparent_below) return false;
+        if (v * f.corrected->index_scale() < f.transparent_below) return false;
         float t;
-        const int e = f.corrected.segment(v, t);
+        const int e = f.corrected->segment(v, t);
         if (!f.segment_visible[e]) return false;
-        float alpha = f.corrected.alpha_at(e, t);
+        float alpha = f.corrected->alpha_at(e, t);
         if (alpha <= 0.0f) return false;
         float g[3];
         if constexpr (kRecords != Records::none) g[0] = s[1], g[1] = s[2], g[2] = s[3];
         if constexpr (GradOpacity) {
-            alpha *= f.corrected.gradient_factor(std::sqrt(g[0] * g[0] + g[1] * g[1] + g[2] * g[2]));
+            alpha *= f.corrected->gradient_factor(std::sqrt(g[0] * g[0] + g[1] * g[1] + g[2] * g[2]));
             if (alpha <= 0.0f) return false;
         }
         float rgba[4], rgb[3];
-        f.corrected.lookup_at(e, t, rgba);
+        f.corrected->lookup_at(e, t, rgba);
         if constexpr (Shade) {
             f.shading.shade(g, rgba, rgb);
         } else {
@@ -911,14 +928,21 @@ void march2(const Frame& f, const Ray& r0, float out0[4], const Ray& r1, float o
 }
 
 // The frame's kTile x kTile image tiles handed out by parallel_for: tile(x0, y0, x1, y1) for
-// the pixels x0 <= x < x1, y0 <= y < y1.
+// the pixels x0 <= x < x1, y0 <= y < y1 of `image`; then, for render_rgba8, the same pixels
+// composed to bytes by the same thread.
 template <typename Fn>
-void for_each_tile(const Frame& f, int threads, Fn&& tile) {
+void for_each_tile(const Frame& f, const float* image, int threads, Fn&& tile) {
     const int k = RayCaster::kTile;
     const int tx = (f.width + k - 1) / k, ty = (f.height + k - 1) / k;
     parallel_for(static_cast<long>(tx) * ty, threads, [&](long item, int) {
         const int x0 = static_cast<int>(item % tx) * k, y0 = static_cast<int>(item / tx) * k;
-        tile(x0, y0, std::min(x0 + k, f.width), std::min(y0 + k, f.height));
+        const int x1 = std::min(x0 + k, f.width), y1 = std::min(y0 + k, f.height);
+        tile(x0, y0, x1, y1);
+        if (f.out8 == nullptr) return;
+        for (int y = y0; y < y1; ++y) {
+            const std::size_t at = static_cast<std::size_t>(y) * f.width + x0;
+            f.compositor->compose(image + 4 * at, static_cast<std::size_t>(x1 - x0), f.out8 + 4 * at);
+        }
     });
 }
 
@@ -1162,7 +1186,7 @@ SHEARCAST_AVX2 __attribute__((flatten)) void march8_avx2(const Frame& f, const P
                            static_cast<int>(sm.oz + sm.oy + sm.ox)};
     __m256i corner_v[8];
     for (int n = 0; n < 8; ++n) corner_v[n] = _mm256_set1_epi32(corner[n]);
-    const TransferTable& table = f.corrected;
+    const TransferTable& table = *f.corrected;
     const float* rgba = table.rgba();
     const __m256 index_scale = _mm256_set1_ps(table.index_scale());
     const __m256 transparent_below = _mm256_set1_ps(f.transparent_below);
@@ -1524,7 +1548,7 @@ void trace_packet(const Frame& f, int px, int py, int x1, int y1, float* image) 
 
 template <typename State, bool Skip>
 void render_packets(const Frame& f, float* image, int threads) {
-    for_each_tile(f, threads, [&](int x0, int y0, int x1, int y1) {
+    for_each_tile(f, image, threads, [&](int x0, int y0, int x1, int y1) {
         for (int y = y0; y < y1; y += 2) {
             for (int x = x0; x < x1; x += 4) trace_packet<State, Skip>(f, x, y, x1, y1, image);
         }
@@ -1603,7 +1627,7 @@ void trace_pixel_pair(const Frame& f, int px, int py, float out[8]) {
 
 template <typename State, bool Skip, bool Wide>
 void render_tiles(const Frame& f, float* image, int threads) {
-    for_each_tile(f, threads, [&](int x0, int y0, int x1, int y1) {
+    for_each_tile(f, image, threads, [&](int x0, int y0, int x1, int y1) {
         for (int y = y0; y < y1; ++y) {
             float* row = image + 4 * (static_cast<std::size_t>(y) * f.width);
             int x = x0;
@@ -2001,16 +2025,25 @@ void RayCaster::setup_frame(const ViewSpec& view, const RenderParams& params, Fr
 
     // Classification, shading and the kernels' flags.
     f.sampler = Sampler(grid_);
-    f.corrected = table_.corrected(params.step);
-    const float* rgba = f.corrected.rgba();
-    f.segment_visible.resize(static_cast<std::size_t>(f.corrected.entries()) - 1);
-    f.transparent_below = std::numeric_limits<float>::infinity();
-    for (std::size_t e = f.segment_visible.size(); e-- > 0;) {
-        f.segment_visible[e] = rgba[4 * e + 3] > 0.0f || rgba[4 * e + 7] > 0.0f;
-        if (f.segment_visible[e]) f.transparent_below = static_cast<float>(e);
+    if (!corrected_ || corrected_->generation != table_generation_ || corrected_->step != params.step) {
+        auto c = std::make_unique<Corrected>();
+        c->table = table_.corrected(params.step);
+        const float* rgba = c->table.rgba();
+        c->segment_visible.resize(static_cast<std::size_t>(c->table.entries()) - 1);
+        c->transparent_below = std::numeric_limits<float>::infinity();
+        for (std::size_t e = c->segment_visible.size(); e-- > 0;) {
+            c->segment_visible[e] = rgba[4 * e + 3] > 0.0f || rgba[4 * e + 7] > 0.0f;
+            if (c->segment_visible[e]) c->transparent_below = static_cast<float>(e);
+        }
+        // Clamping maps scaled values below 0 to segment 0, so segment 0 allows no shortcut.
+        if (c->transparent_below == 0.0f) c->transparent_below = -std::numeric_limits<float>::infinity();
+        c->generation = table_generation_;
+        c->step = params.step;
+        corrected_ = std::move(c);
     }
-    // Clamping maps scaled values below 0 to segment 0, so segment 0 allows no shortcut.
-    if (f.transparent_below == 0.0f) f.transparent_below = -std::numeric_limits<float>::infinity();
+    f.corrected = &corrected_->table;
+    f.segment_visible = corrected_->segment_visible.data();
+    f.transparent_below = corrected_->transparent_below;
     f.raw = &table_;
     f.shading = ShadingSetup(params.lighting);
     f.max_ray_opacity = static_cast<float>(params.max_ray_opacity);
@@ -2069,13 +2102,33 @@ void RayCaster::setup_frame(const ViewSpec& view, const RenderParams& params, Fr
 void RayCaster::render(const ViewSpec& view, const RenderParams& params, float* out) {
     if (out == nullptr) throw ParameterError("output image is null");
     std::lock_guard<std::mutex> lock(mutex_);
+    draw(view, params, out, nullptr);
+}
+
+void RayCaster::render_rgba8(const ViewSpec& view, const RenderParams& params, std::uint8_t* out8) {
+    if (out8 == nullptr) throw ParameterError("output image is null");
+    view.validate();
+    std::lock_guard<std::mutex> lock(mutex_);
+    const std::size_t floats = 4 * static_cast<std::size_t>(view.width) * view.height;
+    if (float_image_.size() < floats) float_image_.resize(floats);
+    draw(view, params, float_image_.data(), out8);
+}
+
+void RayCaster::draw(const ViewSpec& view, const RenderParams& params, float* out, std::uint8_t* out8) {
     Frame f;
     setup_frame(view, params, f);
     const std::size_t pixels = static_cast<std::size_t>(f.width) * f.height;
+    const Compositor compositor(params.background);
     if (f.empty) {
-        std::fill(out, out + 4 * pixels, 0.0f);
+        if (out8 != nullptr) {
+            compositor.fill(pixels, out8);
+        } else {
+            std::fill(out, out + 4 * pixels, 0.0f);
+        }
         return;
     }
+    f.compositor = &compositor;
+    f.out8 = out8;
     const Kernels k = select_kernels(params.mode, params.empty_space_skipping,
                                      params.lighting.enabled, table_.has_gradient_opacity(),
                                      wide_interpolation(grid_), packet_marching(grid_),

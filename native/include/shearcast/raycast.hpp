@@ -152,6 +152,12 @@ class RayCaster {
     // render concurrently.
     void render(const ViewSpec& view, const RenderParams& params, float* out_premultiplied_rgba);
 
+    // Render `view` straight to `out_rgba8` (height x width x 4 bytes): the frame composed
+    // over params.background, byte for byte compose_rgba8 of render()'s floats, each tile
+    // composed by the thread that rendered it while its floats are in cache (they go to a
+    // scratch image kept across frames). Throws as render().
+    void render_rgba8(const ViewSpec& view, const RenderParams& params, std::uint8_t* out_rgba8);
+
     // Render the single pixel (px, py) of `view` into out[4], exactly as render() would
     // (for debugging one ray).
     void render_pixel(const ViewSpec& view, const RenderParams& params, int px, int py,
@@ -184,6 +190,9 @@ class RayCaster {
 
   private:
     void setup_frame(const ViewSpec& view, const RenderParams& params, Frame& f);
+    // render() and render_rgba8(): `out` always (floats), `out8` when the tiles are composed
+    // to bytes.
+    void draw(const ViewSpec& view, const RenderParams& params, float* out, std::uint8_t* out8);
     void ensure_gradients(int threads);
     void ensure_packed(int threads);
 
@@ -208,6 +217,7 @@ class RayCaster {
     // parameter covering its visible blocks (ray_intervals in raycast.cpp).
     std::vector<float> enter_, exit_;
     std::vector<PixelRect> rects_;
+    std::vector<float> float_image_;  // render_rgba8's floats (grown, never shrunk)
     // What block_distance_ was computed for: it is kept across frames until the table, the
     // kind of mode (composite or isosurface) or the iso value changes.
     struct VisibilityKey {
@@ -219,6 +229,8 @@ class RayCaster {
         }
     };
     std::uint64_t table_generation_ = 0;         // bumped by set_transfer
+    struct Corrected;                            // the table corrected for a step (raycast.cpp)
+    std::unique_ptr<Corrected> corrected_;       // the last frames' one
     bool has_visibility_ = false;
     VisibilityKey visibility_key_;
     std::unique_ptr<GradientField> gradients_;   // lazily computed: gradient opacity

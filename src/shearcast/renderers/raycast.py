@@ -87,6 +87,20 @@ class RayCastBackend:
         blocks = samples.reshape(view.height, n, view.width, n, 4)
         return np.asarray(blocks.mean(axis=(1, 3), dtype=np.float32), dtype=np.float32)
 
+    def render_rgba8(self, view: ViewSpec, params: FrameParams) -> np.ndarray:
+        """The frame composed over ``params.background``: straight ``uint8`` ``(h, w, 4)``.
+
+        Byte for byte ``compose(render(view, params), params.background)``; with one ray per
+        pixel the native caster composes each image tile as soon as its rays are done (no
+        float image is handed back); :meth:`shearcast.Renderer.render` uses it.
+        """
+        if self._antialias == 1:
+            image: np.ndarray = self._native.render_rgba8(view.to_native(), params.to_native())
+            return image
+        from shearcast.render import compose
+
+        return compose(self.render(view, params), params.background)
+
     @property
     def memory_bytes(self) -> int:
         return int(self._native.memory_bytes)
