@@ -1812,28 +1812,45 @@ void ray_intervals(const Frame& f, const std::vector<RayCaster::BlockBox>& boxes
     const double w_max = f.width, h_max = f.height;
     rects.resize(boxes.size());
     const long count = static_cast<long>(boxes.size());
+    // A box's faces along axis a lie at the low face of block c0 = box.lo[a] and the high face
+    // of block c1 = box.hi[a]; a face's contribution to eye coordinate r is e[r][a] times its
+    // position, so the per-block products are tabled once per frame: face[(r * 3 + a) * 2][c]
+    // the low faces, [.. + 1][c] the high ones (the corners' extremes along r are then the
+    // sums of the per-axis minima and maxima of the two).
+    thread_local std::vector<double> faces;
+    std::size_t at[3] = {0, 0, 0};
+    std::size_t total = 0;
+    for (int a = 0; a < 3; ++a) {
+        at[a] = total;
+        total += static_cast<std::size_t>(n[a]);
+    }
+    faces.resize(6 * total);
+    for (int r = 0; r < 3; ++r) {
+        for (int a = 0; a < 3; ++a) {
+            double* lo_face = faces.data() + (2 * r) * total + at[a];
+            double* hi_face = faces.data() + (2 * r + 1) * total + at[a];
+            for (int c = 0; c < n[a]; ++c) {
+                lo_face[c] = e.m[r][a] * (c * f.block[a] - kIntervalMargin - (c == 0 ? 1.0 : 0.0));
+                hi_face[c] = e.m[r][a] * ((c + 1) * f.block[a] + kIntervalMargin + (c == n[a] - 1 ? 1.0 : 0.0));
+            }
+        }
+    }
+    const double* fc = faces.data();  // the calling thread's (a worker's thread_local is another)
     parallel_for((count + kIntervalBoxes - 1) / kIntervalBoxes, threads, [&](long item, int) {
         const long end = std::min(count, (item + 1) * kIntervalBoxes);
         for (long i = item * kIntervalBoxes; i < end; ++i) {
             const RayCaster::BlockBox& box = boxes[static_cast<std::size_t>(i)];
-            double lo[3], ext[3];
-            for (int a = 0; a < 3; ++a) {
-                const int c0 = box.lo[a], c1 = box.hi[a];
-                lo[a] = c0 * f.block[a] - kIntervalMargin - (c0 == 0 ? 1.0 : 0.0);
-                ext[a] = (c1 + 1) * f.block[a] + kIntervalMargin + (c1 == n[a] - 1 ? 1.0 : 0.0) -
-                         lo[a];
-            }
             double r_lo[3], r_hi[3];
             for (int r = 0; r < 3; ++r) {
-                double v = f.index_to_eye.offset[r], neg = 0.0, pos = 0.0;
+                double v_lo = f.index_to_eye.offset[r], v_hi = v_lo;
                 for (int a = 0; a < 3; ++a) {
-                    v += e.m[r][a] * lo[a];
-                    const double w = e.m[r][a] * ext[a];
-                    neg += std::min(w, 0.0);
-                    pos += std::max(w, 0.0);
+                    const double p = fc[(2 * r) * total + at[a] + static_cast<std::size_t>(box.lo[a])];
+                    const double q = fc[(2 * r + 1) * total + at[a] + static_cast<std::size_t>(box.hi[a])];
+                    v_lo += std::min(p, q);
+                    v_hi += std::max(p, q);
                 }
-                r_lo[r] = (v + neg) * to_px[r] + px_off[r];
-                r_hi[r] = (v + pos) * to_px[r] + px_off[r];
+                r_lo[r] = v_lo * to_px[r] + px_off[r];
+                r_hi[r] = v_hi * to_px[r] + px_off[r];
             }
             RayCaster::PixelRect& out = rects[static_cast<std::size_t>(i)];
             out.x0 = std::max(iceil(std::max(r_lo[0], -1.0)), 0);
