@@ -505,23 +505,39 @@ bool setup_ray(const Frame& f, int px, int py, Ray& ray) {
     return f.enter == nullptr || trim_to_interval(f, px, py, end_blocks(f, ray), ray);
 }
 
-// The same for the rays of a packet: their ends' block distances, which trim_to_interval
-// reads and which are mostly cache misses, are all requested before the first is needed.
-void setup_rays(const Frame& f, const int (&px)[8], const int (&py)[8], const bool (&in)[8],
-                Ray (&rays)[8], bool (&hit)[8]) {
-    for (int i = 0; i < 8; ++i) hit[i] = in[i] && setup_ray_in_box(f, px[i], py[i], rays[i]);
-    if (f.enter == nullptr) return;
+// The rays of a packet, set up in two steps so that the cache misses of the first are
+// overlapped with other work: begin_rays() clips each ray to the box and requests the block
+// distances of its ends (which trim_to_interval reads: mostly cache misses), end_rays() cuts
+// the rays to their intervals. render_packets begins a packet's rays before it marches the
+// packet before it, so those misses are served during that march.
+struct PacketRays {
+    int px[8], py[8];
+    Ray rays[8];
+    bool hit[8];
     RayEnds ends[8];
+};
+
+// Lane i: pixel (px + i % 4, py + i / 4), none where x >= x1 or y >= y1.
+void begin_rays(const Frame& f, int px, int py, int x1, int y1, PacketRays& r) {
     for (int i = 0; i < 8; ++i) {
-        if (!hit[i]) continue;
-        ends[i] = end_blocks(f, rays[i]);
+        r.px[i] = px + (i & 3), r.py[i] = py + (i >> 2);
+        r.hit[i] = r.px[i] < x1 && r.py[i] < y1 && setup_ray_in_box(f, r.px[i], r.py[i], r.rays[i]);
+    }
+    if (f.enter == nullptr) return;
+    for (int i = 0; i < 8; ++i) {
+        if (!r.hit[i]) continue;
+        r.ends[i] = end_blocks(f, r.rays[i]);
 #if defined(__GNUC__)
-        __builtin_prefetch(f.distance + ends[i].first);
-        __builtin_prefetch(f.distance + ends[i].last);
+        __builtin_prefetch(f.distance + r.ends[i].first);
+        __builtin_prefetch(f.distance + r.ends[i].last);
 #endif
     }
+}
+
+void end_rays(const Frame& f, PacketRays& r) {
+    if (f.enter == nullptr) return;
     for (int i = 0; i < 8; ++i) {
-        if (hit[i]) hit[i] = trim_to_interval(f, px[i], py[i], ends[i], rays[i]);
+        if (r.hit[i]) r.hit[i] = trim_to_interval(f, r.px[i], r.py[i], r.ends[i], r.rays[i]);
     }
 }
 
@@ -1507,40 +1523,37 @@ void march_packet(const Frame& f, const PacketLanes& p, float out[8][4]) {
     }
 }
 
-// The pixels of a 4 x 2 block from (px, py) (lane i: (px + i % 4, py + i / 4)), clipped to
-// x < x1 and y < y1, as one packet (march_packet), or ray by ray when their lattice offsets
-// are too far apart for the packet's int steps. Square packets keep the lanes' rays close
-// together, so that more of them sample the same stretch of the volume.
+// The pixels of a 4 x 2 block (PacketRays, its rays begun), clipped to the tile, as one
+// packet (march_packet), or ray by ray when their lattice offsets are too far apart for the
+// packet's int steps; `next`, when not null, is the tile's next packet, whose rays are begun
+// before this one is marched. Square packets keep the lanes' rays close together, so that more
+// of them sample the same stretch of the volume.
 template <typename State, bool Skip>
-void trace_packet(const Frame& f, int px, int py, int x1, int y1, float* image) {
-    Ray rays[8];
-    bool hit[8];
+void trace_packet(const Frame& f, PacketRays& rays, const int (&next)[4], float* image) {
+    end_rays(f, rays);
     int xs[8], ys[8];
-    bool in[8];
-    for (int i = 0; i < 8; ++i) {
-        xs[i] = px + (i & 3), ys[i] = py + (i >> 2);
-        in[i] = xs[i] < x1 && ys[i] < y1;
-    }
-    setup_rays(f, xs, ys, in, rays, hit);
+    for (int i = 0; i < 8; ++i) xs[i] = rays.px[i], ys[i] = rays.py[i];
     float res[8][4];
     PacketLanes p;
-    if (setup_lanes(f, rays, hit, p)) {
+    if (setup_lanes(f, rays.rays, rays.hit, p)) {
+        // The lanes hold what the march reads: `rays` takes the next packet.
+        if (next[0] >= 0) begin_rays(f, next[0], next[1], next[2], next[3], rays);
         march_packet<State, Skip>(f, p, res);
     } else {
         for (int i = 0; i < 8; ++i) {
             res[i][0] = res[i][1] = res[i][2] = res[i][3] = 0.0f;
-            if (!hit[i]) continue;
+            if (!rays.hit[i]) continue;
             if constexpr (State::kRecords != Records::none) {
-                march_avx2<State, Skip>(f, rays[i], res[i]);
+                march_avx2<State, Skip>(f, rays.rays[i], res[i]);
             } else {
-                march<State, Skip, false>(f, rays[i], res[i]);
+                march<State, Skip, false>(f, rays.rays[i], res[i]);
             }
         }
+        if (next[0] >= 0) begin_rays(f, next[0], next[1], next[2], next[3], rays);
     }
     for (int i = 0; i < 8; ++i) {
-        const int x = px + (i & 3), y = py + (i >> 2);
-        if (x < x1 && y < y1) {
-            std::memcpy(image + 4 * (static_cast<std::size_t>(y) * f.width + x), res[i],
+        if (xs[i] < next[2] && ys[i] < next[3]) {
+            std::memcpy(image + 4 * (static_cast<std::size_t>(ys[i]) * f.width + xs[i]), res[i],
                         sizeof res[i]);
         }
     }
@@ -1549,8 +1562,20 @@ void trace_packet(const Frame& f, int px, int py, int x1, int y1, float* image) 
 template <typename State, bool Skip>
 void render_packets(const Frame& f, float* image, int threads) {
     for_each_tile(f, image, threads, [&](int x0, int y0, int x1, int y1) {
+        PacketRays rays;
+        begin_rays(f, x0, y0, x1, y1, rays);
         for (int y = y0; y < y1; y += 2) {
-            for (int x = x0; x < x1; x += 4) trace_packet<State, Skip>(f, x, y, x1, y1, image);
+            for (int x = x0; x < x1; x += 4) {
+                const bool row_end = x + 4 >= x1;
+                int next[4] = {-1, 0, 0, 0};
+                if (!row_end) {
+                    next[0] = x + 4, next[1] = y;
+                } else if (y + 2 < y1) {
+                    next[0] = x0, next[1] = y + 2;
+                }
+                next[2] = x1, next[3] = y1;
+                trace_packet<State, Skip>(f, rays, next, image);
+            }
         }
     });
 }
