@@ -6,6 +6,7 @@
 #include <cstring>
 
 #include "shearcast/error.hpp"
+#include "shearcast/simd.hpp"
 
 #if defined(__SSE2__)
 #include <emmintrin.h>
@@ -137,14 +138,88 @@ void compose_span(const float* premultiplied, std::size_t n, const float* bg, fl
     }
 }
 
+#if defined(SHEARCAST_AVX2_DISPATCH)
+// group() eight pixels at a time, the same float operations lane by lane (AVX's minps/maxps
+// treat NaN as SSE's do; no FMA). Pixels p0 .. p7 are loaded two to a register and transposed
+// within the 128-bit halves, so the channel vectors hold the pixels in the order
+// 0 2 4 6 | 1 3 5 7; the words are put back in order by one permute.
+SHEARCAST_AVX2 inline __m256i levels8(__m256 v, __m256 zero, __m256 one) {
+    const __m256 c = _mm256_min_ps(_mm256_max_ps(v, zero), one);
+    return _mm256_cvttps_epi32(_mm256_add_ps(_mm256_mul_ps(c, _mm256_set1_ps(255.0f)), _mm256_set1_ps(0.5f)));
+}
+
+template <bool Opaque>
+SHEARCAST_AVX2 void compose_span_avx2(const float* premultiplied, std::size_t n, const float* bg,
+                                      float ba, std::uint32_t blank_word, std::uint8_t* out) {
+    const __m256i blank = _mm256_set1_epi32(static_cast<int>(blank_word));
+    const __m256 zero = _mm256_setzero_ps(), one = _mm256_set1_ps(1.0f);
+    const __m256 bg_r = _mm256_set1_ps(bg[0]), bg_g = _mm256_set1_ps(bg[1]), bg_b = _mm256_set1_ps(bg[2]);
+    const __m256 b_a = _mm256_set1_ps(ba);
+    const __m256i order = _mm256_setr_epi32(0, 4, 1, 5, 2, 6, 3, 7);
+    std::size_t p = 0;
+    for (; n - p >= 8; p += 8) {
+        const float* src = premultiplied + 4 * p;
+        const __m256 v0 = _mm256_loadu_ps(src), v1 = _mm256_loadu_ps(src + 8);
+        const __m256 v2 = _mm256_loadu_ps(src + 16), v3 = _mm256_loadu_ps(src + 24);
+        __m256i* dst = reinterpret_cast<__m256i*>(out + 4 * p);
+        const __m256i any = _mm256_castps_si256(_mm256_or_ps(_mm256_or_ps(v0, v1), _mm256_or_ps(v2, v3)));
+        if (_mm256_testz_si256(any, any)) {
+            _mm256_storeu_si256(dst, blank);
+            continue;
+        }
+        const __m256 t0 = _mm256_unpacklo_ps(v0, v1), t1 = _mm256_unpackhi_ps(v0, v1);
+        const __m256 t2 = _mm256_unpacklo_ps(v2, v3), t3 = _mm256_unpackhi_ps(v2, v3);
+        const __m256 r = _mm256_shuffle_ps(t0, t2, 0x44), g = _mm256_shuffle_ps(t0, t2, 0xEE);
+        const __m256 b = _mm256_shuffle_ps(t1, t3, 0x44);
+        const __m256 a = _mm256_min_ps(_mm256_max_ps(_mm256_shuffle_ps(t1, t3, 0xEE), zero), one);
+        const __m256 t = _mm256_sub_ps(one, a);
+        __m256 cr = _mm256_add_ps(r, _mm256_mul_ps(t, bg_r));
+        __m256 cg = _mm256_add_ps(g, _mm256_mul_ps(t, bg_g));
+        __m256 cb = _mm256_add_ps(b, _mm256_mul_ps(t, bg_b));
+        __m256i word;
+        if (Opaque) {
+            word = _mm256_set1_epi32(static_cast<int>(0xff000000u));
+        } else {
+            const __m256 alpha = _mm256_add_ps(a, _mm256_mul_ps(t, b_a));
+            const __m256 positive = _mm256_cmp_ps(alpha, zero, _CMP_GT_OQ);
+            const __m256 recip = _mm256_div_ps(one, _mm256_blendv_ps(one, alpha, positive));
+            const __m256 inv = _mm256_blendv_ps(_mm256_and_ps(recip, positive), one,
+                                                _mm256_cmp_ps(alpha, one, _CMP_GE_OQ));
+            cr = _mm256_mul_ps(cr, inv);
+            cg = _mm256_mul_ps(cg, inv);
+            cb = _mm256_mul_ps(cb, inv);
+            word = _mm256_slli_epi32(levels8(alpha, zero, one), 24);
+        }
+        word = _mm256_or_si256(word, levels8(cr, zero, one));
+        word = _mm256_or_si256(word, _mm256_slli_epi32(levels8(cg, zero, one), 8));
+        word = _mm256_or_si256(word, _mm256_slli_epi32(levels8(cb, zero, one), 16));
+        _mm256_storeu_si256(dst, _mm256_permutevar8x32_epi32(word, order));
+    }
+    compose_span<Opaque>(premultiplied + 4 * p, n - p, bg, ba, blank_word, out + 4 * p);
+}
+#endif
+
+// compose_span_avx2 where the CPU has AVX2, else compose_span.
+template <bool Opaque>
+void compose_any(const float* premultiplied, std::size_t n, const float* bg, float ba,
+                 std::uint32_t blank_word, std::uint8_t* out) {
+#if defined(SHEARCAST_AVX2_DISPATCH)
+    if (cpu_has_avx2()) {
+        compose_span_avx2<Opaque>(premultiplied, n, bg, ba, blank_word, out);
+        return;
+    }
+#endif
+    compose_span<Opaque>(premultiplied, n, bg, ba, blank_word, out);
+}
+
 }  // namespace
 
 void Compositor::compose(const float* premultiplied, std::size_t n, std::uint8_t* out) const {
     // An opaque background (the default) needs no un-premultiply: chosen once per span.
     if (ba_ == 1.0f) {
-        compose_span<true>(premultiplied, n, bg_, ba_, blank_, out);
+        compose_any<true>(premultiplied, n, bg_, ba_, blank_, out);
     } else {
-        compose_span<false>(premultiplied, n, bg_, ba_, blank_, out);
+        compose_any<false>(premultiplied, n, bg_, ba_, blank_, out);
     }
 }
 
