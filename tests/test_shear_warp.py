@@ -608,6 +608,15 @@ def test_uniform_colour_agrees_with_general_path(phantom: Volume, projection: st
     again = r.render_float(cam, size=SIZE)
     fresh = Renderer(phantom, green, algorithm="shear-warp").render_float(cam, size=SIZE)
     assert np.array_equal(again, fresh)
+    # Uniform-colour frames build only the shaded colours, the others only the (k, spec)
+    # table: switching between the two kinds under the same lighting renders what fresh
+    # renderers render (the general frame must not read a table left unbuilt, the uniform
+    # frame after it may build its colours from that frame's table).
+    for tf in (general, green, general, UNIFORM_TF):
+        r.transfer_function = tf
+        again = r.render_float(cam, size=SIZE)
+        fresh = Renderer(phantom, tf, algorithm="shear-warp").render_float(cam, size=SIZE)
+        assert np.array_equal(again, fresh)
     # And against the ray caster over the sweep, as test_agrees_with_ray_caster does.
     sw = Renderer(phantom, UNIFORM_TF, algorithm="shear-warp")
     rc = Renderer(phantom, UNIFORM_TF, algorithm="ray-cast")
