@@ -356,6 +356,9 @@ struct RayCaster::Frame {
     Affine3 eye_to_index, index_to_eye;
     Mat3 eye_to_world;     // linear part: measures ray directions in patient mm
     Vec3 parallel_dir;     // index-space direction of every parallel ray, 1 mm per unit t
+    // What setup_ray_in_box computes for every parallel ray alike: step * parallel_dir as
+    // floats (Ray::d) and their reciprocals (Ray::inv_d).
+    float parallel_step[3] = {0.0f, 0.0f, 0.0f}, parallel_inv_step[3] = {0.0f, 0.0f, 0.0f};
     double t_per_eye_z = 1.0;  // parallel: t of a point = its eye-space z times this
     double lo[3] = {0, 0, 0}, hi[3] = {0, 0, 0};  // crop box ∩ volume box, index space
     bool empty = false;                            // the crop box is empty
@@ -438,6 +441,9 @@ bool trim_to_interval(const Frame& f, int px, int py, const RayEnds& ends, Ray& 
     return true;
 }
 
+// 1 / d, infinite along an axis the ray does not move on.
+inline float inverse_step(float d) { return d != 0.0f ? 1.0f / d : std::numeric_limits<float>::infinity(); }
+
 // Set up pixel (px, py)'s ray and clip it to the crop box, the volume and the clip planes,
 // not yet to the pixel's interval (setup_ray). Returns false when no sample of the lattice
 // lies inside.
@@ -487,11 +493,19 @@ bool setup_ray_in_box(const Frame& f, int px, int py, Ray& ray) {
     if (m0 > m1) return false;
     ray.n = static_cast<int>(std::min(m1 - m0 + 1.0, 1e9));
     const Vec3 start = o + (m0 * f.step) * d;
-    const Vec3 delta = f.step * d;
-    for (int a = 0; a < 3; ++a) {
-        ray.o[a] = static_cast<float>(start[a]);
-        ray.d[a] = static_cast<float>(delta[a]);
-        ray.inv_d[a] = ray.d[a] != 0.0f ? 1.0f / ray.d[a] : std::numeric_limits<float>::infinity();
+    if (f.projection == Projection::parallel) {
+        for (int a = 0; a < 3; ++a) {
+            ray.o[a] = static_cast<float>(start[a]);
+            ray.d[a] = f.parallel_step[a];
+            ray.inv_d[a] = f.parallel_inv_step[a];
+        }
+    } else {
+        const Vec3 delta = f.step * d;
+        for (int a = 0; a < 3; ++a) {
+            ray.o[a] = static_cast<float>(start[a]);
+            ray.d[a] = static_cast<float>(delta[a]);
+            ray.inv_d[a] = inverse_step(ray.d[a]);
+        }
     }
     ray.o[3] = ray.d[3] = 0.0f;
     ray.first = 0;
@@ -2043,6 +2057,11 @@ void RayCaster::setup_frame(const ViewSpec& view, const RenderParams& params, Fr
     const Vec3 z_eye{0.0, 0.0, 1.0};
     f.t_per_eye_z = length(f.eye_to_world * z_eye);
     f.parallel_dir = (1.0 / f.t_per_eye_z) * f.eye_to_index.apply_vector(z_eye);
+    const Vec3 parallel_delta = params.step * f.parallel_dir;
+    for (int a = 0; a < 3; ++a) {
+        f.parallel_step[a] = static_cast<float>(parallel_delta[a]);
+        f.parallel_inv_step[a] = inverse_step(f.parallel_step[a]);
+    }
     const int n[3] = {grid_.nx, grid_.ny, grid_.nz};
     for (int a = 0; a < 3; ++a) {
         // The box between voxel centres; a one-voxel axis is a one-voxel slab (raycast.hpp).
