@@ -22,6 +22,7 @@ from shearcast import (
     TransferFunction,
     Volume,
     VolumeError,
+    _native,
     render,
 )
 from shearcast.render import compose
@@ -808,6 +809,60 @@ def test_renderer_uses_a_backends_render_rgba8_and_falls_back_without() -> None:
         assert np.array_equal(img, compose(r.render_float(size=(9, 7)), bg))
     finally:
         unregister_renderer("float-test")
+
+
+@pytest.mark.parametrize("algorithm", ["ray-cast", "shear-warp", "fused-test", "float-test"])
+def test_render_into_out_writes_the_same_frame(algorithm: str) -> None:
+    from shearcast.renderers import register_renderer, unregister_renderer
+
+    register_renderer("fused-test", _FusedBackend, replace=True)  # type: ignore[arg-type]
+    register_renderer("float-test", _FloatOnlyBackend, replace=True)  # type: ignore[arg-type]
+    try:
+        vol = _smooth_phantom()
+        tf = TransferFunction(opacity=[(100.0, 0.0), (900.0, 0.3)])
+        r = Renderer(vol, tf, algorithm=algorithm)
+        bg = (0.1, 0.9, 0.3, 0.6)
+        out = np.full((21, 37, 4), 7, np.uint8)
+        for cam in (Camera(azimuth=30.0), Camera(azimuth=200.0, elevation=-40.0)):
+            fresh = r.render(cam, size=(37, 21), background=bg)
+            got = r.render(cam, size=(37, 21), background=bg, out=out)
+            assert got is out
+            assert np.array_equal(out, fresh)
+        if algorithm in ("ray-cast", "shear-warp"):
+            assert np.array_equal(
+                render(vol, tf, algorithm=algorithm, size=(37, 21), out=out),
+                render(vol, tf, algorithm=algorithm, size=(37, 21)),
+            )
+        bad = [
+            np.zeros((21, 37, 4), np.float32),  # dtype
+            np.zeros((37, 21, 4), np.uint8),  # shape (w, h swapped)
+            np.zeros((21, 37, 8), np.uint8)[..., ::2],  # not C-contiguous
+            [[0]],  # not an array
+        ]
+        ro = np.zeros((21, 37, 4), np.uint8)
+        ro.flags.writeable = False
+        bad.append(ro)
+        for b in bad:
+            with pytest.raises(ParameterError, match="out must"):
+                r.render(size=(37, 21), out=b)  # type: ignore[arg-type]
+    finally:
+        unregister_renderer("fused-test")
+        unregister_renderer("float-test")
+
+
+def test_native_render_rgba8_into_checks_its_array() -> None:
+    # The native entry point checks what it writes into, whoever calls it.
+    r = Renderer(_smooth_phantom(), TransferFunction(opacity=[(100.0, 0.0), (900.0, 0.3)]))
+    r.render(size=(8, 6))
+    view = Camera().view_spec(r.volume, (8, 6)).to_native()
+    params = _native.RenderParams()
+    for b in (np.zeros((6, 8, 4), np.float32), np.zeros((8, 6, 4), np.uint8)):
+        with pytest.raises(ParameterError, match="out must have"):
+            r.backend._native.render_rgba8_into(view, params, b)  # type: ignore[attr-defined]
+    ro = np.zeros((6, 8, 4), np.uint8)
+    ro.flags.writeable = False
+    with pytest.raises(ParameterError, match="writeable"):
+        r.backend._native.render_rgba8_into(view, params, ro)  # type: ignore[attr-defined]
 
 
 class _FloatOnlyBackend(_FusedBackend):

@@ -163,4 +163,18 @@ py::array_t<std::uint8_t> render_frame_rgba8(Renderer& self, const ViewSpec& vie
     return out;
 }
 
+// The same frame written into `out`, a writeable C-contiguous uint8 (height, width, 4) array
+// (ParameterError naming what is wrong otherwise); returns nothing (the caller has `out`).
+template <typename Renderer>
+void render_frame_rgba8_into(Renderer& self, const ViewSpec& view, const RenderParams& params,
+                             const py::array& out) {
+    view.validate();
+    CArray<std::uint8_t> dst = require_array<std::uint8_t>(
+        out, "out", {static_cast<py::ssize_t>(view.height), static_cast<py::ssize_t>(view.width), 4});
+    if (!dst.writeable()) throw ParameterError("out must be writeable");
+    std::uint8_t* data = dst.mutable_data();
+    py::gil_scoped_release release;
+    self.render_rgba8(view, params, data);
+}
+
 }  // namespace shearcast::bindings

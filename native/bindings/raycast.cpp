@@ -35,6 +35,9 @@ void bind_raycast(py::module_& m) {
             "Render one frame composed over params.background: uint8 (height, width, 4) "
             "straight RGBA, byte for byte compose_rgba8(render(view, params), background), "
             "each image tile composed as soon as its rays are done.")
+        .def("render_rgba8_into", &render_frame_rgba8_into<RayCaster>, py::arg("view"), py::arg("params"),
+             py::arg("out").noconvert(),
+             "render_rgba8 into `out`: a writeable C-contiguous uint8 (height, width, 4) array.")
         .def(
             "render_pixel",
             [](RayCaster& self, const ViewSpec& view, const RenderParams& params, int px, int py) {

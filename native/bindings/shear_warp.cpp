@@ -129,6 +129,9 @@ void bind_shear_warp(py::module_& m) {
             "Render one frame composed over params.background: uint8 (height, width, 4) "
             "straight RGBA, byte for byte compose_rgba8(render(view, params), background), "
             "the compositing fused into the warp.")
+        .def("render_rgba8_into", &render_frame_rgba8_into<ShearWarp>, py::arg("view"), py::arg("params"),
+             py::arg("out").noconvert(),
+             "render_rgba8 into `out`: a writeable C-contiguous uint8 (height, width, 4) array.")
         .def_property("supersample", &ShearWarp::supersample, &ShearWarp::set_supersample,
                       "Intermediate pixels per voxel on both in-slice axes (1: classic; 0, the "
                       "default: automatic, per view and axis).")

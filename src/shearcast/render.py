@@ -633,15 +633,21 @@ class Renderer:
         crop: Sequence[float] | None = None,
         clip_plane: Any = None,
         empty_space_skipping: bool = True,
+        out: np.ndarray | None = None,
     ) -> np.ndarray:
         """Render one frame as straight ``uint8`` RGBA ``(h, w, 4)``.
 
         The keywords are those of :func:`shearcast.render`. Every call returns a new array
         that later frames never modify (the view, validated options and native parameter
-        objects of repeated frames are reused; the pixels are not).
+        objects of repeated frames are reused; the pixels are not), unless ``out`` is given:
+        a writeable C-contiguous ``uint8`` array of shape ``(h, w, 4)``, which the frame
+        overwrites and which is returned (as numpy's ``out=``). Reusing one array for a
+        stream of frames (a viewer, a turntable written frame by frame) spares each frame
+        the first touch of fresh memory; the array must not be read or written by another
+        thread while the call runs.
         """
         options = _frame_options(locals())
-        return self._render(camera, size, options, compose_result=True)
+        return self._render(camera, size, options, compose_result=True, out=out)
 
     def _render(
         self,
@@ -650,6 +656,7 @@ class Renderer:
         options: dict[str, Any],
         *,
         compose_result: bool,
+        out: np.ndarray | None = None,
     ) -> np.ndarray:
         t_start = time.perf_counter()
         cam = Camera() if camera is None else camera
@@ -662,6 +669,8 @@ class Renderer:
                 + ", ".join(sorted(_FRAME_KEYWORDS))
             )
         w, h = validate_size(size)
+        if out is not None:
+            _check_out(out, w, h)
         view, params = self._frame_inputs(cam, w, h, options)
         with self._lock:
             slot, _ = self._ready_slot()
@@ -681,8 +690,15 @@ class Renderer:
             fused: Callable[[ViewSpec, FrameParams], np.ndarray] | None = (
                 getattr(backend, "render_rgba8", None) if compose_result else None
             )
+            # One that can write into a given array (render_rgba8_into) does so for `out`.
+            into = getattr(backend, "render_rgba8_into", None) if out is not None else None
             t0 = time.perf_counter()
-            image = backend.render(view, params) if fused is None else fused(view, params)
+            if into is not None:
+                into(view, params, out)
+                image = out
+                fused = into
+            else:
+                image = backend.render(view, params) if fused is None else fused(view, params)
             frame_ms = (time.perf_counter() - t0) * 1e3
             # Lazy preprocessing inside the render call is preprocessing, not frame time.
             lazy_ms = min(frame_ms, float(getattr(backend, "last_preprocess_ms", 0.0)))
@@ -702,6 +718,9 @@ class Renderer:
                 result = compose(image, params.background)
             else:
                 result = image.astype(np.float32, copy=False)
+            if out is not None and result is not out:
+                np.copyto(out, result)  # a backend that cannot write into `out` itself
+                result = out
             composed_here = fused is None and compose_result
             compose_ms = (time.perf_counter() - t1) * 1e3 if composed_here else 0.0
             self.last_timing = RenderTiming(
@@ -759,6 +778,18 @@ def _type_key(v: Any) -> Any:
     if t is tuple:
         return (tuple, tuple(map(_type_key, v)))
     return t
+
+
+def _check_out(out: Any, w: int, h: int) -> None:
+    """ParameterError unless ``out`` can take a ``(h, w, 4)`` uint8 frame in place."""
+    if not isinstance(out, np.ndarray):
+        raise ParameterError(f"out must be a numpy array, got {type(out).__name__}")
+    if out.dtype != np.uint8 or out.shape != (h, w, 4):
+        raise ParameterError(
+            f"out must be a uint8 array of shape {(h, w, 4)}, got {out.dtype} {out.shape}"
+        )
+    if not out.flags.c_contiguous or not out.flags.writeable:
+        raise ParameterError("out must be C-contiguous and writeable")
 
 
 def _options_key(options: dict[str, Any]) -> tuple[Any, ...] | None:
@@ -829,6 +860,7 @@ def render(
     crop: Sequence[float] | None = None,
     clip_plane: Any = None,
     empty_space_skipping: bool = True,
+    out: np.ndarray | None = None,
 ) -> np.ndarray:
     """Render a volume to an RGBA image.
 
@@ -866,11 +898,14 @@ def render(
         Keep only the side where ``nx x + ny y + nz z + d >= 0`` (LPS mm).
     empty_space_skipping : bool, optional
         Skip regions the transfer function makes transparent (speed only).
+    out : numpy.ndarray, optional
+        A writeable C-contiguous uint8 ``(height, width, 4)`` array to write the frame into
+        (and return) instead of a new one.
 
     Returns
     -------
     numpy.ndarray, uint8, shape (height, width, 4)
-        Straight RGBA.
+        Straight RGBA (``out`` when given).
 
     Raises
     ------
@@ -880,7 +915,7 @@ def render(
         For a volume with NaN or infinite values.
     """
     renderer = Renderer(volume, transfer_function, algorithm=algorithm)
-    return renderer.render(camera, size=size, **_frame_options(locals()))
+    return renderer.render(camera, size=size, out=out, **_frame_options(locals()))
 
 
 def default_threads() -> int:

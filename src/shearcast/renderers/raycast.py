@@ -101,6 +101,13 @@ class RayCastBackend:
 
         return compose(self.render(view, params), params.background)
 
+    def render_rgba8_into(self, view: ViewSpec, params: FrameParams, out: np.ndarray) -> None:
+        """:meth:`render_rgba8` written into ``out`` (uint8 ``(h, w, 4)``, C order, writeable)."""
+        if self._antialias == 1:
+            self._native.render_rgba8_into(view.to_native(), params.to_native(), out)
+        else:
+            np.copyto(out, self.render_rgba8(view, params))
+
     @property
     def memory_bytes(self) -> int:
         return int(self._native.memory_bytes)

@@ -88,6 +88,11 @@ class ShearWarpBackend:
         image: np.ndarray = self._native.render_rgba8(view.to_native(), params.to_native())
         return image
 
+    def render_rgba8_into(self, view: ViewSpec, params: FrameParams, out: np.ndarray) -> None:
+        """:meth:`render_rgba8` written into ``out`` (uint8 ``(h, w, 4)``, C order, writeable)."""
+        self._check_mode(params)
+        self._native.render_rgba8_into(view.to_native(), params.to_native(), out)
+
     def _check_mode(self, params: FrameParams) -> None:
         if params.mode not in self.modes:
             raise ParameterError(
