@@ -46,6 +46,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 from typing import Any
 
@@ -191,6 +192,9 @@ class VolPack:
 #: resolution (sharper when a small volume fills a large image); the default is 1, the
 #: classic one intermediate pixel per voxel, as VolPack.
 SUPERSAMPLED = "shear-warp S=auto"
+#: The shear-warp's frames through the default path, a new array each (``Renderer.render``
+#: without ``out``), timed beside the reused-array ones.
+FRESH = "shear-warp new array"
 
 
 class Shearcast:
@@ -213,6 +217,8 @@ class Shearcast:
         self.renderers: dict[str, Any] = {}
         prepared = None
         for alg in algorithms:
+            if alg == FRESH:
+                continue  # the shear-warp renderer's other path
             name = "shear-warp" if alg == SUPERSAMPLED else alg
             r = self.sc.Renderer(vol if prepared is None else prepared, self.tf, algorithm=name)
             if alg == SUPERSAMPLED:
@@ -220,12 +226,18 @@ class Shearcast:
             prepared = r.prepared
             self.renderers[alg] = r
         self.images: dict[str, list[np.ndarray]] = {alg: [] for alg in algorithms}
+        self.buffers: dict[tuple[str, int], np.ndarray] = {}
 
-    def render(self, alg: str, azimuth: float, size: int) -> np.ndarray:
+    def render(
+        self, alg: str, azimuth: float, size: int, out: np.ndarray | None = None
+    ) -> np.ndarray:
         cam = self.sc.Camera(azimuth=azimuth, elevation=ELEVATION)
         kw: dict[str, Any] = {"step": 1.0} if alg == "ray-cast" else {}
+        if out is not None:
+            kw["out"] = out
+        name = "shear-warp" if alg == FRESH else alg
         return np.asarray(
-            self.renderers[alg].render(
+            self.renderers[name].render(
                 cam,
                 size=(size, size),
                 lighting=self.lighting,
@@ -235,9 +247,23 @@ class Shearcast:
             )
         )
 
-    def sweep_frame(self, alg: str, i: int, azimuth: float, size: int) -> None:
-        """Render view ``i`` of a sweep, keeping the image for the PSNR."""
-        self.images[alg][i] = self.render(alg, azimuth, size)
+    def sweep_frame(self, alg: str, i: int, azimuth: float, size: int) -> float:
+        """Render view ``i`` of a sweep into the contender's own array, reused from frame to
+        frame as VolPack's harness reuses its image, and return its milliseconds; the image
+        is copied for the PSNR after the timing. ``FRESH``: the default path, a new array per
+        frame (timed the same way, not kept)."""
+        if alg == FRESH:
+            t0 = time.perf_counter()
+            self.render(alg, azimuth, size)
+            return (time.perf_counter() - t0) * 1e3
+        buf = self.buffers.get((alg, size))
+        if buf is None:
+            buf = self.buffers[(alg, size)] = np.zeros((size, size, 4), np.uint8)
+        t0 = time.perf_counter()
+        self.render(alg, azimuth, size, out=buf)
+        ms = (time.perf_counter() - t0) * 1e3
+        self.images[alg][i] = buf.copy()
+        return ms
 
     def set_ramp(self, ramp: list[tuple[int, float]]) -> None:
         """A new transfer function on the same renderers (re-classifies only, as VolPack)."""
@@ -328,6 +354,7 @@ def main(argv: list[str] | None = None) -> int:
     algorithms = [a for a in ("shear-warp", "ray-cast") if common.shearcast_status(a) is None]
     if "shear-warp" in algorithms:
         algorithms.insert(1, SUPERSAMPLED)
+        algorithms.insert(2, FRESH)
     info = common.machine()
     common.print_machine(info)
     azimuths = common.QUICK_AZIMUTHS if args.quick else common.FULL_AZIMUTHS
@@ -364,7 +391,7 @@ def main(argv: list[str] | None = None) -> int:
                     if ours is not None and ramp_name != ramps[0]:
                         ours.set_ramp(ramp)
                     pre = (
-                        {alg: ours.preprocess(alg) for alg in algorithms}
+                        {alg: ours.preprocess(alg) for alg in algorithms if alg != FRESH}
                         if ours is not None
                         else {}
                     )
@@ -384,6 +411,7 @@ def main(argv: list[str] | None = None) -> int:
                         v = res["volpack"]
                         sw = res.get("shear-warp", common.Samples())
                         s1 = res.get(SUPERSAMPLED, common.Samples())
+                        fresh = res.get(FRESH, common.Samples())
                         rc = res.get("ray-cast", common.Samples())
                         if ours is not None and sw.ms and rc.ms:
                             pairs = zip(
@@ -406,6 +434,8 @@ def main(argv: list[str] | None = None) -> int:
                                 sw.median,
                                 sw.min,
                                 ratio,
+                                fresh.median,
+                                fresh.median / v.median if fresh.ms else float("nan"),
                                 s1.median,
                                 s1_ratio,
                                 rc.median,
@@ -422,6 +452,7 @@ def main(argv: list[str] | None = None) -> int:
                                 "volpack": v,
                                 "shear_warp": sw,
                                 "shear_warp_supersampled": s1,
+                                "shear_warp_new_array": fresh,
                                 "ray_cast": rc,
                                 "psnr_sw_rc_median": p_med,
                                 "psnr_sw_rc_min": p_min,
@@ -475,8 +506,11 @@ def main(argv: list[str] | None = None) -> int:
     print()
     print(
         "Frame time, ms/frame over the sweep (ratio = shear-warp / VolPack, target <= 0.5; "
-        "shear-warp at its default, one intermediate pixel per voxel as VolPack, and S=auto, "
-        "the intermediate image supersampled to the output resolution); ray-cast on the "
+        "shear-warp at its default, one intermediate pixel per voxel as VolPack, rendering into "
+        "an array reused from frame to frame as VolPack's harness reuses its image (out=), "
+        "new-array: the same frames into a new array each (the first touch of fresh memory "
+        "included), and S=auto, the intermediate image supersampled to the output resolution); "
+        "ray-cast on the "
         "same views (rc/sw = ray-cast / shear-warp time); PSNR = shear-warp vs ray-cast (dB, "
         "median and worst view)"
     )
@@ -490,6 +524,8 @@ def main(argv: list[str] | None = None) -> int:
             "shear-warp median",
             "shear-warp min",
             "ratio",
+            "new-array median",
+            "new-array ratio",
             "S=auto median",
             "S=auto ratio",
             "ray-cast median",
