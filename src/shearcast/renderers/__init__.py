@@ -95,8 +95,12 @@ class RendererBackend(Protocol):
         The frame already composited over ``params.background``: uint8 ``(h, w, 4)``
         straight RGBA, byte-identical to ``compose(render(view, params), background)``.
         :meth:`~shearcast.Renderer.render` uses it when present (the shear-warp composes
-        inside its warp, without a full-size float image); ``render_float`` always calls
-        ``render``.
+        inside its warp, without a full-size float image; the ray caster each image tile as
+        it finishes it); ``render_float`` always calls ``render``.
+    ``render_rgba8_into(view, params, out)`` (optional)
+        The same bytes written into ``out``, a writeable C-contiguous uint8 ``(h, w, 4)``
+        array (checked by :meth:`~shearcast.Renderer.render`), for
+        ``Renderer.render(..., out=out)``; without it the frame is copied into ``out``.
     """
 
     name: ClassVar[str]
