@@ -1539,9 +1539,10 @@ void march_packet(const Frame& f, const PacketLanes& p, float out[8][4]) {
 
 // The pixels of a 4 x 2 block (PacketRays, its rays begun), clipped to the tile, as one
 // packet (march_packet), or ray by ray when their lattice offsets are too far apart for the
-// packet's int steps; `next`, when not null, is the tile's next packet, whose rays are begun
-// before this one is marched. Square packets keep the lanes' rays close together, so that more
-// of them sample the same stretch of the volume.
+// packet's int steps. `next` is the tile's next packet (its first pixel x, y, or x < 0 for
+// none, then the tile's x1, y1, which also clip this one), whose rays are begun in `rays`
+// once this packet's lanes hold what its march reads. Square packets keep the lanes' rays
+// close together, so that more of them sample the same stretch of the volume.
 template <typename State, bool Skip>
 void trace_packet(const Frame& f, PacketRays& rays, const int (&next)[4], float* image) {
     end_rays(f, rays);
@@ -1853,9 +1854,10 @@ void ray_intervals(const Frame& f, const std::vector<RayCaster::BlockBox>& boxes
     const long count = static_cast<long>(boxes.size());
     // A box's faces along axis a lie at the low face of block c0 = box.lo[a] and the high face
     // of block c1 = box.hi[a]; a face's contribution to eye coordinate r is e[r][a] times its
-    // position, so the per-block products are tabled once per frame: face[(r * 3 + a) * 2][c]
-    // the low faces, [.. + 1][c] the high ones (the corners' extremes along r are then the
-    // sums of the per-axis minima and maxima of the two).
+    // position, so the per-block products are tabled once per frame: faces[2 r total + at[a]
+    // + c] for the low face of block c, faces[(2 r + 1) total + at[a] + c] for its high face
+    // (the corners' extremes along r are then the sums of the per-axis minima and maxima of
+    // the two).
     thread_local std::vector<double> faces;
     std::size_t at[3] = {0, 0, 0};
     std::size_t total = 0;
