@@ -14,6 +14,7 @@
 #include "common.hpp"
 #include "shearcast/classify.hpp"
 #include "shearcast/compose.hpp"
+#include "shearcast/parallel.hpp"
 #include "shearcast/render_params.hpp"
 #include "shearcast/shading.hpp"
 #include "shearcast/view.hpp"
@@ -339,6 +340,10 @@ void bind_core(py::module_& m) {
               << ", threads=" << p.threads << ")";
             return s.str();
         });
+
+    m.def("prewake_pool", &prewake_pool,
+          "Wake the worker pool's sleeping threads ahead of a frame (they spin for work for a "
+          "while): Renderer.render calls it first, so the wake-up overlaps its Python work.");
 
     m.def(
         "compose_rgba8",

@@ -122,6 +122,14 @@ class Pool {
         return static_cast<int>(threads_.size());
     }
 
+    // Wake the sleeping threads without work: they spin again (work()).
+    void prewake() {
+        if (sleeping_.load(std::memory_order_acquire) == 0) return;
+        std::lock_guard<std::mutex> lock(mutex_);
+        ++wake_generation_;
+        wake_.notify_all();
+    }
+
     void retire(PoolJob& job) {
         std::unique_lock<std::mutex> lock(mutex_);
         close(job);
@@ -161,7 +169,17 @@ class Pool {
                 spin_until([&] { return queued_.load(std::memory_order_acquire) > 0; });
                 lock.lock();
             }
-            wake_.wait(lock, [&] { return !queue_.empty(); });
+            if (queue_.empty()) {
+                // Asleep until work comes or prewake() asks for a spin ahead of it.
+                const unsigned generation = wake_generation_;
+                sleeping_.fetch_add(1, std::memory_order_acq_rel);
+                wake_.wait(lock, [&] { return !queue_.empty() || wake_generation_ != generation; });
+                sleeping_.fetch_sub(1, std::memory_order_acq_rel);
+                if (queue_.empty()) {  // woken ahead of work: spin for it
+                    prewake_wakeups_.fetch_add(1, std::memory_order_relaxed);
+                    continue;
+                }
+            }
             PoolJob& job = *queue_.front();
             const int worker = ++job.helpers_joined;  // 1 .. helpers_wanted
             if (job.helpers_joined >= job.helpers_wanted) close(job);
@@ -183,6 +201,12 @@ class Pool {
     std::atomic<int> queued_{0};        // queue_.size(), for spinning threads (no lock)
     std::vector<std::thread> threads_;  // never joined: the pool lives as long as the process
     int idle_ = 0;                      // threads not running a job's items
+    unsigned wake_generation_ = 0;      // bumped by prewake() (guarded by mutex_)
+    std::atomic<int> sleeping_{0};      // threads waiting on wake_ (read without the lock)
+
+  public:
+    std::atomic<long> prewake_wakeups_{0};  // for tests
+    int sleeping() const { return sleeping_.load(); }
 };
 
 }  // namespace
@@ -213,9 +237,20 @@ void retire(PoolJob& job) noexcept { Pool::instance().retire(job); }
 
 int set_thread_budget_for_testing(int budget) { return thread_budget.exchange(budget); }
 
+int sleeping_threads_for_testing() { return Pool::instance().sleeping(); }
+long prewake_wakeups_for_testing() { return Pool::instance().prewake_wakeups_.load(); }
+
 
 }  // namespace detail
 
 int pool_threads() { return detail::Pool::instance().threads(); }
+
+void prewake_pool() noexcept {
+    try {
+        detail::Pool::instance().prewake();
+    } catch (...) {
+        // no pool (out of memory): nothing to wake
+    }
+}
 
 }  // namespace shearcast

@@ -132,6 +132,46 @@ void test_pool_is_reused() {
     std::printf("pool: %d threads (cap %d workers per call)\n", pool_threads(), max_pool_workers());
 }
 
+// Poll `ready` every 100 us for up to `seconds`.
+template <typename Ready>
+bool eventually(Ready&& ready, double seconds = 5.0) {
+    const auto until = std::chrono::steady_clock::now() + std::chrono::duration<double>(seconds);
+    while (std::chrono::steady_clock::now() < until) {
+        if (ready()) return true;
+        std::this_thread::sleep_for(std::chrono::microseconds(100));
+    }
+    return ready();
+}
+
+void test_prewake() {
+    // Idle pool threads fall asleep; prewake_pool() wakes each sleeping one (it spins again,
+    // finds no work, sleeps again); calls made around and during prewakes still run every
+    // item exactly once. Cheap and harmless when nothing sleeps, or before any pool exists.
+    parallel_for(64, 3, [](long, int) {});
+    const int threads = pool_threads();
+    CHECK(threads >= 1);
+    CHECK(eventually([&] { return detail::sleeping_threads_for_testing() == threads; }));
+    const long before = detail::prewake_wakeups_for_testing();
+    prewake_pool();
+    CHECK(eventually([&] { return detail::prewake_wakeups_for_testing() >= before + threads; }));
+    CHECK(eventually([&] { return detail::sleeping_threads_for_testing() == threads; }));
+    bool ok = true;
+    for (int r = 0; r < 200; ++r) {
+        prewake_pool();
+        ok = ok && exactly_once(300 + r, 1 + r % 4);
+        if (r % 50 == 0) std::this_thread::sleep_for(std::chrono::milliseconds(2));
+    }
+    CHECK(ok);
+    std::atomic<bool> stop{false};
+    std::thread waker([&] {
+        while (!stop.load()) prewake_pool();
+    });
+    for (int r = 0; r < 200; ++r) ok = ok && exactly_once(200 + r, 2 + r % 3);
+    stop = true;
+    waker.join();
+    CHECK(ok);
+}
+
 }  // namespace
 
 int main() {
@@ -140,5 +180,6 @@ int main() {
     test_exceptions_reach_the_caller();
     test_concurrent_and_nested_calls();
     test_pool_is_reused();
+    test_prewake();
     return TEST_MAIN_RESULT();
 }

@@ -659,6 +659,10 @@ class Renderer:
         out: np.ndarray | None = None,
     ) -> np.ndarray:
         t_start = time.perf_counter()
+        if options.get("threads") != 1:
+            # Sleeping pool threads take tens of microseconds to wake on a VM: wake them now,
+            # so that happens during the Python below rather than inside the native call.
+            _native.prewake_pool()
         cam = Camera() if camera is None else camera
         if not isinstance(cam, Camera):
             raise ParameterError(f"camera must be a shearcast.Camera, got {type(cam).__name__}")

@@ -48,6 +48,13 @@ int max_pool_workers();
 // Threads the process-wide pool holds now (0 before the first call that wanted helpers).
 int pool_threads();
 
+// Wake the pool's sleeping threads ahead of work: each spins again for a while (as after a
+// call) waiting for the next parallel_for. For callers that know a parallel call is coming but
+// have serial work first (the Python around a frame): waking a sleeping thread takes tens of
+// microseconds on a VM, which this overlaps with that work instead of adding it to the call.
+// Cheap when no thread sleeps (an atomic load); never creates threads.
+void prewake_pool() noexcept;
+
 namespace detail {
 
 // One parallel_for call as the pool sees it; lives on the caller's stack. Every field except
@@ -78,6 +85,11 @@ void retire(PoolJob& job) noexcept;
 // std::system_error as an exhausted address space would; a negative budget (the default)
 // never fails. Returns the previous budget.
 int set_thread_budget_for_testing(int budget);
+
+// For tests: pool threads asleep now, and how many times one was woken by prewake_pool()
+// (woken with no work, it spins again) since the process started.
+int sleeping_threads_for_testing();
+long prewake_wakeups_for_testing();
 
 }  // namespace detail
 
