@@ -28,7 +28,12 @@ The same work for all (issue 4, "Benchmark against VolPack"):
   ``vpWindow(VP_PARALLEL, -0.5, 0.5, ...)`` image; peers.md), so both show the same picture;
 * images 256^2 and 512^2; early ray termination at 0.95 for both (``VP_MAX_RAY_OPACITY``,
   ``max_ray_opacity``); shearcast with ``threads=None`` (all cores), VolPack single-threaded
-  (it has no threads).
+  (it has no threads);
+* output: VolPack renders into the one image buffer its harness allocates per size, shearcast
+  into one array per contender and size reused from frame to frame (``Renderer.render(...,
+  out=)``); each frame is timed alone and its image copied for the PSNR after the timing. The
+  ``new-array`` column times the shear-warp's frames through the default path too, a new array
+  each frame (whose first touch of fresh memory it then includes).
 
 Printed per ramp, volume and image size: median and min ms/frame of VolPack and of shear-warp,
 the ratio shear-warp / VolPack (target <= 0.5), the ray caster on the same views (step 1 voxel)
