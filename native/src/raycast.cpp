@@ -2174,6 +2174,15 @@ void RayCaster::render_rgba8(const ViewSpec& view, const RenderParams& params, s
     std::lock_guard<std::mutex> lock(mutex_);
     const std::size_t floats = 4 * static_cast<std::size_t>(view.width) * view.height;
     if (float_image_.size() < floats) float_image_.resize(floats);
+    // Kept for the next frames up to kKeptFloats (a 2048^2 frame): a one-off poster-sized
+    // frame does not leave its scratch resident in the renderer.
+    constexpr std::size_t kKeptFloats = std::size_t{4} << 22;
+    struct Trim {
+        std::vector<float>& v;
+        ~Trim() {
+            if (v.size() > kKeptFloats) std::vector<float>().swap(v);
+        }
+    } trim{float_image_};
     draw(view, params, float_image_.data(), out8);
 }
 
