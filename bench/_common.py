@@ -39,6 +39,25 @@ import numpy as np
 if TYPE_CHECKING:
     import argparse
 
+def use_site(site: str) -> None:
+    """Import shearcast from ``site`` (a directory holding another build's ``shearcast``
+    package, e.g. ``pip install --target``) instead of the editable install: drop the editable
+    finders, which would resolve it first. Call it before shearcast is imported."""
+    sys.meta_path[:] = [
+        f
+        for f in sys.meta_path
+        if "editable" not in type(f).__module__.lower()
+        and "scikit_build" not in type(f).__module__.lower()
+    ]
+    sys.path.insert(0, site)
+
+
+# Every bench that imports this module honours SHEARCAST_SITE=DIR: it times or checks that
+# build (docs/benchmarks.md's comparisons between builds; e.g. bench_volpack.py --shapes 128
+# under two builds' sites, alternated).
+if os.environ.get("SHEARCAST_SITE"):
+    use_site(os.environ["SHEARCAST_SITE"])
+
 REPO = Path(__file__).resolve().parent.parent
 SAMPLE_CT = REPO / "sample_data" / "ct_head_phantom_philips" / "dicom"
 VOLPACK_EXAMPLES = Path("/usr/share/doc/libvolpack1-dev/examples")

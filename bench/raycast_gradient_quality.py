@@ -27,24 +27,16 @@ Usage::
 
 from __future__ import annotations
 
-import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
-if os.environ.get("SHEARCAST_SITE"):
-    # An installed build of another commit instead of the editable one.
-    sys.path.insert(0, os.environ["SHEARCAST_SITE"])
-    sys.meta_path[:] = [
-        f
-        for f in sys.meta_path
-        if not any(k in type(f).__module__.lower() for k in ("editable", "scikit"))
-    ]
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(ROOT / "tests"))
 
+import _common  # noqa: E402, F401  (honours SHEARCAST_SITE before shearcast is imported)
 import numpy as np  # noqa: E402  (after the path set-up above)
 
 AZIMUTHS = (0, 30, 90, 150, 240)

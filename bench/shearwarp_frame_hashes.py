@@ -36,17 +36,6 @@ HERE = Path(__file__).resolve().parent
 SHAPES = {128: (84, 128, 128), 256: (168, 256, 256)}
 
 
-def use_site(site: str) -> None:
-    """Import shearcast from `site`: drop the editable finders, which would resolve it first."""
-    sys.meta_path[:] = [
-        f
-        for f in sys.meta_path
-        if "editable" not in type(f).__module__.lower()
-        and "scikit_build" not in type(f).__module__.lower()
-    ]
-    sys.path.insert(0, site)
-
-
 def add(h: Any, img: Any) -> None:
     import numpy as np
 
@@ -162,9 +151,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--site", default=None)
     p.add_argument("--set", default="all", choices=["bench", "extra", "tf", "all"])
     args = p.parse_args(argv)
-    if args.site:
-        use_site(args.site)
     sys.path.insert(0, str(HERE))
+    import _common as common
+
+    if args.site:
+        common.use_site(args.site)
     import shearcast
 
     print(f"shearcast from {Path(shearcast.__file__).parent}")

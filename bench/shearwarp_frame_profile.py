@@ -183,11 +183,10 @@ def run_time(args: argparse.Namespace) -> None:
 def main(argv: list[str] | None = None) -> int:
     site = os.environ.get("SHEARCAST_PROFILE_SITE")
     if site:
-        # Import shearcast from `site` instead of the editable install: drop the editable
-        # finders (they would resolve `shearcast` first).
-        sys.meta_path[:] = [f for f in sys.meta_path if "editable" not in type(f).__module__.lower()
-                            and "scikit_build" not in type(f).__module__.lower()]
-        sys.path.insert(0, site)
+        sys.path.insert(0, str(HERE))
+        import _common as common
+
+        common.use_site(site)
     p = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )

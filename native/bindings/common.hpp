@@ -177,4 +177,24 @@ void render_frame_rgba8_into(Renderer& self, const ViewSpec& view, const RenderP
     self.render_rgba8(view, params, data);
 }
 
+// The frame methods every native renderer class has, bound once for all: render (floats),
+// render_rgba8 (composed: `composes` says how this renderer fuses it) and render_rgba8_into.
+template <typename Renderer>
+py::class_<Renderer>& def_frames(py::class_<Renderer>& cls, const char* composes) {
+    // One docstring per renderer class, alive as long as the module (bound once).
+    static const std::string rgba8_doc =
+        std::string("Render one frame composed over params.background: uint8 (height, width, 4) "
+                    "straight RGBA, byte for byte compose_rgba8(render(view, params), "
+                    "background), ") +
+        composes + ".";
+    cls.def("render", &render_frame<Renderer>, py::arg("view"), py::arg("params"),
+            "Render one frame: float32 (height, width, 4) premultiplied RGBA.")
+        .def("render_rgba8", &render_frame_rgba8<Renderer>, py::arg("view"), py::arg("params"),
+             rgba8_doc.c_str())
+        .def("render_rgba8_into", &render_frame_rgba8_into<Renderer>, py::arg("view"),
+             py::arg("params"), py::arg("out").noconvert(),
+             "render_rgba8 into `out`: a writeable C-contiguous uint8 (height, width, 4) array.");
+    return cls;
+}
+
 }  // namespace shearcast::bindings

@@ -12,9 +12,9 @@ using namespace shearcast;
 using namespace shearcast::bindings;
 
 void bind_raycast(py::module_& m) {
-    py::class_<RayCaster>(m, "RayCaster",
-                          "CPU ray caster over a quantized uint16 volume (z, y, x).")
-        .def(py::init(&make_renderer<RayCaster>),
+    py::class_<RayCaster> cls(m, "RayCaster",
+                          "CPU ray caster over a quantized uint16 volume (z, y, x).");
+    cls.def(py::init(&make_renderer<RayCaster>),
              py::arg("q").noconvert(), py::arg("index_to_world").noconvert(),
              py::arg("value_scale"), py::arg("threads") = 0, py::keep_alive<1, 2>(),
              "q: uint16 (nz, ny, nx), C-contiguous (kept alive, read in place); "
@@ -22,22 +22,8 @@ void bind_raycast(py::module_& m) {
              "value units per quantized step.")
         .def("set_transfer", &RayCaster::set_transfer, py::arg("table"),
              py::call_guard<py::gil_scoped_release>(),
-             "Use a copy of `table` for the following frames.")
-        .def(
-            "render",
-            &render_frame<RayCaster>,
-            py::arg("view"), py::arg("params"),
-            "Render one frame: float32 (height, width, 4) premultiplied RGBA.")
-        .def(
-            "render_rgba8",
-            &render_frame_rgba8<RayCaster>,
-            py::arg("view"), py::arg("params"),
-            "Render one frame composed over params.background: uint8 (height, width, 4) "
-            "straight RGBA, byte for byte compose_rgba8(render(view, params), background), "
-            "each image tile composed as soon as its rays are done.")
-        .def("render_rgba8_into", &render_frame_rgba8_into<RayCaster>, py::arg("view"), py::arg("params"),
-             py::arg("out").noconvert(),
-             "render_rgba8 into `out`: a writeable C-contiguous uint8 (height, width, 4) array.")
+             "Use a copy of `table` for the following frames.");
+    def_frames(cls, "each image tile composed as soon as its rays are done")
         .def(
             "render_pixel",
             [](RayCaster& self, const ViewSpec& view, const RenderParams& params, int px, int py) {

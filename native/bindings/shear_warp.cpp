@@ -91,10 +91,10 @@ WarpArgs warp_args(const py::array& src, const py::array& out_to_src,
 }  // namespace
 
 void bind_shear_warp(py::module_& m) {
-    py::class_<ShearWarp>(m, "ShearWarp",
+    py::class_<ShearWarp> cls(m, "ShearWarp",
                           "Shear-warp renderer (Lacroute & Levoy 1994) over a quantized uint16 "
-                          "volume (z, y, x).")
-        .def(py::init(&make_renderer<ShearWarp>),
+                          "volume (z, y, x).");
+    cls.def(py::init(&make_renderer<ShearWarp>),
              py::arg("q").noconvert(), py::arg("index_to_world").noconvert(),
              py::arg("value_scale"), py::arg("threads") = 0, py::keep_alive<1, 2>(),
              "q: uint16 (nz, ny, nx), C-contiguous (kept alive, read in place); "
@@ -116,22 +116,8 @@ void bind_shear_warp(py::module_& m) {
                 self.prepare(md, threads);
             },
             py::arg("mode") = "composite", py::arg("threads") = 0,
-            "Build the three encodings of `mode` now instead of at first use.")
-        .def(
-            "render",
-            &render_frame<ShearWarp>,
-            py::arg("view"), py::arg("params"),
-            "Render one frame: float32 (height, width, 4) premultiplied RGBA.")
-        .def(
-            "render_rgba8",
-            &render_frame_rgba8<ShearWarp>,
-            py::arg("view"), py::arg("params"),
-            "Render one frame composed over params.background: uint8 (height, width, 4) "
-            "straight RGBA, byte for byte compose_rgba8(render(view, params), background), "
-            "the compositing fused into the warp.")
-        .def("render_rgba8_into", &render_frame_rgba8_into<ShearWarp>, py::arg("view"), py::arg("params"),
-             py::arg("out").noconvert(),
-             "render_rgba8 into `out`: a writeable C-contiguous uint8 (height, width, 4) array.")
+            "Build the three encodings of `mode` now instead of at first use.");
+    def_frames(cls, "the compositing fused into the warp")
         .def_property("supersample", &ShearWarp::supersample, &ShearWarp::set_supersample,
                       "Intermediate pixels per voxel on both in-slice axes (1: classic; 0, the "
                       "default: automatic, per view and axis).")

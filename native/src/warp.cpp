@@ -588,15 +588,21 @@ WarpPlan plan_warp(const float* src, int src_w, int src_h, const Homography& g, 
 // worker keeps reading lines it has already fetched, rather than rows both cores wrote).
 constexpr int kWarpRows = 8;
 
+// row(py) for every output row py in [0, rows), kWarpRows consecutive rows per item.
+template <typename Row>
+void for_each_row(int rows, int threads, Row&& row) {
+    parallel_for((rows + kWarpRows - 1) / kWarpRows, threads, [&](long chunk, int) {
+        const int y1 = std::min<int>(rows, static_cast<int>(chunk + 1) * kWarpRows);
+        for (int py = static_cast<int>(chunk) * kWarpRows; py < y1; ++py) row(py);
+    });
+}
+
 void warp_image(const float* src, int src_w, int src_h, const Homography& g, float* dst,
                 int dst_w, int dst_h, bool prefilter, int threads) {
     const WarpPlan w = plan_warp(src, src_w, src_h, g, dst_w, dst_h, prefilter, threads);
-    parallel_for((dst_h + kWarpRows - 1) / kWarpRows, threads, [&](long chunk, int) {
-        const int y1 = std::min<int>(dst_h, static_cast<int>(chunk + 1) * kWarpRows);
-        for (int py = static_cast<int>(chunk) * kWarpRows; py < y1; ++py) {
-            Rgba* out = reinterpret_cast<Rgba*>(dst + 4 * static_cast<std::size_t>(py) * dst_w);
-            warp_row(w.level, w.lw, w.lh, w.lg, w.affine, py, w.tx, w.ty, out, dst_w, *w.ext);
-        }
+    for_each_row(dst_h, threads, [&](int py) {
+        Rgba* out = reinterpret_cast<Rgba*>(dst + 4 * static_cast<std::size_t>(py) * dst_w);
+        warp_row(w.level, w.lw, w.lh, w.lg, w.affine, py, w.tx, w.ty, out, dst_w, *w.ext);
     });
 }
 
@@ -604,24 +610,20 @@ void warp_image_rgba8(const float* src, int src_w, int src_h, const Homography& 
                       const Compositor& compositor, std::uint8_t* dst, int dst_w, int dst_h,
                       bool prefilter, int threads) {
     const WarpPlan w = plan_warp(src, src_w, src_h, g, dst_w, dst_h, prefilter, threads);
-    const long chunks = (dst_h + kWarpRows - 1) / kWarpRows;
-    parallel_for(chunks, threads, [&](long chunk, int) {
+    for_each_row(dst_h, threads, [&](int py) {
         // The worker's float row (grown, never shrunk): the warp's floats for this row, each
         // composed as compose_rgba8 would compose it from the float image.
         thread_local std::vector<Rgba> scratch;
         if (scratch.size() < static_cast<std::size_t>(dst_w)) scratch.resize(static_cast<std::size_t>(dst_w));
         Rgba* out = scratch.data();
-        const int y1 = std::min<int>(dst_h, static_cast<int>(chunk + 1) * kWarpRows);
-        for (int py = static_cast<int>(chunk) * kWarpRows; py < y1; ++py) {
-            const std::pair<int, int> span =
-                warp_row(w.level, w.lw, w.lh, w.lg, w.affine, py, w.tx, w.ty, out, dst_w, *w.ext, false);
-            // Outside the span the floats are zero: the background word, written directly.
-            std::uint8_t* line = dst + 4 * static_cast<std::size_t>(py) * dst_w;
-            const auto lo = static_cast<std::size_t>(span.first), hi = static_cast<std::size_t>(span.second);
-            compositor.fill(lo, line);
-            compositor.compose(reinterpret_cast<const float*>(out + lo), hi - lo, line + 4 * lo);
-            compositor.fill(static_cast<std::size_t>(dst_w) - hi, line + 4 * hi);
-        }
+        const std::pair<int, int> span =
+            warp_row(w.level, w.lw, w.lh, w.lg, w.affine, py, w.tx, w.ty, out, dst_w, *w.ext, false);
+        // Outside the span the floats are zero: the background word, written directly.
+        std::uint8_t* line = dst + 4 * static_cast<std::size_t>(py) * dst_w;
+        const auto lo = static_cast<std::size_t>(span.first), hi = static_cast<std::size_t>(span.second);
+        compositor.fill(lo, line);
+        compositor.compose(reinterpret_cast<const float*>(out + lo), hi - lo, line + 4 * lo);
+        compositor.fill(static_cast<std::size_t>(dst_w) - hi, line + 4 * hi);
     });
 }
 

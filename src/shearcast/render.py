@@ -696,27 +696,29 @@ class Renderer:
             )
             # One that can write into a given array (render_rgba8_into) does so for `out`.
             into = getattr(backend, "render_rgba8_into", None) if out is not None else None
+            composed = fused is not None or into is not None  # over the background, as uint8
             t0 = time.perf_counter()
             if into is not None:
                 into(view, params, out)
                 image = out
-                fused = into
+            elif fused is not None:
+                image = fused(view, params)
             else:
-                image = backend.render(view, params) if fused is None else fused(view, params)
+                image = backend.render(view, params)
             frame_ms = (time.perf_counter() - t0) * 1e3
             # Lazy preprocessing inside the render call is preprocessing, not frame time.
             lazy_ms = min(frame_ms, float(getattr(backend, "last_preprocess_ms", 0.0)))
             frame_ms -= lazy_ms
             slot.lazy_ms += lazy_ms
             image = np.asarray(image)
-            if image.shape != (h, w, 4) or (fused is not None and image.dtype != np.uint8):
+            if image.shape != (h, w, 4) or (composed and image.dtype != np.uint8):
                 raise RenderError(
                     f"algorithm {self._algorithm!r} returned an image of shape {image.shape} "
                     f"and dtype {image.dtype}, expected {(h, w, 4)}"
-                    + (" uint8" if fused is not None else "")
+                    + (" uint8" if composed else "")
                 )
             t1 = time.perf_counter()
-            if fused is not None:
+            if composed:
                 result = image
             elif compose_result:
                 result = compose(image, params.background)
@@ -725,7 +727,7 @@ class Renderer:
             if out is not None and result is not out:
                 np.copyto(out, result)  # a backend that cannot write into `out` itself
                 result = out
-            composed_here = fused is None and compose_result
+            composed_here = not composed and compose_result
             compose_ms = (time.perf_counter() - t1) * 1e3 if composed_here else 0.0
             self.last_timing = RenderTiming(
                 algorithm=self._algorithm,
