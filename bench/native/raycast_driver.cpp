@@ -3,11 +3,15 @@
 // for each image size and an image checksum (equal checksums: identical images), for timing
 // one build against another and for callgrind/perf (see bench/native/run.sh).
 //   raycast_driver BASE [threads=1] [repeats=1] [size=0: both] [every=1: every view]
-// NOSHADE=1 in the environment renders unshaded.
+// NOSHADE=1 in the environment renders unshaded; LANES=0|1|8|16 sets the packet width
+// (set_packet_lanes: chosen per frame, one ray at a time, AVX2 packets, AVX-512 packets where
+// the CPU has them); LANES=A,B renders each view with width A, then B, and prints the median of each and
+// of the per-view ratios B / A (an A/B in one process, so slow drifts of the host cancel).
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
+#include <cstring>
 #include <fstream>
 #include <sstream>
 #include <string>
@@ -16,6 +20,12 @@
 using namespace shearcast;
 static Affine3 aff(const double* m) { Affine3 a; for (int r=0;r<3;++r){for(int c=0;c<3;++c)a.linear.m[r][c]=m[4*r+c]; a.offset[r]=m[4*r+3];} return a; }
 int main(int argc, char** argv) {
+    int widths[2] = {0, 0};  // LANES=A,B: the two widths to alternate
+    bool ab = false;
+    if (const char* lanes = getenv("LANES")) {
+        if (const char* comma = strchr(lanes, ',')) ab = true, widths[0] = atoi(lanes), widths[1] = atoi(comma + 1);
+        else set_packet_lanes(atoi(lanes));
+    }
     std::string base = argv[1]; int threads = argc > 2 ? atoi(argv[2]) : 1; int reps = argc > 3 ? atoi(argv[3]) : 1;
     int only = argc > 4 ? atoi(argv[4]) : 0;  // 0 both sizes, else that size
     int stride = argc > 5 ? atoi(argv[5]) : 1;
@@ -56,16 +66,28 @@ int main(int argc, char** argv) {
         }
         views.push_back(v);
     }
+    auto median = [](std::vector<double> x) { std::sort(x.begin(), x.end()); return x[x.size() / 2]; };
     for (int size : {256, 512}) {
-        std::vector<double> ts; double sum = 0;
+        std::vector<double> ts, tb, ratio; double sum = 0;
         std::vector<float> img((size_t)size*size*4);
         for (int r = 0; r < reps; ++r) for (auto& v : views) if (v.size == size) {
-            auto a = std::chrono::steady_clock::now();
-            rc.render(v.v, v.p, img.data());
-            ts.push_back(std::chrono::duration<double,std::milli>(std::chrono::steady_clock::now()-a).count());
+            double t[2] = {0, 0};
+            for (int w = 0; w < (ab ? 2 : 1); ++w) {
+                if (ab) set_packet_lanes(widths[w]);
+                auto a = std::chrono::steady_clock::now();
+                rc.render(v.v, v.p, img.data());
+                t[w] = std::chrono::duration<double,std::milli>(std::chrono::steady_clock::now()-a).count();
+            }
+            ts.push_back(t[0]);
+            if (ab) tb.push_back(t[1]), ratio.push_back(t[1] / t[0]);
             if (r == 0) for (size_t i = 0; i < img.size(); ++i) sum += img[i] * (1 + (i % 7));
         }
         if (ts.empty()) continue;
+        if (ab) {
+            printf("%d^2: lanes %d median %.2f ms, lanes %d median %.2f ms, per-view ratio median %.3f  checksum %.6f\n",
+                   size, widths[0], median(ts), widths[1], median(tb), median(ratio), sum);
+            continue;
+        }
         std::sort(ts.begin(), ts.end());
         printf("%d^2: median %.2f ms  min %.2f  checksum %.6f\n", size, ts[ts.size()/2], ts[0], sum);
     }

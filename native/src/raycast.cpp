@@ -3,6 +3,7 @@
 #include "shearcast/raycast.hpp"
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <cstring>
 #include <limits>
@@ -268,7 +269,7 @@ struct Sampler {
 
     // value_gradient() from the packed records vp (gradient.hpp): each corner decoded to
     // (q, gx, gy, gz) before the field's scale (decode_packed_gradient), then the same
-    // interpolation and scaling, lane by lane as the packets' (march8_avx2).
+    // interpolation and scaling, lane by lane as the packets' (march_composite).
     SHEARCAST_HOT void value_packed(const Cell& c, const std::uint32_t* vp, const float scale[4],
                                     float out[4]) const {
         const std::uint32_t* p = vp + c.base;
@@ -524,21 +525,23 @@ bool setup_ray(const Frame& f, int px, int py, Ray& ray) {
 // distances of its ends (which trim_to_interval reads: mostly cache misses), end_rays() cuts
 // the rays to their intervals. render_packets begins a packet's rays before it marches the
 // packet before it, so those misses are served during that march.
+template <int N>
 struct PacketRays {
-    int px[8], py[8];
-    Ray rays[8];
-    bool hit[8];
-    RayEnds ends[8];
+    int px[N], py[N];
+    Ray rays[N];
+    bool hit[N];
+    RayEnds ends[N];
 };
 
 // Lane i: pixel (px + i % 4, py + i / 4), none where x >= x1 or y >= y1.
-void begin_rays(const Frame& f, int px, int py, int x1, int y1, PacketRays& r) {
-    for (int i = 0; i < 8; ++i) {
+template <int N>
+void begin_rays(const Frame& f, int px, int py, int x1, int y1, PacketRays<N>& r) {
+    for (int i = 0; i < N; ++i) {
         r.px[i] = px + (i & 3), r.py[i] = py + (i >> 2);
         r.hit[i] = r.px[i] < x1 && r.py[i] < y1 && setup_ray_in_box(f, r.px[i], r.py[i], r.rays[i]);
     }
     if (f.enter == nullptr) return;
-    for (int i = 0; i < 8; ++i) {
+    for (int i = 0; i < N; ++i) {
         if (!r.hit[i]) continue;
         r.ends[i] = end_blocks(f, r.rays[i]);
 #if defined(__GNUC__)
@@ -548,9 +551,10 @@ void begin_rays(const Frame& f, int px, int py, int x1, int y1, PacketRays& r) {
     }
 }
 
-void end_rays(const Frame& f, PacketRays& r) {
+template <int N>
+void end_rays(const Frame& f, PacketRays<N>& r) {
     if (f.enter == nullptr) return;
-    for (int i = 0; i < 8; ++i) {
+    for (int i = 0; i < N; ++i) {
         if (r.hit[i]) r.hit[i] = trim_to_interval(f, r.px[i], r.py[i], r.ends[i], r.rays[i]);
     }
 }
@@ -993,8 +997,8 @@ SHEARCAST_AVX2 __attribute__((flatten)) void march2_avx2(const Frame& f, const R
     march2<State, Skip, true>(f, r0, out0, r1, out1);
 }
 
-// The states marched in packets: composite (march8_avx2), MIP and MinIP
-// (march8_extremum_avx2).
+// The states marched in packets: composite (march_composite), MIP and MinIP
+// (march_extremum; raycast_packets.inc).
 template <typename State>
 struct PacketState {
     static constexpr bool kPackets = false, kExtremum = false;
@@ -1009,10 +1013,10 @@ struct PacketState<ExtremumRay<Max>> {
     static constexpr bool kPackets = true, kExtremum = true, kMax = Max;
 };
 
-// -- Eight rays in lockstep (composite, AVX2) -----------------------------------------------
+// -- Rays in lockstep: packets of 8 (AVX2) or 16 (AVX-512) ----------------------------------
 //
-// The rays of 4 x 2 neighbouring pixels are marched together, one sample of each per step,
-// the state of each in one lane of 8-wide vectors (Wald et al. 2001, "Interactive
+// The rays of 4 x 2 (4 x 4) neighbouring pixels are marched together, one sample of each per
+// step, the state of each in one lane of 8-wide (16-wide) vectors (Wald et al. 2001, "Interactive
 // Rendering with Coherent Ray Tracing", for rays; here the lanes' samples are gathered). All
 // rays of a frame sample one lattice t = m * step (Ray::lattice), so the lanes' sample
 // indices differ by a constant: lane i takes its sample k - off[i] at step k. Every lane
@@ -1024,31 +1028,33 @@ struct PacketState<ExtremumRay<Max>> {
 // samples, so leaving them out, as the walk does, changes nothing), and steps where no lane
 // does jump, together, to the nearest of the lanes' cube exits (the cube of radius distance -
 // 1 around each lane's block, as a visit of march() computes it).
-// Steps ahead at which march8_avx2 prefetches its lanes' cells.
+// Steps ahead at which march_composite prefetches its lanes' cells.
 constexpr int kPacketPrefetch = 3;
 
+template <int N>
 struct PacketLanes {
-    alignas(32) float o[3][8];    // sample 0 of each lane's ray
-    alignas(32) float d[3][8];    // the step between samples
-    alignas(32) int off[8];       // lane i's sample at step k is k - off[i]
-    alignas(32) int begin[8];     // steps [begin, end) of each lane (end <= begin: no ray)
-    alignas(32) int end[8];
+    alignas(64) float o[3][N];    // sample 0 of each lane's ray
+    alignas(64) float d[3][N];    // the step between samples
+    alignas(64) int off[N];       // lane i's sample at step k is k - off[i]
+    alignas(64) int begin[N];     // steps [begin, end) of each lane (end <= begin: no ray)
+    alignas(64) int end[N];
     // The lanes' cube exits (BlockWalk: sign, edge * sign-adjusted origin, inverse direction).
-    alignas(32) float sign[3][8], origin[3][8], inv_d[3][8];
+    alignas(64) float sign[3][N], origin[3][N], inv_d[3][N];
     int first_step = 0, last_step = 0;  // the union of the lanes' steps
 };
 
 // Set up the packet's eight lanes from their rays (hit[i]: ray i has samples; the others are
 // lanes without a ray); false when their lattice offsets do not fit the packet's int steps
 // (the caller marches them one by one).
-bool setup_lanes(const Frame& f, const Ray (&rays)[8], const bool (&hit)[8], PacketLanes& p) {
+template <int N>
+bool setup_lanes(const Frame& f, const Ray (&rays)[N], const bool (&hit)[N], PacketLanes<N>& p) {
     double base = std::numeric_limits<double>::infinity();
-    for (int i = 0; i < 8; ++i) {
+    for (int i = 0; i < N; ++i) {
         if (hit[i]) base = std::min(base, rays[i].lattice);
     }
     p.first_step = std::numeric_limits<int>::max();
     p.last_step = std::numeric_limits<int>::min();
-    for (int i = 0; i < 8; ++i) {
+    for (int i = 0; i < N; ++i) {
         if (!hit[i]) {
             p.off[i] = p.begin[i] = p.end[i] = 0;
             for (int a = 0; a < 3; ++a) {
@@ -1077,485 +1083,192 @@ bool setup_lanes(const Frame& f, const Ray (&rays)[8], const bool (&hit)[8], Pac
     return true;  // with no ray at all, first_step > last_step: the march takes no step
 }
 
-// Trilinear interpolation of eight lanes' corners c[8] (x fastest) by the fractions: the
-// operations of Sampler::value_gradient(_avx2), lane by lane.
-SHEARCAST_AVX2 SHEARCAST_HOT __m256 trilinear8(const __m256 c[8], __m256 fx, __m256 fy,
-                                                __m256 fz) {
-    const __m256 y0z0 = lerp8(c[0], c[1], fx), y1z0 = lerp8(c[2], c[3], fx);
-    const __m256 y0z1 = lerp8(c[4], c[5], fx), y1z1 = lerp8(c[6], c[7], fx);
-    const __m256 z0 = lerp8(y0z0, y1z0, fy), z1 = lerp8(y0z1, y1z1, fy);
-    return lerp8(z0, z1, fz);
-}
+#if defined(SHEARCAST_PACKET_DISPATCH)
+// The lane types of the packet marches (raycast_packets.inc, included once per type). Each
+// operation is the instruction of the scalar operation it stands for; masks are all-ones
+// lanes with AVX2 and mask registers with AVX-512.
+namespace lanes8 {
+#pragma GCC push_options
+#pragma GCC target("avx2")
 
-// The floats at[i] of the lanes in `mask` (0 elsewhere).
-SHEARCAST_AVX2 SHEARCAST_HOT __m256 gather8(const float* at, __m256i i, __m256 mask) {
-    return _mm256_mask_i32gather_ps(_mm256_setzero_ps(), at, i, mask, 4);
-}
-
-// u . v, as ((u0 v0 + u1 v1) + u2 v2).
-SHEARCAST_AVX2 SHEARCAST_HOT __m256 dot8(const __m256 u[3], const __m256 v[3]) {
-    return _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(u[0], v[0]), _mm256_mul_ps(u[1], v[1])),
-                         _mm256_mul_ps(u[2], v[2]));
-}
-
-// decode_packed_gradient of eight records: the same float operations in the same order (the
-// fold as copysign, 1 - |y| being positive; level 0 as length 0).
-SHEARCAST_AVX2 SHEARCAST_HOT void decode_packed8(__m256i w, __m256 g[3]) {
-    const __m256 one = _mm256_set1_ps(1.0f);
-    const __m256 sign = _mm256_castsi256_ps(_mm256_set1_epi32(static_cast<int>(0x80000000u)));
-    const __m256i d = _mm256_and_si256(_mm256_srli_epi32(w, 12), _mm256_set1_epi32(0x3FFF));
-    const __m256i ix = _mm256_and_si256(d, _mm256_set1_epi32(127));
-    const __m256i iy = _mm256_srli_epi32(d, 7);
-    const __m256i centre = _mm256_set1_epi32(63);
-    const __m256 step = _mm256_set1_ps(kPackedDirectionStep);
-    const __m256 px = _mm256_mul_ps(_mm256_cvtepi32_ps(_mm256_sub_epi32(ix, centre)), step);
-    const __m256 py = _mm256_mul_ps(_mm256_cvtepi32_ps(_mm256_sub_epi32(iy, centre)), step);
-    const __m256 ax = _mm256_andnot_ps(sign, px), ay = _mm256_andnot_ps(sign, py);
-    const __m256 pz = _mm256_sub_ps(_mm256_sub_ps(one, ax), ay);
-    const __m256 fold = _mm256_cmp_ps(pz, _mm256_setzero_ps(), _CMP_LT_OQ);
-    const __m256 fx = _mm256_or_ps(_mm256_sub_ps(one, ay), _mm256_and_ps(px, sign));
-    const __m256 fy = _mm256_or_ps(_mm256_sub_ps(one, ax), _mm256_and_ps(py, sign));
-    // packed_length: kEighthOctave[(k + 1) & 7] * 2^((k + 1) / 8 - 8), 0 for k = 0.
-    const __m256i k = _mm256_srli_epi32(w, 26);
-    const __m256i k1 = _mm256_add_epi32(k, _mm256_set1_epi32(1));
-    const __m256 pow2 = _mm256_castsi256_ps(_mm256_slli_epi32(
-        _mm256_add_epi32(_mm256_srli_epi32(k1, 3), _mm256_set1_epi32(127 - 8)), 23));
-    const __m256 eighths = _mm256_permutevar8x32_ps(_mm256_loadu_ps(kEighthOctave),
-                                                    _mm256_and_si256(k1, _mm256_set1_epi32(7)));
-    const __m256 flat = _mm256_castsi256_ps(_mm256_cmpeq_epi32(k, _mm256_setzero_si256()));
-    const __m256 len = _mm256_andnot_ps(flat, _mm256_mul_ps(eighths, pow2));
-    g[0] = _mm256_mul_ps(_mm256_blendv_ps(px, fx, fold), len);
-    g[1] = _mm256_mul_ps(_mm256_blendv_ps(py, fy, fold), len);
-    g[2] = _mm256_mul_ps(pz, len);
-}
-
-// What every packet march reads per step, as vectors: the lanes' rays and steps (from
-// PacketLanes) and the frame's sampler and block grid.
-struct PacketGeometry {
-    __m256i off, begin, end;         // PacketLanes' steps
-    __m256 o[3], d[3];               // the lanes' rays
-    __m256 top[3];                   // Sampler::top: the last cell along each axis
-    __m256 inv_block[3], last_block[3];
-    __m256i sy, sz, bx, by;          // the volume's strides, the block grid's width and height
+struct V {
+    static constexpr int N = 8;
+    using F = __m256;
+    using I = __m256i;
+    using M = __m256i;
+    static SHEARCAST_HOT F zero() { return _mm256_setzero_ps(); }
+    static SHEARCAST_HOT I izero() { return _mm256_setzero_si256(); }
+    static SHEARCAST_HOT F set(float x) { return _mm256_set1_ps(x); }
+    static SHEARCAST_HOT I seti(int x) { return _mm256_set1_epi32(x); }
+    static SHEARCAST_HOT F load(const float* p) { return _mm256_load_ps(p); }
+    static SHEARCAST_HOT I loadi(const int* p) { return _mm256_load_si256(reinterpret_cast<const __m256i*>(p)); }
+    static SHEARCAST_HOT void store(float* p, F a) { _mm256_store_ps(p, a); }
+    static SHEARCAST_HOT void storei(int* p, I a) { _mm256_store_si256(reinterpret_cast<__m256i*>(p), a); }
+    static SHEARCAST_HOT F add(F a, F b) { return _mm256_add_ps(a, b); }
+    static SHEARCAST_HOT F sub(F a, F b) { return _mm256_sub_ps(a, b); }
+    static SHEARCAST_HOT F mul(F a, F b) { return _mm256_mul_ps(a, b); }
+    static SHEARCAST_HOT F div(F a, F b) { return _mm256_div_ps(a, b); }
+    static SHEARCAST_HOT F sqrt(F a) { return _mm256_sqrt_ps(a); }
+    static SHEARCAST_HOT F min(F a, F b) { return _mm256_min_ps(a, b); }
+    static SHEARCAST_HOT F max(F a, F b) { return _mm256_max_ps(a, b); }
+    static SHEARCAST_HOT F abs(F a) { return _mm256_and_ps(a, _mm256_castsi256_ps(_mm256_set1_epi32(0x7FFFFFFF))); }
+    static SHEARCAST_HOT F band(F a, F b) { return _mm256_and_ps(a, b); }
+    static SHEARCAST_HOT F bor(F a, F b) { return _mm256_or_ps(a, b); }
+    static SHEARCAST_HOT F andnot(F a, F b) { return _mm256_andnot_ps(a, b); }  // ~a & b
+    static SHEARCAST_HOT F as_float(I a) { return _mm256_castsi256_ps(a); }
+    static SHEARCAST_HOT F cvt(I a) { return _mm256_cvtepi32_ps(a); }
+    static SHEARCAST_HOT I cvtt(F a) { return _mm256_cvttps_epi32(a); }
+    static SHEARCAST_HOT I iadd(I a, I b) { return _mm256_add_epi32(a, b); }
+    static SHEARCAST_HOT I isub(I a, I b) { return _mm256_sub_epi32(a, b); }
+    static SHEARCAST_HOT I imul(I a, I b) { return _mm256_mullo_epi32(a, b); }
+    static SHEARCAST_HOT I iand(I a, I b) { return _mm256_and_si256(a, b); }
+    static SHEARCAST_HOT I imin(I a, I b) { return _mm256_min_epi32(a, b); }
+    template <int S> static SHEARCAST_HOT I srli(I a) { return _mm256_srli_epi32(a, S); }
+    template <int S> static SHEARCAST_HOT I slli(I a) { return _mm256_slli_epi32(a, S); }
+    template <int S> static SHEARCAST_HOT I srai(I a) { return _mm256_srai_epi32(a, S); }
+    // Comparisons (ordered, except nle: not a <= b, true for NaN).
+    static SHEARCAST_HOT M lt(F a, F b) { return _mm256_castps_si256(_mm256_cmp_ps(a, b, _CMP_LT_OQ)); }
+    static SHEARCAST_HOT M le(F a, F b) { return _mm256_castps_si256(_mm256_cmp_ps(a, b, _CMP_LE_OQ)); }
+    static SHEARCAST_HOT M gt(F a, F b) { return _mm256_castps_si256(_mm256_cmp_ps(a, b, _CMP_GT_OQ)); }
+    static SHEARCAST_HOT M ge(F a, F b) { return _mm256_castps_si256(_mm256_cmp_ps(a, b, _CMP_GE_OQ)); }
+    static SHEARCAST_HOT M nle(F a, F b) { return _mm256_castps_si256(_mm256_cmp_ps(a, b, _CMP_NLE_UQ)); }
+    static SHEARCAST_HOT M ieq(I a, I b) { return _mm256_cmpeq_epi32(a, b); }
+    static SHEARCAST_HOT M igt(I a, I b) { return _mm256_cmpgt_epi32(a, b); }
+    static SHEARCAST_HOT M mand(M a, M b) { return _mm256_and_si256(a, b); }
+    static SHEARCAST_HOT M mandnot(M a, M b) { return _mm256_andnot_si256(a, b); }  // ~a & b
+    static SHEARCAST_HOT M mnot(M a) { return _mm256_xor_si256(a, _mm256_set1_epi32(-1)); }
+    static SHEARCAST_HOT bool none(M a) { return _mm256_testz_si256(a, a) != 0; }
+    static SHEARCAST_HOT unsigned bits(M a) {
+        return static_cast<unsigned>(_mm256_movemask_ps(_mm256_castsi256_ps(a)));
+    }
+    static SHEARCAST_HOT F blend(M m, F a, F b) { return _mm256_blendv_ps(a, b, _mm256_castsi256_ps(m)); }
+    static SHEARCAST_HOT F maskz(M m, F a) { return _mm256_and_ps(a, _mm256_castsi256_ps(m)); }
+    // The 32-bit words at base + S * idx of the lanes in m (0 elsewhere).
+    template <int S> static SHEARCAST_HOT I gather(const void* base, I idx, M m) {
+        return _mm256_mask_i32gather_epi32(_mm256_setzero_si256(), static_cast<const int*>(base), idx, m, S);
+    }
+    static SHEARCAST_HOT F gatherf(const float* base, I idx, M m) {
+        return _mm256_mask_i32gather_ps(_mm256_setzero_ps(), base, idx, _mm256_castsi256_ps(m), 4);
+    }
+    // kEighthOctave[i] of each lane (i in 0..7).
+    static SHEARCAST_HOT F eighth_octave(I i) { return _mm256_permutevar8x32_ps(_mm256_loadu_ps(kEighthOctave), i); }
 };
 
-SHEARCAST_AVX2 SHEARCAST_HOT void packet_geometry(const Frame& f, const PacketLanes& p,
-                                                  PacketGeometry& g) {
-    g.off = _mm256_load_si256(reinterpret_cast<const __m256i*>(p.off));
-    g.begin = _mm256_load_si256(reinterpret_cast<const __m256i*>(p.begin));
-    g.end = _mm256_load_si256(reinterpret_cast<const __m256i*>(p.end));
-    for (int a = 0; a < 3; ++a) {
-        g.o[a] = _mm256_load_ps(p.o[a]);
-        g.d[a] = _mm256_load_ps(p.d[a]);
-        g.top[a] = _mm256_set1_ps(f.sampler.top[a]);
-        g.inv_block[a] = _mm256_set1_ps(f.inv_block[a]);
-        g.last_block[a] = _mm256_set1_ps(f.last_block[a]);
+#include "raycast_packets.inc"  // NOLINT(bugprone-suspicious-include)
+
+#pragma GCC pop_options
+}  // namespace lanes8
+
+#if defined(SHEARCAST_AVX512_DISPATCH)
+namespace lanes16 {
+// AVX-512 F implies FMA, which GCC would contract a * b + c into: contraction off, so the
+// float operations stay the scalar march's.
+#pragma GCC push_options
+#pragma GCC target("avx512f,avx512dq,avx512bw,avx512vl")
+#pragma GCC optimize("fp-contract=off")
+// GCC 12's AVX-512 headers leave the unused source of unmasked conversions undefined, which
+// -Wmaybe-uninitialized reports once inlined (GCC bug 105593).
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+
+struct V {
+    static constexpr int N = 16;
+    using F = __m512;
+    using I = __m512i;
+    using M = __mmask16;
+    static SHEARCAST_HOT F zero() { return _mm512_setzero_ps(); }
+    static SHEARCAST_HOT I izero() { return _mm512_setzero_si512(); }
+    static SHEARCAST_HOT F set(float x) { return _mm512_set1_ps(x); }
+    static SHEARCAST_HOT I seti(int x) { return _mm512_set1_epi32(x); }
+    static SHEARCAST_HOT F load(const float* p) { return _mm512_load_ps(p); }
+    static SHEARCAST_HOT I loadi(const int* p) { return _mm512_load_si512(p); }
+    static SHEARCAST_HOT void store(float* p, F a) { _mm512_store_ps(p, a); }
+    static SHEARCAST_HOT void storei(int* p, I a) { _mm512_store_si512(p, a); }
+    static SHEARCAST_HOT F add(F a, F b) { return _mm512_add_ps(a, b); }
+    static SHEARCAST_HOT F sub(F a, F b) { return _mm512_sub_ps(a, b); }
+    static SHEARCAST_HOT F mul(F a, F b) { return _mm512_mul_ps(a, b); }
+    static SHEARCAST_HOT F div(F a, F b) { return _mm512_div_ps(a, b); }
+    static SHEARCAST_HOT F sqrt(F a) { return _mm512_sqrt_ps(a); }
+    static SHEARCAST_HOT F min(F a, F b) { return _mm512_min_ps(a, b); }
+    static SHEARCAST_HOT F max(F a, F b) { return _mm512_max_ps(a, b); }
+    static SHEARCAST_HOT F abs(F a) { return _mm512_and_ps(a, _mm512_castsi512_ps(_mm512_set1_epi32(0x7FFFFFFF))); }
+    static SHEARCAST_HOT F band(F a, F b) { return _mm512_and_ps(a, b); }
+    static SHEARCAST_HOT F bor(F a, F b) { return _mm512_or_ps(a, b); }
+    static SHEARCAST_HOT F andnot(F a, F b) { return _mm512_andnot_ps(a, b); }  // ~a & b
+    static SHEARCAST_HOT F as_float(I a) { return _mm512_castsi512_ps(a); }
+    static SHEARCAST_HOT F cvt(I a) { return _mm512_cvtepi32_ps(a); }
+    static SHEARCAST_HOT I cvtt(F a) { return _mm512_cvttps_epi32(a); }
+    static SHEARCAST_HOT I iadd(I a, I b) { return _mm512_add_epi32(a, b); }
+    static SHEARCAST_HOT I isub(I a, I b) { return _mm512_sub_epi32(a, b); }
+    static SHEARCAST_HOT I imul(I a, I b) { return _mm512_mullo_epi32(a, b); }
+    static SHEARCAST_HOT I iand(I a, I b) { return _mm512_and_si512(a, b); }
+    static SHEARCAST_HOT I imin(I a, I b) { return _mm512_min_epi32(a, b); }
+    template <int S> static SHEARCAST_HOT I srli(I a) { return _mm512_srli_epi32(a, S); }
+    template <int S> static SHEARCAST_HOT I slli(I a) { return _mm512_slli_epi32(a, S); }
+    template <int S> static SHEARCAST_HOT I srai(I a) { return _mm512_srai_epi32(a, S); }
+    static SHEARCAST_HOT M lt(F a, F b) { return _mm512_cmp_ps_mask(a, b, _CMP_LT_OQ); }
+    static SHEARCAST_HOT M le(F a, F b) { return _mm512_cmp_ps_mask(a, b, _CMP_LE_OQ); }
+    static SHEARCAST_HOT M gt(F a, F b) { return _mm512_cmp_ps_mask(a, b, _CMP_GT_OQ); }
+    static SHEARCAST_HOT M ge(F a, F b) { return _mm512_cmp_ps_mask(a, b, _CMP_GE_OQ); }
+    static SHEARCAST_HOT M nle(F a, F b) { return _mm512_cmp_ps_mask(a, b, _CMP_NLE_UQ); }
+    static SHEARCAST_HOT M ieq(I a, I b) { return _mm512_cmpeq_epi32_mask(a, b); }
+    static SHEARCAST_HOT M igt(I a, I b) { return _mm512_cmpgt_epi32_mask(a, b); }
+    static SHEARCAST_HOT M mand(M a, M b) { return static_cast<M>(a & b); }
+    static SHEARCAST_HOT M mandnot(M a, M b) { return static_cast<M>(~a & b); }
+    static SHEARCAST_HOT M mnot(M a) { return static_cast<M>(~a); }
+    static SHEARCAST_HOT bool none(M a) { return a == 0; }
+    static SHEARCAST_HOT unsigned bits(M a) { return a; }
+    static SHEARCAST_HOT F blend(M m, F a, F b) { return _mm512_mask_blend_ps(m, a, b); }
+    static SHEARCAST_HOT F maskz(M m, F a) { return _mm512_maskz_mov_ps(m, a); }
+    template <int S> static SHEARCAST_HOT I gather(const void* base, I idx, M m) {
+        return _mm512_mask_i32gather_epi32(_mm512_setzero_si512(), m, idx, base, S);
     }
-    g.sy = _mm256_set1_epi32(static_cast<int>(f.sampler.sy));
-    g.sz = _mm256_set1_epi32(static_cast<int>(f.sampler.sz));
-    g.bx = _mm256_set1_epi32(f.bx);
-    g.by = _mm256_set1_epi32(f.by);
-}
-
-// The lanes with a ray.
-SHEARCAST_AVX2 SHEARCAST_HOT __m256i rays8(const PacketGeometry& g) {
-    return _mm256_cmpgt_epi32(g.end, g.begin);
-}
-
-// The lanes among `live` in their steps at step k (begin <= k < end).
-SHEARCAST_AVX2 SHEARCAST_HOT __m256i active8(const PacketGeometry& g, __m256i live, __m256i k) {
-    return _mm256_and_si256(
-        live, _mm256_andnot_si256(_mm256_cmpgt_epi32(g.begin, k), _mm256_cmpgt_epi32(g.end, k)));
-}
-
-// Each lane's sample position o + t d at step k (Sampler::cell(ray, s)), t = k - off the
-// lane's own sample index.
-SHEARCAST_AVX2 SHEARCAST_HOT void position8(const PacketGeometry& g, __m256i k, __m256 pos[3]) {
-    const __m256 t = _mm256_cvtepi32_ps(_mm256_sub_epi32(k, g.off));
-    for (int a = 0; a < 3; ++a) pos[a] = _mm256_add_ps(g.o[a], _mm256_mul_ps(t, g.d[a]));
-}
-
-// The block of each lane's position (block_of): its coordinates into b[3], its index.
-SHEARCAST_AVX2 SHEARCAST_HOT __m256i block8(const PacketGeometry& g, const __m256 pos[3],
-                                            __m256i b[3]) {
-    for (int a = 0; a < 3; ++a) {
-        const __m256 scaled = _mm256_mul_ps(_mm256_max_ps(pos[a], _mm256_setzero_ps()), g.inv_block[a]);
-        b[a] = _mm256_cvttps_epi32(_mm256_min_ps(scaled, g.last_block[a]));
+    static SHEARCAST_HOT F gatherf(const float* base, I idx, M m) {
+        return _mm512_mask_i32gather_ps(_mm512_setzero_ps(), m, idx, base, 4);
     }
-    return _mm256_add_epi32(
-        _mm256_mullo_epi32(_mm256_add_epi32(_mm256_mullo_epi32(b[2], g.by), b[1]), g.bx), b[0]);
-}
-
-// Each lane's trilinear cell (Sampler::cell): the base index, and the fractions into frac[3]
-// unless null.
-SHEARCAST_AVX2 SHEARCAST_HOT __m256i cell8(const PacketGeometry& g, const __m256 pos[3],
-                                           __m256 frac[3]) {
-    __m256i idx[3];
-    for (int a = 0; a < 3; ++a) {
-        idx[a] = _mm256_cvttps_epi32(_mm256_min_ps(_mm256_max_ps(pos[a], _mm256_setzero_ps()), g.top[a]));
-        if (frac != nullptr) frac[a] = _mm256_sub_ps(pos[a], _mm256_cvtepi32_ps(idx[a]));
+    static SHEARCAST_HOT F eighth_octave(I i) {
+        return _mm512_permutexvar_ps(i, _mm512_broadcast_f32x8(_mm256_loadu_ps(kEighthOctave)));
     }
-    return _mm256_add_epi32(
-        idx[0], _mm256_add_epi32(_mm256_mullo_epi32(idx[1], g.sy), _mm256_mullo_epi32(idx[2], g.sz)));
-}
+};
 
-template <bool Shade, bool GradOpacity, bool Packed, bool Skip>
-SHEARCAST_AVX2 __attribute__((flatten)) void march8_avx2(const Frame& f, const PacketLanes& p, float out[8][4]) {
-    const __m256 zero = _mm256_setzero_ps(), one = _mm256_set1_ps(1.0f);
-    const __m256i izero = _mm256_setzero_si256();
-    PacketGeometry g;
-    packet_geometry(f, p, g);
-    const Sampler& sm = f.sampler;
-    const int corner[8] = {0,
-                           static_cast<int>(sm.ox),
-                           static_cast<int>(sm.oy),
-                           static_cast<int>(sm.oy + sm.ox),
-                           static_cast<int>(sm.oz),
-                           static_cast<int>(sm.oz + sm.ox),
-                           static_cast<int>(sm.oz + sm.oy),
-                           static_cast<int>(sm.oz + sm.oy + sm.ox)};
-    __m256i corner_v[8];
-    for (int n = 0; n < 8; ++n) corner_v[n] = _mm256_set1_epi32(corner[n]);
-    const TransferTable& table = *f.corrected;
-    const float* rgba = table.rgba();
-    const __m256 index_scale = _mm256_set1_ps(table.index_scale());
-    const __m256 transparent_below = _mm256_set1_ps(f.transparent_below);
-    const __m256 last_entry = _mm256_set1_ps(static_cast<float>(table.entries() - 1));
-    const __m256i last_segment = _mm256_set1_epi32(table.entries() - 2);
-    const ShadingSetup& sh = f.shading;
-    const bool shade = Shade && sh.enabled;
-    const __m256 gscale[3] = {_mm256_set1_ps(f.gradient_scale[1]),
-                              _mm256_set1_ps(f.gradient_scale[2]),
-                              _mm256_set1_ps(f.gradient_scale[3])};
-    const __m256 l[3] = {_mm256_set1_ps(sh.l[0]), _mm256_set1_ps(sh.l[1]),
-                         _mm256_set1_ps(sh.l[2])};
-    const __m256 h[3] = {_mm256_set1_ps(sh.h[0]), _mm256_set1_ps(sh.h[1]),
-                         _mm256_set1_ps(sh.h[2])};
-    const __m256 ka = _mm256_set1_ps(sh.ka), kd = _mm256_set1_ps(sh.kd);
-    const __m256 spec_scale = _mm256_set1_ps(sh.specular_scale);
-    const __m256i spec_last =
-        _mm256_set1_epi32(shade ? static_cast<int>(sh.specular.size()) - 2 : 0);
-    const float* spec_table = shade ? sh.specular.data() : nullptr;
-    const __m256 abs_mask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7FFFFFFF));
-    const __m256 max_opacity = _mm256_set1_ps(f.max_ray_opacity);
-    // Gradient opacity (TransferTable::gradient_factor): its table and scale.
-    const std::vector<float>& go_table = table.gradient_factors();
-    const int go_n = GradOpacity ? static_cast<int>(go_table.size()) : 2;
-    const __m256 go_scale = _mm256_set1_ps(GradOpacity ? table.gradient_lookup_scale() : 0.0f);
-    const __m256 go_last_entry = _mm256_set1_ps(static_cast<float>(go_n - 1));
-    const __m256i go_last_segment = _mm256_set1_epi32(go_n - 2);
-    const __m256 go_top = _mm256_set1_ps(GradOpacity ? go_table[go_n - 1] : 1.0f);
-    const float* go_data = GradOpacity ? go_table.data() : nullptr;
-    // Shaded frames read the packed records (4 bytes a voxel) when Packed, otherwise (and
-    // with gradient opacity) the (q, gx, gy, gz) records (8 bytes).
-    constexpr bool kPacked = Packed && Shade && !GradOpacity;
-    const int* records = kPacked ? reinterpret_cast<const int*>(f.vp)
-                                 : reinterpret_cast<const int*>(f.vg);
-    constexpr int kRecordScale = kPacked ? 4 : 8;  // bytes per record
-    const __m256i value_mask = _mm256_set1_epi32(kPacked ? 0xFFF : 0xFFFF);
-    const int* values = reinterpret_cast<const int*>(sm.q);
-    const __m256i low16 = _mm256_set1_epi32(0xFFFF);
+#include "raycast_packets.inc"  // NOLINT(bugprone-suspicious-include)
 
-    __m256 c[3] = {zero, zero, zero}, acc = zero;
-    // Lanes still marching: a ray and not yet opaque.
-    __m256i live = rays8(g);
-    for (int k = p.first_step; k < p.last_step; ++k) {
-        const __m256i kv = _mm256_set1_epi32(k);
-        const __m256i active = active8(g, live, kv);
-        if (_mm256_testz_si256(active, active)) {
-            if (_mm256_testz_si256(live, live)) break;
-            continue;
-        }
-        __m256 pos[3];
-        position8(g, kv, pos);
-        __m256i sample = active;
-        if constexpr (Skip) {
-            // The block of each lane's sample (block_of) and its distance to a visible block.
-            __m256i b[3];
-            const __m256i block = block8(g, pos, b);
-            const __m256i dist = _mm256_and_si256(
-                _mm256_mask_i32gather_epi32(izero, reinterpret_cast<const int*>(f.distance), block,
-                                            active, 1),
-                _mm256_set1_epi32(0xFF));
-            sample = _mm256_and_si256(active, _mm256_cmpeq_epi32(dist, izero));
-            if (_mm256_testz_si256(sample, sample)) {
-                // No lane samples: the lanes are all in blocks that are not visible. Jump to
-                // the nearest of their cube exits when all are far from visible blocks.
-                const __m256i far = _mm256_or_si256(_mm256_cmpgt_epi32(dist, _mm256_set1_epi32(1)),
-                                                    _mm256_xor_si256(active, _mm256_set1_epi32(-1)));
-                if (_mm256_movemask_ps(_mm256_castsi256_ps(far)) == 0xFF) {
-                    const __m256 radius = _mm256_cvtepi32_ps(_mm256_sub_epi32(dist, _mm256_set1_epi32(1)));
-                    __m256 exit = _mm256_set1_ps(std::numeric_limits<float>::infinity());
-                    for (int a = 0; a < 3; ++a) {
-                        const __m256 farc = _mm256_add_ps(_mm256_cvtepi32_ps(b[a]),
-                                                          _mm256_mul_ps(_mm256_load_ps(p.sign[a]), radius));
-                        const __m256 bound = _mm256_sub_ps(
-                            _mm256_mul_ps(farc, _mm256_set1_ps(static_cast<float>(f.block[a]))),
-                            _mm256_load_ps(p.origin[a]));
-                        exit = _mm256_min_ps(exit, _mm256_mul_ps(bound, _mm256_load_ps(p.inv_d[a])));
-                    }
-                    // Per active lane, the first sample past its exit, as a step; the nearest.
-                    // (A live lane that has not started yet caps the jump at its first step.)
-                    alignas(32) float e[8];
-                    alignas(32) int act[8], alive[8];
-                    _mm256_store_ps(e, exit);
-                    _mm256_store_si256(reinterpret_cast<__m256i*>(act), active);
-                    _mm256_store_si256(reinterpret_cast<__m256i*>(alive), live);
-                    int next = p.last_step;
-                    for (int i = 0; i < 8; ++i) {
-                        if (act[i]) {
-                            const int m = k - p.off[i], lane_end = p.end[i] - p.off[i];
-                            next = std::min(next, BlockWalk::end_at(e[i], m + 1, lane_end) + p.off[i]);
-                        } else if (alive[i] && p.begin[i] > k) {
-                            next = std::min(next, p.begin[i]);
-                        }
-                    }
-                    k = next - 1;
-                }
-                continue;
-            }
-        }
-        // Prefetch the cells kPacketPrefetch steps ahead for every lane (marching waits on
-        // memory; in steps where no lane samples, the lanes are in empty space and skip on).
-        {
-            __m256 pa[3];
-            position8(g, _mm256_add_epi32(kv, _mm256_set1_epi32(kPacketPrefetch)), pa);
-            alignas(32) int ahead[8];
-            _mm256_store_si256(reinterpret_cast<__m256i*>(ahead), cell8(g, pa, nullptr));
-            const char* at = Shade ? reinterpret_cast<const char*>(records)
-                                   : reinterpret_cast<const char*>(values);
-            constexpr std::ptrdiff_t kSize = Shade ? kRecordScale : 2;  // bytes per voxel read
-            for (int i = 0; i < 8; ++i) {
-                const char* c0 = at + ahead[i] * kSize;
-                __builtin_prefetch(c0);
-                __builtin_prefetch(c0 + kSize * corner[2]);
-                __builtin_prefetch(c0 + kSize * corner[4]);
-                __builtin_prefetch(c0 + kSize * corner[6]);
-            }
-        }
-        // The cells (Sampler::cell).
-        __m256 frac[3];
-        const __m256i base = cell8(g, pos, frac);
-        // The value at the eight corners (and the x gradient, from the same words).
-        __m256 q[8];
-        __m256i lo_words[8];
-        if constexpr (Shade) {
-            for (int n = 0; n < 8; ++n) {
-                lo_words[n] = _mm256_mask_i32gather_epi32(
-                    izero, records, _mm256_add_epi32(base, corner_v[n]), sample, kRecordScale);
-                q[n] = _mm256_cvtepi32_ps(_mm256_and_si256(lo_words[n], value_mask));
-            }
-        } else {
-            // Corner pairs along x from the volume: one 32-bit word each (x0 low, x1 high).
-            for (int n = 0; n < 8; n += 2) {
-                const __m256i w = _mm256_mask_i32gather_epi32(
-                    izero, values, _mm256_add_epi32(base, corner_v[n]), sample, 2);
-                q[n] = _mm256_cvtepi32_ps(_mm256_and_si256(w, low16));
-                q[n + 1] = _mm256_cvtepi32_ps(_mm256_srli_epi32(w, 16));
-            }
-        }
-        const __m256 v = trilinear8(q, frac[0], frac[1], frac[2]);
-        // Classification (CompositeRay::add, TransferTable::segment / alpha_at).
-        const __m256 x = _mm256_mul_ps(v, index_scale);
-        __m256i keep = _mm256_andnot_si256(
-            _mm256_castps_si256(_mm256_cmp_ps(x, transparent_below, _CMP_LT_OQ)), sample);
-        if (_mm256_testz_si256(keep, keep)) continue;
-        const __m256 xc = _mm256_min_ps(last_entry, _mm256_max_ps(zero, x));
-        const __m256i e = _mm256_min_epi32(_mm256_cvttps_epi32(xc), last_segment);
-        const __m256 fe = _mm256_sub_ps(xc, _mm256_cvtepi32_ps(e));
-        const __m256i e4 = _mm256_slli_epi32(e, 2);
-        const __m256 keepf = _mm256_castsi256_ps(keep);
-        __m256 alpha = lerp8(gather8(rgba + 3, e4, keepf), gather8(rgba + 7, e4, keepf), fe);
-        keep = _mm256_and_si256(keep, _mm256_castps_si256(_mm256_cmp_ps(alpha, zero, _CMP_NLE_UQ)));
-        if (_mm256_testz_si256(keep, keep)) continue;
-        __m256 g[3] = {zero, zero, zero};
-        if constexpr (kPacked) {
-            // The gradient (Sampler::value_packed): the corners decoded from the words already
-            // read, interpolated and scaled as the exact records' gradients.
-            __m256 gc[3][8];
-            for (int n = 0; n < 8; ++n) {
-                __m256 d[3];
-                decode_packed8(lo_words[n], d);
-                gc[0][n] = d[0], gc[1][n] = d[1], gc[2][n] = d[2];
-            }
-            for (int a = 0; a < 3; ++a) {
-                g[a] = _mm256_mul_ps(trilinear8(gc[a], frac[0], frac[1], frac[2]), gscale[a]);
-            }
-        } else if (GradOpacity || shade) {
-            // The gradient (x from the records' first words, y and z from their second).
-            __m256 gx[8], gy[8], gz[8];
-            for (int n = 0; n < 8; ++n) {
-                const __m256i at = _mm256_add_epi32(base, corner_v[n]);
-                if constexpr (!Shade) {
-                    lo_words[n] = _mm256_mask_i32gather_epi32(izero, records, at, keep, 8);
-                }
-                const __m256i hi = _mm256_mask_i32gather_epi32(izero, records + 1, at, keep, 8);
-                gx[n] = _mm256_cvtepi32_ps(_mm256_srai_epi32(lo_words[n], 16));
-                gy[n] = _mm256_cvtepi32_ps(_mm256_srai_epi32(_mm256_slli_epi32(hi, 16), 16));
-                gz[n] = _mm256_cvtepi32_ps(_mm256_srai_epi32(hi, 16));
-            }
-            g[0] = _mm256_mul_ps(trilinear8(gx, frac[0], frac[1], frac[2]), gscale[0]);
-            g[1] = _mm256_mul_ps(trilinear8(gy, frac[0], frac[1], frac[2]), gscale[1]);
-            g[2] = _mm256_mul_ps(trilinear8(gz, frac[0], frac[1], frac[2]), gscale[2]);
-        }
-        if constexpr (GradOpacity) {
-            // alpha *= TransferTable::gradient_factor(|g|).
-            const __m256 mag = _mm256_sqrt_ps(_mm256_add_ps(
-                _mm256_add_ps(_mm256_mul_ps(g[0], g[0]), _mm256_mul_ps(g[1], g[1])),
-                _mm256_mul_ps(g[2], g[2])));
-            const __m256 gxc = _mm256_min_ps(go_last_entry, _mm256_max_ps(zero, _mm256_mul_ps(mag, go_scale)));
-            const __m256i ge = _mm256_cvttps_epi32(gxc);
-            const __m256 at_end = _mm256_castsi256_ps(_mm256_cmpgt_epi32(ge, go_last_segment));
-            const __m256i ge2 = _mm256_min_epi32(ge, go_last_segment);
-            const __m256 gf = _mm256_sub_ps(gxc, _mm256_cvtepi32_ps(ge2));
-            const __m256 kf = _mm256_castsi256_ps(keep);
-            const __m256 factor = _mm256_blendv_ps(
-                lerp8(gather8(go_data, ge2, kf), gather8(go_data + 1, ge2, kf), gf), go_top, at_end);
-            alpha = _mm256_mul_ps(alpha, factor);
-            keep = _mm256_and_si256(keep, _mm256_castps_si256(_mm256_cmp_ps(alpha, zero, _CMP_NLE_UQ)));
-            if (_mm256_testz_si256(keep, keep)) continue;
-        }
-        const __m256 vis = _mm256_castsi256_ps(keep);
-        __m256 rgb[3];
-        for (int ch = 0; ch < 3; ++ch) {
-            rgb[ch] = lerp8(gather8(rgba + ch, e4, vis), gather8(rgba + ch + 4, e4, vis), fe);
-        }
-        if (shade) {
-            // ShadingSetup::shade.
-            const __m256 len2 = _mm256_add_ps(
-                _mm256_add_ps(_mm256_mul_ps(g[0], g[0]), _mm256_mul_ps(g[1], g[1])),
-                _mm256_mul_ps(g[2], g[2]));
-            const __m256 lit = _mm256_and_ps(_mm256_cmp_ps(len2, _mm256_set1_ps(1e-12f), _CMP_GT_OQ), vis);
-            const __m256 inv = _mm256_div_ps(one, _mm256_sqrt_ps(len2));
-            const __m256 ndotl = _mm256_and_ps(_mm256_mul_ps(dot8(g, l), inv), abs_mask);
-            const __m256 ndoth = _mm256_and_ps(_mm256_mul_ps(dot8(g, h), inv), abs_mask);
-            const __m256 diffuse = _mm256_blendv_ps(kd, _mm256_mul_ps(kd, ndotl), lit);
-            // ShadingSetup::specular_of.
-            const __m256 s = _mm256_mul_ps(_mm256_min_ps(one, ndoth), spec_scale);
-            const __m256i se = _mm256_min_epi32(_mm256_cvttps_epi32(s), spec_last);
-            const __m256 st = _mm256_sub_ps(s, _mm256_cvtepi32_ps(se));
-            const __m256 s0 = gather8(spec_table, se, lit), s1 = gather8(spec_table + 1, se, lit);
-            const __m256 spec = _mm256_and_ps(lerp8(s0, s1, st), lit);
-            const __m256 kk = _mm256_add_ps(ka, diffuse);
-            for (int ch = 0; ch < 3; ++ch) rgb[ch] = _mm256_add_ps(_mm256_mul_ps(rgb[ch], kk), spec);
-        }
-        // Front-to-back "over" for the lanes that took a visible sample.
-        const __m256 w = _mm256_mul_ps(_mm256_sub_ps(one, acc), alpha);
-        for (int ch = 0; ch < 3; ++ch) {
-            c[ch] = _mm256_blendv_ps(c[ch], _mm256_add_ps(c[ch], _mm256_mul_ps(w, rgb[ch])), vis);
-        }
-        acc = _mm256_blendv_ps(acc, _mm256_add_ps(acc, w), vis);
-        const __m256 opaque = _mm256_and_ps(_mm256_cmp_ps(acc, max_opacity, _CMP_GE_OQ), vis);
-        live = _mm256_andnot_si256(_mm256_castps_si256(opaque), live);
-        if (_mm256_testz_si256(live, live)) break;
-    }
-    alignas(32) float lanes[4][8];
-    _mm256_store_ps(lanes[0], c[0]);
-    _mm256_store_ps(lanes[1], c[1]);
-    _mm256_store_ps(lanes[2], c[2]);
-    _mm256_store_ps(lanes[3], acc);
-    for (int i = 0; i < 8; ++i) {
-        for (int ch = 0; ch < 4; ++ch) out[i][ch] = lanes[ch][i];
-    }
-}
+#pragma GCC diagnostic pop
+#pragma GCC pop_options
+}  // namespace lanes16
+#endif
 
-// MIP (Max) or MinIP in packets: each lane keeps its running extremum, a step samples the
-// lanes whose block can still change it (ExtremumRay::skip, per sample) and takes the
-// extremum with the interpolated value as ExtremumRay::add does; the projection is
-// classified per lane at the end (classify_projection), so images equal the single-ray
-// march's bit for bit.
-template <bool Max, bool Skip>
-SHEARCAST_AVX2 __attribute__((flatten)) void march8_extremum_avx2(const Frame& f,
-                                                                  const PacketLanes& p,
-                                                                  float out[8][4]) {
-    const __m256i izero = _mm256_setzero_si256();
-    PacketGeometry g;
-    packet_geometry(f, p, g);
-    const Sampler& sm = f.sampler;
-    // Corner pairs along x (x0 low, x1 high), as in Sampler::value().
-    const __m256i pair[4] = {izero, _mm256_set1_epi32(static_cast<int>(sm.oy)),
-                             _mm256_set1_epi32(static_cast<int>(sm.oz)),
-                             _mm256_set1_epi32(static_cast<int>(sm.oz + sm.oy))};
-    const int* values = reinterpret_cast<const int*>(sm.q);
-    // The block bounds (uint16) gathered as 32-bit words (the arrays are padded by one).
-    const int* bounds = reinterpret_cast<const int*>(Max ? f.block_max : f.block_min);
-    const __m256i live = rays8(g);
-    __m256 best = _mm256_set1_ps(Max ? -std::numeric_limits<float>::infinity()
-                                     : std::numeric_limits<float>::infinity());
-    for (int k = p.first_step; k < p.last_step; ++k) {
-        const __m256i kv = _mm256_set1_epi32(k);
-        const __m256i active = active8(g, live, kv);
-        if (_mm256_testz_si256(active, active)) continue;
-        __m256 pos[3];
-        position8(g, kv, pos);
-        __m256i sample = active;
-        if constexpr (Skip) {
-            __m256i b[3];
-            const __m256i block = block8(g, pos, b);
-            const __m256 bound = _mm256_cvtepi32_ps(_mm256_and_si256(
-                _mm256_mask_i32gather_epi32(izero, bounds, block, active, 2), _mm256_set1_epi32(0xFFFF)));
-            // ExtremumRay::skip: the block cannot beat the running extremum.
-            const __m256 skip = _mm256_cmp_ps(bound, best, Max ? _CMP_LE_OQ : _CMP_GE_OQ);
-            sample = _mm256_andnot_si256(_mm256_castps_si256(skip), active);
-            if (_mm256_testz_si256(sample, sample)) continue;
-        }
-        __m256 frac[3];
-        const __m256i base = cell8(g, pos, frac);
-        __m256 q[8];
-        for (int n = 0; n < 4; ++n) {
-            const __m256i w = _mm256_mask_i32gather_epi32(izero, values, _mm256_add_epi32(base, pair[n]),
-                                                          sample, 2);
-            q[2 * n] = _mm256_cvtepi32_ps(_mm256_and_si256(w, _mm256_set1_epi32(0xFFFF)));
-            q[2 * n + 1] = _mm256_cvtepi32_ps(_mm256_srli_epi32(w, 16));
-        }
-        const __m256 v = trilinear8(q, frac[0], frac[1], frac[2]);
-        // best = std::max(best, v) (std::min): v where v beats best.
-        const __m256 better = Max ? _mm256_max_ps(v, best) : _mm256_min_ps(v, best);
-        best = _mm256_blendv_ps(best, better, _mm256_castsi256_ps(sample));
-    }
-    alignas(32) float lanes[8];
-    alignas(32) int hit[8];
-    _mm256_store_ps(lanes, best);
-    _mm256_store_si256(reinterpret_cast<__m256i*>(hit), live);
-    for (int i = 0; i < 8; ++i) {
-        if (hit[i]) {
-            classify_projection(f, lanes[i], out[i]);
-        } else {
-            out[i][0] = out[i][1] = out[i][2] = out[i][3] = 0.0f;
-        }
-    }
-}
-
-// The packet march of a state (composite or extremum).
-template <typename State, bool Skip>
-void march_packet(const Frame& f, const PacketLanes& p, float out[8][4]) {
-    if constexpr (PacketState<State>::kExtremum) {
-        march8_extremum_avx2<PacketState<State>::kMax, Skip>(f, p, out);
+// The packet march of a state, N lanes (8: AVX2, 16: AVX-512).
+template <typename State, bool Skip, int N>
+void march_packet(const Frame& f, const PacketLanes<N>& p, float out[N][4]) {
+    if constexpr (N == 16) {
+#if defined(SHEARCAST_AVX512_DISPATCH)
+        lanes16::march_state<State, Skip>(f, p, out);
+#endif
     } else {
-        march8_avx2<PacketState<State>::kShade, PacketState<State>::kGradOpacity,
-                    PacketState<State>::kPacked, Skip>(f, p, out);
+        lanes8::march_state<State, Skip>(f, p, out);
     }
 }
 
-// The pixels of a 4 x 2 block (PacketRays, its rays begun), clipped to the tile, as one
+// The pixels of a 4 x (N / 4) block (PacketRays, its rays begun), clipped to the tile, as one
 // packet (march_packet), or ray by ray when their lattice offsets are too far apart for the
 // packet's int steps. `next` is the tile's next packet (its first pixel x, y, or x < 0 for
 // none, then the tile's x1, y1, which also clip this one), whose rays are begun in `rays`
 // once this packet's lanes hold what its march reads. Square packets keep the lanes' rays
 // close together, so that more of them sample the same stretch of the volume.
-template <typename State, bool Skip>
-void trace_packet(const Frame& f, PacketRays& rays, const int (&next)[4], float* image) {
+template <typename State, bool Skip, int N>
+void trace_packet(const Frame& f, PacketRays<N>& rays, const int (&next)[4], float* image) {
     end_rays(f, rays);
-    int xs[8], ys[8];
-    for (int i = 0; i < 8; ++i) xs[i] = rays.px[i], ys[i] = rays.py[i];
-    float res[8][4];
-    PacketLanes p;
+    int xs[N], ys[N];
+    for (int i = 0; i < N; ++i) xs[i] = rays.px[i], ys[i] = rays.py[i];
+    float res[N][4];
+    PacketLanes<N> p;
     if (setup_lanes(f, rays.rays, rays.hit, p)) {
         // The lanes hold what the march reads: `rays` takes the next packet.
         if (next[0] >= 0) begin_rays(f, next[0], next[1], next[2], next[3], rays);
         march_packet<State, Skip>(f, p, res);
     } else {
-        for (int i = 0; i < 8; ++i) {
+        for (int i = 0; i < N; ++i) {
             res[i][0] = res[i][1] = res[i][2] = res[i][3] = 0.0f;
             if (!rays.hit[i]) continue;
             if constexpr (State::kRecords != Records::none) {
@@ -1566,7 +1279,7 @@ void trace_packet(const Frame& f, PacketRays& rays, const int (&next)[4], float*
         }
         if (next[0] >= 0) begin_rays(f, next[0], next[1], next[2], next[3], rays);
     }
-    for (int i = 0; i < 8; ++i) {
+    for (int i = 0; i < N; ++i) {
         if (xs[i] < next[2] && ys[i] < next[3]) {
             std::memcpy(image + 4 * (static_cast<std::size_t>(ys[i]) * f.width + xs[i]), res[i],
                         sizeof res[i]);
@@ -1574,27 +1287,29 @@ void trace_packet(const Frame& f, PacketRays& rays, const int (&next)[4], float*
     }
 }
 
-template <typename State, bool Skip>
+template <typename State, bool Skip, int N>
 void render_packets(const Frame& f, float* image, int threads) {
+    constexpr int kRows = N / 4;  // packets of 4 x kRows pixels
     for_each_tile(f, image, threads, [&](int x0, int y0, int x1, int y1) {
-        PacketRays rays;
+        PacketRays<N> rays;
         begin_rays(f, x0, y0, x1, y1, rays);
-        for (int y = y0; y < y1; y += 2) {
+        for (int y = y0; y < y1; y += kRows) {
             for (int x = x0; x < x1; x += 4) {
                 const bool row_end = x + 4 >= x1;
                 int next[4] = {-1, 0, 0, 0};
                 if (!row_end) {
                     next[0] = x + 4, next[1] = y;
-                } else if (y + 2 < y1) {
-                    next[0] = x0, next[1] = y + 2;
+                } else if (y + kRows < y1) {
+                    next[0] = x0, next[1] = y + kRows;
                 }
                 next[2] = x1, next[3] = y1;
-                trace_packet<State, Skip>(f, rays, next, image);
+                trace_packet<State, Skip, N>(f, rays, next, image);
             }
         }
     });
 }
 
+#endif  // SHEARCAST_PACKET_DISPATCH
 #endif
 
 // Whether shaded frames interpolate with value_gradient_avx2: on CPUs with AVX2, for volumes
@@ -1608,11 +1323,52 @@ bool wide_interpolation(const VolumeGrid& g) {
 #endif
 }
 
-// Whether composite frames march eight rays at a time (march8_avx2): with AVX2, for volumes
+// Whether frames march rays in packets (packet_lanes says how many): with AVX2, for volumes
 // more than one voxel wide whose voxel indices fit the gathers' 32-bit lanes.
 bool packet_marching(const VolumeGrid& g) {
     return wide_interpolation(g) &&
            static_cast<double>(g.nx) * g.ny * g.nz < 2147483648.0 - 8.0 * g.stride_z();
+}
+
+// set_packet_lanes' setting (0: automatic).
+std::atomic<int> g_packet_lanes{0};
+
+// The packet width of a packet-marching frame: 16 where the CPU has AVX-512 (half the
+// instructions per sample of 8 lanes), unless set_packet_lanes sets it. But a 4 x 4 packet's step
+// reads the cache lines of four rows of rays, and where successive pixels' rays lie 2 voxels
+// or more apart across the volume's x lines (y and z) and the voxels a composite sample reads
+// (records or values) exceed 64 MiB, more of its misses go to memory than a core keeps in
+// flight: composite frames take 4 x 2 packets there. Measured on this project's 2-core VM
+// (Sapphire Rapids), 16 lanes against 8 in one process (`LANES=16,8 raycast_driver`): the
+// 512x512x300 CT at 256^2 (rays 3.1 voxels apart, 315 MB of records) 0.96x as fast, at 512^2
+// 1.10x; the 512x512x28 CT (29 MB) 1.19x and 1.24x; MIP 1.36-1.41x on both.
+int packet_lanes(const Frame& f, const RenderParams& params, const VolumeGrid& g) {
+    const int set = g_packet_lanes.load(std::memory_order_relaxed);
+    if (set == 1) return 0;
+#if defined(SHEARCAST_AVX512_DISPATCH)
+    if (set == 8 || !cpu_has_avx512()) return 8;
+    if (set == 16) return 16;
+    if (params.mode != Mode::composite) return 16;
+    const bool shaded = params.lighting.enabled || f.vg != nullptr;
+    const double bytes = static_cast<double>(g.nx) * g.ny * g.nz *
+                         (shaded ? (f.vp != nullptr ? 4.0 : 8.0) : 2.0);
+    if (bytes <= 64.0 * 1048576.0) return 16;
+    // The index-space step between neighbouring pixels' rays, at the volume's centre.
+    double pixel = f.pixel_size;
+    if (f.projection == Projection::perspective) {
+        const Vec3 centre{0.5 * (g.nx - 1), 0.5 * (g.ny - 1), 0.5 * (g.nz - 1)};
+        pixel = std::fabs(f.index_to_eye.apply(centre).z) / f.focal;
+    }
+    double across = 0.0;
+    for (const Vec3& step : {Vec3{pixel, 0.0, 0.0}, Vec3{0.0, pixel, 0.0}}) {
+        const Vec3 d = f.eye_to_index.apply_vector(step);
+        across = std::max(across, std::hypot(d.y, d.z));
+    }
+    return across < 2.0 ? 16 : 8;
+#else
+    (void)f, (void)params, (void)g;
+    return set == 1 ? 0 : 8;
+#endif
 }
 
 template <typename State, bool Skip, bool Wide>
@@ -1684,29 +1440,35 @@ struct Kernels {
 };
 
 template <typename State, bool Skip>
-Kernels kernels(bool wide, bool packets) {
+Kernels kernels(bool wide, int packets) {
     Kernels k{&render_tiles<State, Skip, false>, &trace_pixel<State, Skip, false>};
 #if defined(SHEARCAST_AVX2_DISPATCH)
     if constexpr (State::kRecords != Records::none) {
         if (wide) k = {&render_tiles<State, Skip, true>, &trace_pixel<State, Skip, true>};
     }
+#if defined(SHEARCAST_PACKET_DISPATCH)
     if constexpr (PacketState<State>::kPackets) {
-        if (packets) k.tiles = &render_packets<State, Skip>;
+        if (packets >= 8) k.tiles = &render_packets<State, Skip, 8>;
+#if defined(SHEARCAST_AVX512_DISPATCH)
+        if (packets >= 16) k.tiles = &render_packets<State, Skip, 16>;
+#endif
     }
+#endif
 #endif
     (void)wide, (void)packets;
     return k;
 }
 
 template <typename State>
-Kernels kernels(bool skip, bool wide, bool packets = false) {
+Kernels kernels(bool skip, bool wide, int packets = 0) {
     return skip ? kernels<State, true>(wide, packets) : kernels<State, false>(wide, packets);
 }
 
-// `packets`: composite, MIP and MinIP frames march eight rays at a time; `packed`: shaded
-// composite frames without gradient opacity read the packed records.
+// `packets`: composite, MIP and MinIP frames march that many rays at a time (0: one ray at
+// a time; packet_lanes); `packed`: shaded composite frames without gradient opacity read the
+// packed records.
 Kernels select_kernels(Mode mode, bool skip, bool shade, bool gradient_opacity, bool wide,
-                       bool packets, bool packed) {
+                       int packets, bool packed) {
     switch (mode) {
         case Mode::composite:
             if (shade) {
@@ -1718,7 +1480,7 @@ Kernels select_kernels(Mode mode, bool skip, bool shade, bool gradient_opacity, 
                                     : kernels<CompositeRay<false, false, false>>(skip, wide, packets);
         case Mode::mip: return kernels<ExtremumRay<true>>(skip, wide, packets);
         case Mode::minip: return kernels<ExtremumRay<false>>(skip, wide, packets);
-        case Mode::average: return kernels<AverageRay, false>(wide, false);
+        case Mode::average: return kernels<AverageRay, false>(wide, 0);
         case Mode::isosurface:
             return shade ? kernels<IsoRay<true>>(skip, wide) : kernels<IsoRay<false>>(skip, wide);
     }
@@ -1946,6 +1708,13 @@ Records records_needed(const RenderParams& p, const TransferTable& t, bool packa
 
 }  // namespace
 
+int set_packet_lanes(int lanes) {
+    if (lanes != 0 && lanes != 1 && lanes != 8 && lanes != 16) {
+        throw ParameterError("packet lanes must be 0 (automatic), 1, 8 or 16, got " + std::to_string(lanes));
+    }
+    return g_packet_lanes.exchange(lanes);
+}
+
 RayCaster::RayCaster(VolumeGrid grid, Affine3 index_to_world, double value_scale, int threads)
     : grid_(grid), index_to_world_(index_to_world), value_scale_(value_scale) {
     grid_.validate();
@@ -1985,9 +1754,9 @@ RayCaster::RayCaster(VolumeGrid grid, Affine3 index_to_world, double value_scale
     by_ = (grid_.ny + block_[1] - 1) / block_[1];
     bz_ = (grid_.nz + block_[2] - 1) / block_[2];
     const std::size_t blocks = static_cast<std::size_t>(bx_) * by_ * bz_;
-    block_min_.resize(blocks + 1);  // + 1: march8_extremum_avx2 gathers 32-bit words of them
+    block_min_.resize(blocks + 1);  // + 1: march_extremum gathers 32-bit words of them
     block_max_.resize(blocks + 1);
-    block_distance_.resize(blocks + 3);  // + 3: march8_avx2 gathers 32-bit words of it
+    block_distance_.resize(blocks + 3);  // + 3: march_composite gathers 32-bit words of it
     minmax_blocks(grid_.data, grid_.nz, grid_.ny, grid_.nx, block_[2], block_[1], block_[0],
                   block_min_.data(), block_max_.data(), threads);
     // The blocks' maxima cover every voxel: whether the values fit the packed records.
@@ -2203,7 +1972,8 @@ void RayCaster::draw(const ViewSpec& view, const RenderParams& params, float* ou
     f.out8 = out8;
     const Kernels k = select_kernels(params.mode, params.empty_space_skipping,
                                      params.lighting.enabled, table_.has_gradient_opacity(),
-                                     wide_interpolation(grid_), packet_marching(grid_),
+                                     wide_interpolation(grid_),
+                                     packet_marching(grid_) ? packet_lanes(f, params, grid_) : 0,
                                      f.vp != nullptr);
     if (params.empty_space_skipping && f.projection == Projection::parallel &&
         (params.mode == Mode::composite || params.mode == Mode::isosurface)) {
@@ -2235,7 +2005,7 @@ void RayCaster::render_pixel(const ViewSpec& view, const RenderParams& params, i
     }
     const Kernels k = select_kernels(params.mode, params.empty_space_skipping,
                                      params.lighting.enabled, table_.has_gradient_opacity(),
-                                     wide_interpolation(grid_), false, f.vp != nullptr);
+                                     wide_interpolation(grid_), 0, f.vp != nullptr);
     k.pixel(f, px, py, out);
 }
 

@@ -447,6 +447,8 @@ void test_bad_parameters() {
     CHECK_THROWS(VolumeError, RayCaster(VolumeGrid{nullptr, 4, 4, 4}, Affine3{}, 1.0));
     CHECK_THROWS(VolumeError, RayCaster(VolumeGrid{v.q.data(), 0, 4, 4}, Affine3{}, 1.0));
     CHECK_THROWS(VolumeError, RayCaster(v.grid(), scaling(1, 0, 1), 1.0));
+    CHECK_THROWS(ParameterError, set_packet_lanes(4));
+    CHECK_THROWS(ParameterError, set_packet_lanes(-1));
     CHECK_THROWS(ParameterError, RayCaster(v.grid(), Affine3{}, -1.0));
     CHECK_THROWS(ParameterError, RayCaster(v.grid(), Affine3{}, std::nan("")));
 
@@ -675,8 +677,9 @@ void test_ray_intervals_never_cut_a_visible_sample() {
 
 void test_packets_equal_single_rays() {
     // Composite, MIP and MinIP frames march eight rays at a time on CPUs with AVX2 (4 x 2
-    // pixels); render_pixel marches one ray alone. Every pixel must agree bit for
-    // bit: shaded and unshaded, parallel and perspective, skipping on and off, steps above and
+    // pixels), or sixteen (4 x 4) on CPUs with AVX-512; render_pixel marches
+    // one ray alone. Both packet widths, where the CPU has them, must agree with it bit for
+    // bit on every pixel: shaded and unshaded, parallel and perspective, skipping on and off, steps above and
     // below a voxel, crop boxes and clip planes, early termination, image sizes that are not
     // multiples of the packet, anisotropic spacing, a one-voxel-thick axis, scattered voxels
     // in air seen from far (pixels blocks apart, so the packet's lanes skip apart), gradient
@@ -719,16 +722,20 @@ void test_packets_equal_single_rays() {
             p.threads = 1 + vi % 2;
             if (vi == 2) p.crop = {-1e30, 15.5, -1e30, 1e30, 4.2, 1e30};
             if (vi == 4) p.clip_planes.push_back({0.3, -0.5, 0.8, -2.0});
-            for (Mode mode : {Mode::composite, Mode::mip, Mode::minip}) {
-                p.mode = mode;
+            for (int m = 0; m < 6; ++m) {
+                // Composite, MIP and MinIP with 16 lanes, then with 8.
+                const Mode modes[3] = {Mode::composite, Mode::mip, Mode::minip};
+                p.mode = modes[m % 3];
+                const int before = set_packet_lanes(m < 3 ? 16 : 8);
                 const auto image = render(rc, view, p);
+                set_packet_lanes(before);
                 for (int y = 0; y < size; ++y) {
                     for (int x = 0; x < size; ++x) {
                         float px[4];
                         rc.render_pixel(view, p, x, y, px);
                         const float* got = &image[4 * (static_cast<std::size_t>(y) * size + x)];
                         CHECK(std::memcmp(px, got, sizeof px) == 0);
-                        if (mode == Mode::composite) {
+                        if (m == 0) {
                             visible += got[3] > 0.0f;
                             ++checked;
                         }

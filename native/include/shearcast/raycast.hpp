@@ -87,20 +87,22 @@
 // visible is dropped; a ray with an empty interval is transparent without marching.
 //
 // Packets (composite frames, with or without gradient opacity, and MIP / MinIP, on CPUs with
-// AVX2). The rays
-// of 4 x 2 neighbouring pixels are marched together, one sample of each per step, one ray
-// per lane of 8-wide vectors (march8_avx2 in raycast.cpp; the corners, table entries and
-// specular terms gathered). Every ray of a frame samples the same lattice t = m * step, so
-// the lanes' sample indices differ by constants. Each lane does the float operations of the
-// single-ray march in the same order and stops where it stops, so the images are
-// bit-identical to it (a native test compares every pixel with render_pixel, which marches
+// AVX2). The rays of 4 x 2 neighbouring pixels are marched together, one sample of each per
+// step, one ray per lane of 8-wide vectors (the corners, table entries and specular terms
+// gathered); on CPUs with AVX-512 (F, DQ, BW, VL), the rays of 4 x 4 pixels in 16-wide
+// vectors with masks in mask registers, which halves the instructions per sample
+// (raycast_packets.inc in src/ holds the marches once for both widths; set_packet_lanes
+// below). Every ray of a frame samples the same lattice t = m * step, so the lanes' sample
+// indices differ by constants. Each lane does the float operations of the single-ray march
+// in the same order and stops where it stops, so the images are bit-identical to it (a
+// native test compares every pixel of both widths with render_pixel, which marches
 // one ray). Skipping in a packet: a step samples only the lanes whose sample lies in a
 // visible block (the samples in other blocks are transparent, whichever of them are taken),
 // and a step where every lane is far from visible blocks jumps to the nearest of the lanes'
 // cube exits. Square packets keep the lanes' rays close together, so more of them sample in
 // the same step (rows of 8 pixels were no faster than single rays at 256^2). MIP and MinIP
 // packets sample the lanes whose block can still change their extremum and classify each
-// lane's projection at the end (march8_extremum_avx2).
+// lane's projection at the end (march_extremum).
 //
 // Threads. The image is cut into kTile x kTile tiles handed out by parallel_for; each pixel
 // depends only on its own ray, so images are bit-identical for any thread count. Nothing is
@@ -123,6 +125,15 @@
 #include "shearcast/volume.hpp"
 
 namespace shearcast {
+
+// The packet width of composite, MIP and MinIP frames: 0 (the default) chooses per frame
+// (raycast.cpp, packet_lanes: 16 lanes where the CPU has AVX-512, 8 for composite frames
+// whose rays lie far apart in a volume larger than the caches, 8 with AVX2 alone); 1 (one
+// ray at a time, as render_pixel), 8 or 16 (16 falls back to 8 without AVX-512) fix it.
+// Images are the same for every width; tests and benchmarks set it to compare the paths.
+// Returns the previous setting; throws ParameterError for another value. Process-wide, read
+// once per frame.
+int set_packet_lanes(int lanes);
 
 class RayCaster {
   public:
