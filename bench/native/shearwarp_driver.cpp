@@ -5,6 +5,8 @@
 // images (equal checksums: identical images), for timing one build against another and for
 // perf (see bench/native/run.sh).
 //   shearwarp_driver BASE [threads=0] [repeats=5] [size=0: both] [ramp=opaque|translucent]
+// FLUSH=MB writes that many MB of other memory before each frame (untimed), so each frame
+// starts with the caches another contender's frame leaves, as in bench_volpack.py's sweep.
 #include <algorithm>
 #include <chrono>
 #include <cstdint>
@@ -57,10 +59,13 @@ int main(int argc, char** argv) {
         views.push_back(v);
     }
     if (views.empty()) { fprintf(stderr, "no views in %s.views\n", base.c_str()); return 1; }
+    const char* flush_env = std::getenv("FLUSH");
+    std::vector<std::uint8_t> other(flush_env ? (size_t)(atof(flush_env) * 1048576.0) : 0, 1);
     for (int size : {256, 512}) {
         std::vector<double> ts; std::uint64_t sum = 0;
         std::vector<std::uint8_t> img((size_t)size * size * 4);
         for (int r = 0; r < reps; ++r) for (auto& v : views) if (v.size == size) {
+            for (size_t i = 0; i < other.size(); i += 64) other[i] = static_cast<std::uint8_t>(other[i] + 1);
             const auto a = std::chrono::steady_clock::now();
             sw.render_rgba8(v.v, v.p, img.data());
             ts.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - a).count());
