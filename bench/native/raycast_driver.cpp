@@ -7,6 +7,8 @@
 // (set_packet_lanes: chosen per frame, one ray at a time, AVX2 packets, AVX-512 packets where
 // the CPU has them); LANES=A,B renders each view with width A, then B, and prints the median of each and
 // of the per-view ratios B / A (an A/B in one process, so slow drifts of the host cancel).
+// FLUSH=MB writes that many MB of other memory before each frame (untimed), as the other
+// contender's frames in bench_raycast.py's sweep evict the caches.
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -66,6 +68,8 @@ int main(int argc, char** argv) {
         }
         views.push_back(v);
     }
+    const char* flush_env = getenv("FLUSH");
+    std::vector<unsigned char> other(flush_env ? (size_t)(atof(flush_env) * 1048576.0) : 0, 1);
     auto median = [](std::vector<double> x) { std::sort(x.begin(), x.end()); return x[x.size() / 2]; };
     for (int size : {256, 512}) {
         std::vector<double> ts, tb, ratio; double sum = 0;
@@ -74,6 +78,7 @@ int main(int argc, char** argv) {
             double t[2] = {0, 0};
             for (int w = 0; w < (ab ? 2 : 1); ++w) {
                 if (ab) set_packet_lanes(widths[w]);
+                for (size_t i = 0; i < other.size(); i += 64) other[i] = (unsigned char)(other[i] + 1);
                 auto a = std::chrono::steady_clock::now();
                 rc.render(v.v, v.p, img.data());
                 t[w] = std::chrono::duration<double,std::milli>(std::chrono::steady_clock::now()-a).count();
