@@ -2,9 +2,7 @@
 #include "shearcast/shear_warp.hpp"
 
 #include <algorithm>
-#include <atomic>
 #include <chrono>
-#include <condition_variable>
 #include <cmath>
 #include <cstring>
 #include <limits>
@@ -16,9 +14,6 @@
 #include "shearcast/parallel.hpp"
 #include "shearcast/shading.hpp"
 
-#if defined(__SSE2__)
-#include <emmintrin.h>
-#endif
 
 namespace shearcast {
 
@@ -392,9 +387,16 @@ struct ShearWarp::Workspace {
     std::vector<int> links;                         // opaque-pixel links, (width + 1) per scanline
     std::vector<float> values;                      // mip/minip: the extremum per pixel
     std::vector<Scratch<Shaded>> scratch;           // per worker (composite)
-    std::vector<Shaded> shade_rgb;                  // Frame::shade_rgb, kNormalCount entries
-    std::uint32_t shade_rgb_colour = 0;             // the colour it was built for
-    bool shade_rgb_valid = false;                   // for the current shading table
+    // A worker's copy of the shading tables (composite_bands' WorkerSetup): (k, spec) per
+    // normal (Frame::shade) and, for a uniform colour, the shaded colour (Frame::shade_rgb).
+    struct ShadeTables {
+        std::vector<float> ks;
+        std::vector<Shaded> rgb;
+        std::uint64_t generation = 0;  // the lighting (ShearWarp::shade_generation_) of ks
+        std::uint32_t colour = 0;      // the colour rgb was built for
+        bool rgb_valid = false;
+    };
+    std::vector<ShadeTables> tables;                // per worker
     std::vector<float> alpha_direct;                // Frame::alpha_direct, 2 x (q_top + 1)
     std::vector<std::uint8_t> alpha_filled;         // which alpha-table entries a frame computed
     std::vector<Scratch<std::uint16_t>> value_scratch;  // per worker (mip/minip)
@@ -1423,56 +1425,20 @@ inline void pixel_range(double a, double b, int n, int width, int& x_lo, int& x_
     x_hi = std::min(width, static_cast<int>(std::floor((ShearWarpFactorization::box_hi(n) + kEdge - b) / a)) + 1);
 }
 
-// A function of (item, worker) by reference, for work handed to composite_bands.
-struct ItemFn {
-    void (*call)(const void*, long, int) = nullptr;
+// Work each worker of composite_bands does before its first band, on its own copy of the
+// frame (the shading tables: each worker fills its own copy, so no band waits for another
+// worker and none reads table lines another core has just written; the copies are equal,
+// so which worker composites a band does not change a byte).
+struct WorkerSetup {
+    void (*call)(const void*, int worker, ShearWarp::Frame& frame) = nullptr;
     const void* ctx = nullptr;
     template <typename F>
-    static ItemFn of(const F& f) {
-        return {[](const void* c, long item, int worker) { (*static_cast<const F*>(c))(item, worker); }, &f};
+    static WorkerSetup of(const F& f) {
+        return {[](const void* c, int worker, ShearWarp::Frame& frame) {
+                    (*static_cast<const F*>(c))(worker, frame);
+                },
+                &f};
     }
-    void operator()(long item, int worker) const { call(ctx, item, worker); }
-};
-
-// Work run in composite_bands' parallel region before the bands: the shading table's chunks,
-// which every band waits for (a frame's workers meet once less than with a region of their
-// own). Items are handed out in order, so a band waits only for chunks already running.
-struct Prologue {
-    long items = 0;
-    ItemFn run;
-    std::atomic<long> done{0};
-    std::atomic<bool> failed{false};  // an item threw: waiters give up (its exception is rethrown)
-
-    // Wait until every item has finished: spinning for a few microseconds, then asleep until
-    // the last one wakes the sleepers (on a loaded machine the worker we wait for may have
-    // lost its core: yielding in a loop would hand ours to other processes for whole time
-    // slices, while a wake-up reschedules the waiter at once). False when an item failed.
-    bool wait() {
-        auto ready = [&] { return done.load(std::memory_order_acquire) == items; };
-        for (int spins = 0; spins < 512; ++spins) {
-            if (ready()) return true;
-            if (failed.load(std::memory_order_relaxed)) return false;
-#if defined(__SSE2__)
-            _mm_pause();
-#endif
-        }
-        std::unique_lock<std::mutex> lock(sleep_mutex);
-        sleepers.fetch_add(1);  // then the test: against finished()'s store, fence, load
-        std::atomic_thread_fence(std::memory_order_seq_cst);
-        while (!ready() && !failed.load()) wake.wait_for(lock, std::chrono::microseconds(500));
-        sleepers.fetch_sub(1);
-        return !failed.load();
-    }
-    // After the last item (or a failed one): wake the waiters, if any.
-    void finished() {
-        std::atomic_thread_fence(std::memory_order_seq_cst);
-        if (sleepers.load() == 0) return;
-        std::lock_guard<std::mutex> lock(sleep_mutex);
-        wake.notify_all();
-    }
-    std::mutex sleep_mutex;
-    std::condition_variable wake;
-    std::atomic<int> sleepers{0};
 };
 
 // All slices front to back into the intermediate scanlines of every band: bands of kBand
@@ -1481,7 +1447,7 @@ struct Prologue {
 template <typename M, bool Unit>
 void composite_bands(const Frame& fr, std::vector<Scratch<typename M::Row>>& scratch,
                      typename M::Pixel* img, typename M::Pixel init, int* link_base,
-                     int threads, Prologue* prologue = nullptr) {
+                     int threads, const WorkerSetup* setup = nullptr) {
     const ShearWarpFactorization& f = fr.f;
     const int iw = f.width, ih = f.height, nu = f.frame.n[0], nw = f.frame.n[2];
     constexpr bool kLinks = std::is_same<typename M::Pixel, Shaded>::value;
@@ -1514,7 +1480,7 @@ void composite_bands(const Frame& fr, std::vector<Scratch<typename M::Row>>& scr
     }
     const int* no_links = identity.data();
     const long bands = (ih + kBand - 1) / kBand;
-    auto run_band = [&](long band, int worker) {
+    auto run_band = [&](long band, int worker, const Frame& fr) {
         Scratch<typename M::Row>& sc = scratch[static_cast<std::size_t>(worker)];
         const int y0 = static_cast<int>(band) * kBand, y1 = std::min(ih, y0 + kBand);
         std::fill(img + static_cast<std::size_t>(y0) * iw, img + static_cast<std::size_t>(y1) * iw,
@@ -1568,26 +1534,29 @@ void composite_bands(const Frame& fr, std::vector<Scratch<typename M::Row>>& scr
             if (!any_live) break;  // every scanline of the band is opaque
         }
     };
-    const long before = prologue != nullptr ? prologue->items : 0;
-    if (before == 0) {
-        parallel_for(bands, threads, run_band);
+    if (setup == nullptr) {
+        parallel_for(bands, threads, [&](long band, int worker) { run_band(band, worker, fr); });
         return;
     }
-    prologue->done.store(0, std::memory_order_relaxed);
-    prologue->failed.store(false, std::memory_order_relaxed);
-    parallel_for(before + bands, threads, [&](long item, int worker) {
-        try {
-            if (item < before) {
-                prologue->run(item, worker);
-                if (prologue->done.fetch_add(1, std::memory_order_acq_rel) + 1 == before) prologue->finished();
-            } else if (prologue->wait()) {
-                run_band(item - before, worker);
-            }
-        } catch (...) {
-            prologue->failed.store(true);
-            prologue->finished();
-            throw;
+    // Each worker's copy of the frame, set up before its first band (the calling thread's
+    // table, grown and never shrunk; one entry per worker parallel_for can use).
+    struct WorkerFrame {
+        Frame frame;
+        bool ready = false;
+    };
+    thread_local std::vector<WorkerFrame> frames;
+    const std::size_t workers = static_cast<std::size_t>(std::max(1, resolve_threads(threads)));
+    if (frames.size() < workers) frames.resize(workers);
+    for (std::size_t w = 0; w < workers; ++w) frames[w].ready = false;
+    WorkerFrame* wf = frames.data();
+    parallel_for(bands, threads, [&](long band, int worker) {
+        WorkerFrame& mine = wf[worker];
+        if (!mine.ready) {
+            mine.frame = fr;
+            setup->call(setup->ctx, worker, mine.frame);
+            mine.ready = true;
         }
+        run_band(band, worker, mine.frame);
     });
 }
 
@@ -1829,182 +1798,181 @@ void ShearWarp::draw(const ViewSpec& view, const RenderParams& params, float* ou
         }
         // Pre-classification with a uniform transfer-function colour: the colour folds into a
         // per-normal table of shaded colour at opacity 1 (Frame::shade_rgb), filled with the
-        // shading table in the same pass (no extra parallel call), or alone when only the
-        // colour changed.
+        // shading table in the same pass, or alone when only the colour changed.
         const Classifier* uniform_cl = nullptr;
         if (!post && classifier().uniform_colour()) uniform_cl = &classifier();
+        const bool uniform = uniform_cl != nullptr;
         float rgb[3] = {0.0f, 0.0f, 0.0f};
         std::uint32_t colour = 0;
-        if (uniform_cl) {
+        if (uniform) {
             const std::uint8_t* c = uniform_cl->colour();
             rgb[0] = c[0], rgb[1] = c[1], rgb[2] = c[2];
             colour = c[0] | c[1] << 8 | c[2] << 16;
-            workspace_->shade_rgb.resize(kNormalCount);
         }
-        Shaded* shade_rgb = workspace_->shade_rgb.data();
         // (r k / 255 + spec, g .., b .., 1) as one vector expression: lane by lane the same
         // float operations, and 0 k + (0 spec + 1) is exactly 1 in the last lane.
         const Shaded rgb_v = {rgb[0], rgb[1], rgb[2], 0.0f};
         const Shaded spec_lanes = {1.0f, 1.0f, 1.0f, 0.0f}, alpha_lane = {0.0f, 0.0f, 0.0f, 1.0f};
-        auto put_rgb_of = [&](int n, float k_lit, float spec) {
+        auto put_rgb_of = [&](Shaded* shade_rgb, int n, float k_lit, float spec) {
             const float k = k_lit * (1.0f / 255.0f);
             shade_rgb[n] = rgb_v * k + (spec * spec_lanes + alpha_lane);
         };
-        auto put_rgb = [&](int n) {
-            put_rgb_of(n, shade_table_[2 * static_cast<std::size_t>(n)],
-                       shade_table_[2 * static_cast<std::size_t>(n) + 1]);
-        };
-        // Composite: bands of intermediate scanlines, all slices front to back per band, in
-        // one parallel region with the shading table's `shade_items` chunks before them.
-        auto composite = [&](long shade_items, ItemFn shade_chunk) {
-            Workspace& ws = *workspace_;
-            ws.links.resize(static_cast<std::size_t>(iw + 1) * ih);
-            size_scratch(ws.scratch, threads, nu, Shaded{}, ws.scratch_dirty && !post);
-            ws.scratch_dirty = post;
-            Shaded* img = reinterpret_cast<Shaded*>(image);
-            int* links = ws.links.data();
-            Prologue prologue;
-            prologue.items = shade_items;
-            prologue.run = shade_chunk;
-            Prologue* st = &prologue;
-            if (post) {
-                if (f.projection == Projection::perspective) {
-                    composite_bands<PostCompositeMode<true>, false>(fr, ws.scratch, img, Shaded{}, links, threads, st);
-                } else {
-                    composite_bands<PostCompositeMode<false>, false>(fr, ws.scratch, img, Shaded{}, links, threads, st);
-                }
-            } else {
-                // A uniform transfer-function colour folds into the shading table (per normal,
-                // once per frame), so converting a voxel is its opacity times one load.
-                const bool uniform = uniform_cl != nullptr;
-                if (uniform) fr.shade_rgb = shade_rgb;
-                // The mode's three switches (uniform colour, compact records, the projection)
-                // and the unit fast path, each a compile-time constant of the band loop.
-                auto bands = [&](auto perspective, auto unit) {
-                    constexpr bool P = decltype(perspective)::value, U = decltype(unit)::value;
-                    const bool compact_rle = fr.compact != nullptr;
-                    if (uniform && compact_rle) composite_bands<CompositeMode<P, true, true>, U>(fr, ws.scratch, img, Shaded{}, links, threads, st);
-                    else if (uniform) composite_bands<CompositeMode<P, true, false>, U>(fr, ws.scratch, img, Shaded{}, links, threads, st);
-                    else if (compact_rle) composite_bands<CompositeMode<P, false, true>, U>(fr, ws.scratch, img, Shaded{}, links, threads, st);
-                    else composite_bands<CompositeMode<P, false, false>, U>(fr, ws.scratch, img, Shaded{}, links, threads, st);
-                };
-                using Yes = std::true_type;
-                using No = std::false_type;
-                if (f.projection == Projection::perspective) bands(Yes{}, No{});
-                else if (f.supersample_u == 1.0 && nu > 1) bands(No{}, Yes{});
-                else bands(No{}, No{});
-            }
-        };
-        // Shading table over the quantized normals (shading.hpp's model, two-sided), built by
-        // the first items of the compositing region when the lighting changed.
+        // Shading table over the quantized normals (shading.hpp's model, two-sided), rebuilt
+        // when the lighting changed (every frame under a headlight): each worker of the
+        // compositing region fills its own copy before its first band (WorkerSetup).
         if (!shade_valid_ || !same_lighting(shade_lighting_, params.lighting)) {
-            const ShadingSetup sh(params.lighting, /*specular_table=*/false);  // ours below
-            // Below this |n.h| the specular term is < 1e-5 (invisible in 8 bits): skip pow().
-            const float spec_cut = sh.ks > 0.0f && sh.shininess > 0.0f
-                                       ? std::pow(1e-5f / sh.ks, 1.0f / sh.shininess)
-                                       : 0.0f;
-            const std::vector<float>& units = normal_directions();
-            // The table is rebuilt every frame under a headlight: integer exponents (the usual
-            // case) take a few multiplications instead of powf.
-            const bool integer_shininess =
-                sh.shininess >= 0.0f && sh.shininess <= 256.0f && sh.shininess == std::floor(sh.shininess);
-            const int shininess_n = integer_shininess ? static_cast<int>(sh.shininess) : 0;
-            shade_table_.resize(2 * static_cast<std::size_t>(kNormalCount));
-            const NormalsSoA& soa = normal_directions_soa();
-            // Four normals at a time (the same float operations as the scalar loop below,
-            // lane by lane; x^n by squaring with the same steps, unrolled for exponents up
-            // to 16): k and spec interleaved into the table by two shuffles, and the
-            // uniform-colour entries as four (r, g, b, 1) rows transposed from four lanes.
-            // (Copies in the lambda: the stores to the tables would make every captured
-            // reference a reload.)
-            typedef int Int4 __attribute__((vector_size(16)));
-            const float ka = sh.ka, kd = sh.kd, ks = sh.ks, cut = spec_cut;
-            const Shaded lx = Shaded{} + sh.l[0], ly = Shaded{} + sh.l[1], lz = Shaded{} + sh.l[2];
-            const Shaded hx = Shaded{} + sh.h[0], hy = Shaded{} + sh.h[1], hz = Shaded{} + sh.h[2];
-            const float *sx = soa.x.data(), *sy = soa.y.data(), *sz = soa.z.data();
-            float* table = shade_table_.data();
-            const bool uniform = uniform_cl != nullptr;
-            const float r0 = rgb[0], g0 = rgb[1], b0 = rgb[2];
-            auto shade_four = [=](auto exponent, int n) {
-                constexpr int kExponent = decltype(exponent)::value;  // < 0: shininess_n
-                const Int4 abs_mask = Int4{} + 0x7fffffff;
-                Shaded x, y, z;
-                std::memcpy(&x, sx + n, sizeof x);
-                std::memcpy(&y, sy + n, sizeof y);
-                std::memcpy(&z, sz + n, sizeof z);
-                const Shaded ndotl = reinterpret_cast<Shaded>(reinterpret_cast<Int4>(x * lx + y * ly + z * lz) & abs_mask);
-                const Shaded ndoth = reinterpret_cast<Shaded>(reinterpret_cast<Int4>(x * hx + y * hy + z * hz) & abs_mask);
-                const Shaded k = ka + kd * ndotl;
-                Shaded r = Shaded{} + 1.0f, b = ndoth;
-                for (int e = kExponent >= 0 ? kExponent : shininess_n; e > 0; e >>= 1) {
-                    if (e & 1) r *= b;
-                    b *= b;
-                }
-                const Shaded spec = ks > 0.0f ? (ndoth >= cut ? ks * r : Shaded{}) : Shaded{};
-                const Shaded ks01 = __builtin_shuffle(k, spec, Int4{0, 4, 1, 5});
-                const Shaded ks23 = __builtin_shuffle(k, spec, Int4{2, 6, 3, 7});
-                std::memcpy(table + 2 * static_cast<std::size_t>(n), &ks01, sizeof ks01);
-                std::memcpy(table + 2 * static_cast<std::size_t>(n) + 4, &ks23, sizeof ks23);
-                if (uniform) {
-                    // Lane c of put_rgb_of: rgb[c] (k / 255) + (spec 1 + 0); the last lane
-                    // 0 k + (spec 0 + 1) is exactly 1.
-                    const Shaded kk = k * (1.0f / 255.0f), sp = spec * 1.0f + 0.0f, one = Shaded{} + 1.0f;
-                    const Shaded cr = r0 * kk + sp, cg = g0 * kk + sp, cb = b0 * kk + sp;
-                    const Shaded rg01 = __builtin_shuffle(cr, cg, Int4{0, 4, 1, 5});
-                    const Shaded b101 = __builtin_shuffle(cb, one, Int4{0, 4, 1, 5});
-                    const Shaded rg23 = __builtin_shuffle(cr, cg, Int4{2, 6, 3, 7});
-                    const Shaded b123 = __builtin_shuffle(cb, one, Int4{2, 6, 3, 7});
-                    shade_rgb[n] = __builtin_shuffle(rg01, b101, Int4{0, 1, 4, 5});
-                    shade_rgb[n + 1] = __builtin_shuffle(rg01, b101, Int4{2, 3, 6, 7});
-                    shade_rgb[n + 2] = __builtin_shuffle(rg23, b123, Int4{0, 1, 4, 5});
-                    shade_rgb[n + 3] = __builtin_shuffle(rg23, b123, Int4{2, 3, 6, 7});
-                }
-            };
-            fr.shade = shade_table_.data();  // filled by the chunks before any band reads it
-            auto shade_chunk = [&](long item, int) {
-                const int n0 = static_cast<int>(item) * 1024;
-                const int n1 = std::min<int>(kNormalCount, n0 + 1024);
-                int n = n0;
-                if (sh.enabled && integer_shininess) {
-                    const int end = n0 + (std::min(n1, kZeroNormal) - n0) / 4 * 4;
-                    with_exponent<0>(shininess_n, [=](auto exponent) {
-                        for (int m = n0; m < end; m += 4) shade_four(exponent, m);
-                    });
-                    n = std::max(n0, end);
-                }
-                for (; n < n1; ++n) {
-                    float k = 1.0f, spec = 0.0f;
-                    if (sh.enabled) {
-                        k = sh.ka + sh.kd;
-                        if (n < kZeroNormal) {
-                            const float* nn = units.data() + 3 * n;
-                            const float ndotl = std::fabs(nn[0] * sh.l[0] + nn[1] * sh.l[1] + nn[2] * sh.l[2]);
-                            const float ndoth = std::fabs(nn[0] * sh.h[0] + nn[1] * sh.h[1] + nn[2] * sh.h[2]);
-                            k = sh.ka + sh.kd * ndotl;
-                            spec = sh.ks > 0.0f && ndoth >= spec_cut
-                                       ? sh.ks * (integer_shininess ? ipow(ndoth, shininess_n)
-                                                                    : std::pow(ndoth, sh.shininess))
-                                       : 0.0f;
-                        }
-                    }
-                    shade_table_[2 * n] = k;
-                    shade_table_[2 * n + 1] = spec;
-                    if (uniform_cl) put_rgb(n);
-                }
-            };
-            composite((kNormalCount + 1023) / 1024, ItemFn::of(shade_chunk));
-            workspace_->shade_rgb_valid = uniform_cl != nullptr;
-            workspace_->shade_rgb_colour = colour;
+            ++shade_generation_;
             shade_lighting_ = params.lighting;
             shade_valid_ = true;
-        } else {
-            fr.shade = shade_table_.data();
-            if (uniform_cl && !(workspace_->shade_rgb_valid && workspace_->shade_rgb_colour == colour)) {
-                for (int n = 0; n < kNormalCount; ++n) put_rgb(n);  // the colour alone changed
-                workspace_->shade_rgb_valid = true;
-                workspace_->shade_rgb_colour = colour;
+        }
+        const std::uint64_t generation = shade_generation_;
+        const ShadingSetup sh(params.lighting, /*specular_table=*/false);  // ours below
+        // Below this |n.h| the specular term is < 1e-5 (invisible in 8 bits): skip pow().
+        const float spec_cut = sh.ks > 0.0f && sh.shininess > 0.0f
+                                   ? std::pow(1e-5f / sh.ks, 1.0f / sh.shininess)
+                                   : 0.0f;
+        const std::vector<float>& units = normal_directions();
+        // The table is rebuilt every frame under a headlight: integer exponents (the usual
+        // case) take a few multiplications instead of powf.
+        const bool integer_shininess =
+            sh.shininess >= 0.0f && sh.shininess <= 256.0f && sh.shininess == std::floor(sh.shininess);
+        const int shininess_n = integer_shininess ? static_cast<int>(sh.shininess) : 0;
+        const NormalsSoA& soa = normal_directions_soa();
+        // Four normals at a time (the same float operations as the scalar loop below, lane by
+        // lane; x^n by squaring with the same steps, unrolled for exponents up to 16): k and
+        // spec interleaved into the table by two shuffles, and the uniform-colour entries as
+        // four (r, g, b, 1) rows transposed from four lanes. (Copies in the lambda: the stores
+        // to the tables would make every captured reference a reload.)
+        typedef int Int4 __attribute__((vector_size(16)));
+        const float ka = sh.ka, kd = sh.kd, ks = sh.ks, cut = spec_cut;
+        const Shaded lx = Shaded{} + sh.l[0], ly = Shaded{} + sh.l[1], lz = Shaded{} + sh.l[2];
+        const Shaded hx = Shaded{} + sh.h[0], hy = Shaded{} + sh.h[1], hz = Shaded{} + sh.h[2];
+        const float *sx = soa.x.data(), *sy = soa.y.data(), *sz = soa.z.data();
+        const float r0 = rgb[0], g0 = rgb[1], b0 = rgb[2];
+        auto shade_four = [=](auto exponent, int n, float* table, Shaded* shade_rgb) {
+            constexpr int kExponent = decltype(exponent)::value;  // < 0: shininess_n
+            const Int4 abs_mask = Int4{} + 0x7fffffff;
+            Shaded x, y, z;
+            std::memcpy(&x, sx + n, sizeof x);
+            std::memcpy(&y, sy + n, sizeof y);
+            std::memcpy(&z, sz + n, sizeof z);
+            const Shaded ndotl = reinterpret_cast<Shaded>(reinterpret_cast<Int4>(x * lx + y * ly + z * lz) & abs_mask);
+            const Shaded ndoth = reinterpret_cast<Shaded>(reinterpret_cast<Int4>(x * hx + y * hy + z * hz) & abs_mask);
+            const Shaded k = ka + kd * ndotl;
+            Shaded r = Shaded{} + 1.0f, b = ndoth;
+            for (int e = kExponent >= 0 ? kExponent : shininess_n; e > 0; e >>= 1) {
+                if (e & 1) r *= b;
+                b *= b;
             }
-            composite(0, ItemFn{});
+            const Shaded spec = ks > 0.0f ? (ndoth >= cut ? ks * r : Shaded{}) : Shaded{};
+            const Shaded ks01 = __builtin_shuffle(k, spec, Int4{0, 4, 1, 5});
+            const Shaded ks23 = __builtin_shuffle(k, spec, Int4{2, 6, 3, 7});
+            std::memcpy(table + 2 * static_cast<std::size_t>(n), &ks01, sizeof ks01);
+            std::memcpy(table + 2 * static_cast<std::size_t>(n) + 4, &ks23, sizeof ks23);
+            if (shade_rgb != nullptr) {
+                // Lane c of put_rgb_of: rgb[c] (k / 255) + (spec 1 + 0); the last lane
+                // 0 k + (spec 0 + 1) is exactly 1.
+                const Shaded kk = k * (1.0f / 255.0f), sp = spec * 1.0f + 0.0f, one = Shaded{} + 1.0f;
+                const Shaded cr = r0 * kk + sp, cg = g0 * kk + sp, cb = b0 * kk + sp;
+                const Shaded rg01 = __builtin_shuffle(cr, cg, Int4{0, 4, 1, 5});
+                const Shaded b101 = __builtin_shuffle(cb, one, Int4{0, 4, 1, 5});
+                const Shaded rg23 = __builtin_shuffle(cr, cg, Int4{2, 6, 3, 7});
+                const Shaded b123 = __builtin_shuffle(cb, one, Int4{2, 6, 3, 7});
+                shade_rgb[n] = __builtin_shuffle(rg01, b101, Int4{0, 1, 4, 5});
+                shade_rgb[n + 1] = __builtin_shuffle(rg01, b101, Int4{2, 3, 6, 7});
+                shade_rgb[n + 2] = __builtin_shuffle(rg23, b123, Int4{0, 1, 4, 5});
+                shade_rgb[n + 3] = __builtin_shuffle(rg23, b123, Int4{2, 3, 6, 7});
+            }
+        };
+        // The whole table (k, spec per normal; and the uniform colour's, unless null).
+        auto fill_tables = [&](float* table, Shaded* shade_rgb) {
+            int n = 0;
+            if (sh.enabled && integer_shininess) {
+                const int end = kZeroNormal / 4 * 4;
+                with_exponent<0>(shininess_n, [=](auto exponent) {
+                    for (int m = 0; m < end; m += 4) shade_four(exponent, m, table, shade_rgb);
+                });
+                n = end;
+            }
+            for (; n < kNormalCount; ++n) {
+                float k = 1.0f, spec = 0.0f;
+                if (sh.enabled) {
+                    k = sh.ka + sh.kd;
+                    if (n < kZeroNormal) {
+                        const float* nn = units.data() + 3 * n;
+                        const float ndotl = std::fabs(nn[0] * sh.l[0] + nn[1] * sh.l[1] + nn[2] * sh.l[2]);
+                        const float ndoth = std::fabs(nn[0] * sh.h[0] + nn[1] * sh.h[1] + nn[2] * sh.h[2]);
+                        k = sh.ka + sh.kd * ndotl;
+                        spec = sh.ks > 0.0f && ndoth >= spec_cut
+                                   ? sh.ks * (integer_shininess ? ipow(ndoth, shininess_n)
+                                                                : std::pow(ndoth, sh.shininess))
+                                   : 0.0f;
+                    }
+                }
+                table[2 * n] = k;
+                table[2 * n + 1] = spec;
+                if (shade_rgb != nullptr) put_rgb_of(shade_rgb, n, k, spec);
+            }
+        };
+        // A worker's copy of the tables, brought up to this frame's lighting and colour (the
+        // copies are the same bytes: the same code on the same inputs).
+        Workspace& ws = *workspace_;
+        const std::size_t workers = static_cast<std::size_t>(std::max(1, threads));
+        if (ws.tables.size() < workers) ws.tables.resize(workers);
+        auto worker_tables = [&](int worker, Frame& wf) {
+            Workspace::ShadeTables& t = ws.tables[static_cast<std::size_t>(worker)];
+            if (t.generation != generation) {
+                t.ks.resize(2 * static_cast<std::size_t>(kNormalCount));
+                if (uniform) t.rgb.resize(kNormalCount);
+                t.generation = 0;  // stays invalid if filling throws
+                fill_tables(t.ks.data(), uniform ? t.rgb.data() : nullptr);
+                t.generation = generation;
+                t.rgb_valid = uniform;
+                t.colour = colour;
+            } else if (uniform && !(t.rgb_valid && t.colour == colour)) {
+                t.rgb.resize(kNormalCount);  // the colour alone changed
+                for (int n = 0; n < kNormalCount; ++n) {
+                    put_rgb_of(t.rgb.data(), n, t.ks[2 * static_cast<std::size_t>(n)],
+                               t.ks[2 * static_cast<std::size_t>(n) + 1]);
+                }
+                t.rgb_valid = true;
+                t.colour = colour;
+            }
+            wf.shade = t.ks.data();
+            if (uniform) wf.shade_rgb = t.rgb.data();
+        };
+        const WorkerSetup setup = WorkerSetup::of(worker_tables);
+        const WorkerSetup* st = &setup;
+        // Composite: bands of intermediate scanlines, all slices front to back per band.
+        ws.links.resize(static_cast<std::size_t>(iw + 1) * ih);
+        size_scratch(ws.scratch, threads, nu, Shaded{}, ws.scratch_dirty && !post);
+        ws.scratch_dirty = post;
+        Shaded* img = reinterpret_cast<Shaded*>(image);
+        int* links = ws.links.data();
+        if (post) {
+            if (f.projection == Projection::perspective) {
+                composite_bands<PostCompositeMode<true>, false>(fr, ws.scratch, img, Shaded{}, links, threads, st);
+            } else {
+                composite_bands<PostCompositeMode<false>, false>(fr, ws.scratch, img, Shaded{}, links, threads, st);
+            }
+        } else {
+            // A uniform transfer-function colour folds into the shading table (per normal,
+            // once per frame), so converting a voxel is its opacity times one load. The mode's
+            // three switches (uniform colour, compact records, the projection) and the unit
+            // fast path, each a compile-time constant of the band loop.
+            auto bands = [&](auto perspective, auto unit) {
+                constexpr bool P = decltype(perspective)::value, U = decltype(unit)::value;
+                const bool compact_rle = fr.compact != nullptr;
+                if (uniform && compact_rle) composite_bands<CompositeMode<P, true, true>, U>(fr, ws.scratch, img, Shaded{}, links, threads, st);
+                else if (uniform) composite_bands<CompositeMode<P, true, false>, U>(fr, ws.scratch, img, Shaded{}, links, threads, st);
+                else if (compact_rle) composite_bands<CompositeMode<P, false, true>, U>(fr, ws.scratch, img, Shaded{}, links, threads, st);
+                else composite_bands<CompositeMode<P, false, false>, U>(fr, ws.scratch, img, Shaded{}, links, threads, st);
+            };
+            using Yes = std::true_type;
+            using No = std::false_type;
+            if (f.projection == Projection::perspective) bands(Yes{}, No{});
+            else if (f.supersample_u == 1.0 && nu > 1) bands(No{}, Yes{});
+            else bands(No{}, No{});
         }
     } else {
         // mip / minip: extremum of the resampled value, classified at the end.

@@ -5,8 +5,7 @@
 // Items must write disjoint outputs, so results never depend on the thread count or on which
 // worker ran an item. Items are handed out in ascending order: when item i is handed out,
 // every item below i has been handed out to a worker that is running it or has finished it,
-// so an item may wait for lower items (never for higher ones) without deadlocking the call
-// (the shear-warp's shading-table prologue before its bands relies on this).
+// so an item may wait for lower items (never for higher ones) without deadlocking the call.
 //
 // Workers. The calling thread is always worker 0 and runs items itself; workers 1.. are idle
 // threads of one process-wide pool that join the call while it still has items. A call

@@ -265,9 +265,11 @@ class ShearWarp {
     bool prefilter_ = true;
     double gradient_ms_ = 0.0, encode_ms_ = 0.0, last_encode_ms_ = 0.0;
     // Per-frame tables cached across frames with the same lighting / sample distance.
-    std::vector<float> shade_table_;   // kNormalCount x (k = ka + kd |n.l|, spec)
+    // The lighting of the shading tables (k = ka + kd |n.l|, spec per normal; one copy per
+    // worker in the workspace), and its generation, advanced when the lighting changes.
     Lighting shade_lighting_;
     bool shade_valid_ = false;
+    std::uint64_t shade_generation_ = 0;
     std::vector<float> alpha_table_;   // 2 x (kAlphaTable + 2): full and half slice weight
     double alpha_exponent_ = -1.0;
     std::vector<float> depth_table_;   // kAlphaTable + 2 optical depths -ln(1 - alpha)
