@@ -7,6 +7,9 @@
 //   shearwarp_driver BASE [threads=0] [repeats=5] [size=0: both] [ramp=opaque|translucent]
 // FLUSH=MB writes that many MB of other memory before each frame (untimed), so each frame
 // starts with the caches another contender's frame leaves, as in bench_volpack.py's sweep.
+// IDLE_US=N sleeps N us before each frame (untimed; the pool's threads fall asleep after
+// 100 us), and PREWAKE_US=M then wakes them with prewake_pool() and spins M us before the
+// frame, as Renderer.render's Python does.
 #include <algorithm>
 #include <chrono>
 #include <cstdint>
@@ -15,7 +18,10 @@
 #include <fstream>
 #include <sstream>
 #include <string>
+#include <thread>
 #include <vector>
+
+#include "shearcast/parallel.hpp"
 #include "shearcast/shear_warp.hpp"
 using namespace shearcast;
 static Affine3 aff(const double* m) {
@@ -59,6 +65,8 @@ int main(int argc, char** argv) {
         views.push_back(v);
     }
     if (views.empty()) { fprintf(stderr, "no views in %s.views\n", base.c_str()); return 1; }
+    const int idle_us = std::getenv("IDLE_US") ? atoi(std::getenv("IDLE_US")) : 0;
+    const int prewake_us = std::getenv("PREWAKE_US") ? atoi(std::getenv("PREWAKE_US")) : -1;
     const char* flush_env = std::getenv("FLUSH");
     std::vector<std::uint8_t> other(flush_env ? (size_t)(atof(flush_env) * 1048576.0) : 0, 1);
     for (int size : {256, 512}) {
@@ -66,6 +74,13 @@ int main(int argc, char** argv) {
         std::vector<std::uint8_t> img((size_t)size * size * 4);
         for (int r = 0; r < reps; ++r) for (auto& v : views) if (v.size == size) {
             for (size_t i = 0; i < other.size(); i += 64) other[i] = static_cast<std::uint8_t>(other[i] + 1);
+            if (idle_us > 0) std::this_thread::sleep_for(std::chrono::microseconds(idle_us));
+            if (prewake_us >= 0) {
+                prewake_pool();
+                const auto until = std::chrono::steady_clock::now() + std::chrono::microseconds(prewake_us);
+                while (std::chrono::steady_clock::now() < until) {
+                }
+            }
             const auto a = std::chrono::steady_clock::now();
             sw.render_rgba8(v.v, v.p, img.data());
             ts.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - a).count());
