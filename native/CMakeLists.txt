@@ -9,7 +9,10 @@ add_library(shearcast_core STATIC ${SHEARCAST_CORE_SOURCES})
 target_include_directories(shearcast_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(shearcast_core PUBLIC Threads::Threads)
 if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
-  target_compile_options(shearcast_core PRIVATE -Wall -Wextra -Wpedantic)
+  # No FMA contraction anywhere: the SIMD paths (simd.hpp) reproduce the scalar code's float
+  # operations bit for bit, which a contracted a * b + c in either would break (a build that
+  # adds -mfma or -march would otherwise contract the baseline code).
+  target_compile_options(shearcast_core PRIVATE -Wall -Wextra -Wpedantic -ffp-contract=off)
 endif()
 if(SHEARCAST_SANITIZE)
   target_compile_options(shearcast_core PUBLIC -fsanitize=address,undefined -fno-omit-frame-pointer

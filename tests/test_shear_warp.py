@@ -617,6 +617,16 @@ def test_uniform_colour_agrees_with_general_path(phantom: Volume, projection: st
         again = r.render_float(cam, size=SIZE)
         fresh = Renderer(phantom, tf, algorithm="shear-warp").render_float(cam, size=SIZE)
         assert np.array_equal(again, fresh)
+    # Each worker keeps its own copy of the tables: after a frame on fewer threads only some
+    # copies are current, so the next frame's workers differ (one rebuilds only its colours
+    # from its kept table, another fills its whole copy); all must give the same bytes.
+    for before, after in ((1, 3), (3, 1), (2, 4)):
+        r = Renderer(phantom, UNIFORM_TF, algorithm="shear-warp")
+        r.render_float(cam, size=SIZE, threads=before)
+        r.transfer_function = green
+        again = r.render_float(cam, size=SIZE, threads=after)
+        fresh = Renderer(phantom, green, algorithm="shear-warp").render_float(cam, size=SIZE, threads=1)
+        assert np.array_equal(again, fresh)
     # And against the ray caster over the sweep, as test_agrees_with_ray_caster does.
     sw = Renderer(phantom, UNIFORM_TF, algorithm="shear-warp")
     rc = Renderer(phantom, UNIFORM_TF, algorithm="ray-cast")
@@ -705,8 +715,8 @@ def test_fused_rgba8_thread_determinism(phantom: Volume, mode: str, projection: 
 
 @pytest.mark.parametrize("size", [(67, 45), (160, 150)])
 def test_table_and_bands_region_thread_determinism(phantom: Volume, size: tuple[int, int]) -> None:
-    # Composite frames build the shading table and composite the bands in one parallel region
-    # (the table's chunks first, every band waiting for the last one): any thread count gives
+    # Composite frames build the shading tables and composite the bands in one parallel region
+    # (each worker fills its own copy of the tables before its first band): any thread count gives
     # the bytes and floats of one thread, for a uniform and a varying colour (two tables),
     # parallel and perspective views, warps with one tap and with several.
     white = TransferFunction(

@@ -6,7 +6,8 @@
 // NOSHADE=1 in the environment renders unshaded; LANES=0|1|8|16 sets the packet width
 // (set_packet_lanes: chosen per frame, one ray at a time, AVX2 packets, AVX-512 packets where
 // the CPU has them); LANES=A,B renders each view with width A, then B, and prints the median of each and
-// of the per-view ratios B / A (an A/B in one process, so slow drifts of the host cancel).
+// of the per-view ratios B / A (an A/B in one process, so slow drifts of the host cancel;
+// the checksum is then width B's, which the native packet test compares with width A's).
 // FLUSH=MB writes that many MB of other memory before each frame (untimed), as the other
 // contender's frames in bench_raycast.py's sweep evict the caches.
 #include <algorithm>

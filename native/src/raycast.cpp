@@ -18,8 +18,9 @@
 #if defined(__SSE2__)
 #include <emmintrin.h>
 #endif
-// Shaded samples interpolate with AVX2, and composite frames march in packets of eight rays,
-// where the CPU has it, chosen at run time once per frame (simd.hpp).
+// Shaded samples interpolate with AVX2, and composite, MIP and MinIP frames march packets of
+// 8 rays (AVX2) or 16 (AVX-512) where the CPU has them, chosen at run time once per frame
+// (simd.hpp; the packets are built with GCC only: SHEARCAST_PACKET_DISPATCH).
 #include "shearcast/simd.hpp"
 
 namespace shearcast {
@@ -1028,8 +1029,10 @@ struct PacketState<ExtremumRay<Max>> {
 // samples, so leaving them out, as the walk does, changes nothing), and steps where no lane
 // does jump, together, to the nearest of the lanes' cube exits (the cube of radius distance -
 // 1 around each lane's block, as a visit of march() computes it).
+#if defined(SHEARCAST_PACKET_DISPATCH)
 // Steps ahead at which march_composite prefetches its lanes' cells.
 constexpr int kPacketPrefetch = 3;
+#endif
 
 template <int N>
 struct PacketLanes {
@@ -1043,7 +1046,7 @@ struct PacketLanes {
     int first_step = 0, last_step = 0;  // the union of the lanes' steps
 };
 
-// Set up the packet's eight lanes from their rays (hit[i]: ray i has samples; the others are
+// Set up the packet's N lanes from their rays (hit[i]: ray i has samples; the others are
 // lanes without a ray); false when their lattice offsets do not fit the packet's int steps
 // (the caller marches them one by one).
 template <int N>
@@ -1367,7 +1370,7 @@ int packet_lanes(const Frame& f, const RenderParams& params, const VolumeGrid& g
     return across < 2.0 ? 16 : 8;
 #else
     (void)f, (void)params, (void)g;
-    return set == 1 ? 0 : 8;
+    return 8;
 #endif
 }
 

@@ -1480,7 +1480,9 @@ void composite_bands(const Frame& fr, std::vector<Scratch<typename M::Row>>& scr
     }
     const int* no_links = identity.data();
     const long bands = (ih + kBand - 1) / kBand;
-    auto run_band = [&](long band, int worker, const Frame& fr) {
+    // A band of the frame `wfr` (the worker's copy when there is a WorkerSetup: only its
+    // shading tables differ from `fr`'s).
+    auto run_band = [&](long band, int worker, const Frame& wfr) {
         Scratch<typename M::Row>& sc = scratch[static_cast<std::size_t>(worker)];
         const int y0 = static_cast<int>(band) * kBand, y1 = std::min(ih, y0 + kBand);
         std::fill(img + static_cast<std::size_t>(y0) * iw, img + static_cast<std::size_t>(y1) * iw,
@@ -1504,7 +1506,7 @@ void composite_bands(const Frame& fr, std::vector<Scratch<typename M::Row>>& scr
                 const int nv = f.frame.n[1];
                 const int vlo = std::max(0, ifloor(a_v * y0 + c));
                 const int vhi = std::min(nv - 1, ifloor(a_v * (y1 - 1) + c) + 1);
-                const auto& runs = M::rle(fr).slices[static_cast<std::size_t>(w)].row_runs;
+                const auto& runs = M::rle(wfr).slices[static_cast<std::size_t>(w)].row_runs;
                 no_voxels = vlo > vhi || runs[static_cast<std::size_t>(vlo)] == runs[static_cast<std::size_t>(vhi) + 1];
             }
             if (x_lo >= x_hi || no_voxels) continue;
@@ -1521,13 +1523,13 @@ void composite_bands(const Frame& fr, std::vector<Scratch<typename M::Row>>& scr
                     any_live = true;
                 }
                 if constexpr (M::kPost) {
-                    post_scanline<M>(fr, sc, pl, y, a_u, a_v, b, c, x_lo, x_hi,
+                    post_scanline<M>(wfr, sc, pl, y, a_u, a_v, b, c, x_lo, x_hi,
                                      img + static_cast<std::size_t>(y) * iw, l);
                 } else if constexpr (Unit && M::kLinks) {
-                    unit_scanline<M>(fr, w, y, a_v, b, c, x_lo, x_hi,
+                    unit_scanline<M>(wfr, w, y, a_v, b, c, x_lo, x_hi,
                                      img + static_cast<std::size_t>(y) * iw, l);
                 } else {
-                    scanline<M, Unit>(fr, sc, w, y, a_u, a_v, b, c, x_lo, x_hi,
+                    scanline<M, Unit>(wfr, sc, w, y, a_u, a_v, b, c, x_lo, x_hi,
                                       img + static_cast<std::size_t>(y) * iw, l);
                 }
             }
@@ -1917,7 +1919,7 @@ void ShearWarp::draw(const ViewSpec& view, const RenderParams& params, float* ou
         // A worker's copy of the tables, brought up to this frame's lighting and colour (the
         // copies are the same bytes: the same code on the same inputs).
         Workspace& ws = *workspace_;
-        const std::size_t workers = static_cast<std::size_t>(std::max(1, threads));
+        const std::size_t workers = static_cast<std::size_t>(std::max(1, resolve_threads(threads)));  // as composite_bands
         if (ws.tables.size() < workers) ws.tables.resize(workers);
         auto worker_tables = [&](int worker, Frame& wf) {
             Workspace::ShadeTables& t = ws.tables[static_cast<std::size_t>(worker)];
@@ -1957,7 +1959,8 @@ void ShearWarp::draw(const ViewSpec& view, const RenderParams& params, float* ou
             }
         } else {
             // A uniform transfer-function colour folds into the shading table (per normal,
-            // once per frame), so converting a voxel is its opacity times one load. The mode's
+            // in each worker's copy when the lighting or the colour changed), so converting a
+            // voxel is its opacity times one load. The mode's
             // three switches (uniform colour, compact records, the projection) and the unit
             // fast path, each a compile-time constant of the band loop.
             auto bands = [&](auto perspective, auto unit) {

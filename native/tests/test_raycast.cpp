@@ -7,12 +7,14 @@
 #include <algorithm>
 
 #include <cmath>
+#include <cstdio>
 #include <cstdint>
 #include <cstring>
 #include <vector>
 
 #include "check.hpp"
 #include "shearcast/error.hpp"
+#include "shearcast/simd.hpp"
 
 using namespace shearcast;
 
@@ -675,11 +677,20 @@ void test_ray_intervals_never_cut_a_visible_sample() {
     }
 }
 
+// set_packet_lanes for a scope (restored however the scope ends).
+struct LanesGuard {
+    int before;
+    explicit LanesGuard(int lanes) : before(set_packet_lanes(lanes)) {}
+    ~LanesGuard() { set_packet_lanes(before); }
+    LanesGuard(const LanesGuard&) = delete;
+    LanesGuard& operator=(const LanesGuard&) = delete;
+};
+
 void test_packets_equal_single_rays() {
-    // Composite, MIP and MinIP frames march eight rays at a time on CPUs with AVX2 (4 x 2
-    // pixels), or sixteen (4 x 4) on CPUs with AVX-512; render_pixel marches
-    // one ray alone. Both packet widths, where the CPU has them, must agree with it bit for
-    // bit on every pixel: shaded and unshaded, parallel and perspective, skipping on and off, steps above and
+    // Composite, MIP and MinIP frames march packets of 8 rays (4 x 2 pixels) on CPUs with
+    // AVX2, or of 16 (4 x 4) on CPUs with AVX-512; render_pixel marches one ray alone. Both
+    // packet widths, where the CPU has them, must agree with it bit for bit on every pixel
+    // (the test says which widths it ran): shaded and unshaded, parallel and perspective, skipping on and off, steps above and
     // below a voxel, crop boxes and clip planes, early termination, image sizes that are not
     // multiples of the packet, anisotropic spacing, a one-voxel-thick axis, scattered voxels
     // in air seen from far (pixels blocks apart, so the packet's lanes skip apart), gradient
@@ -726,9 +737,8 @@ void test_packets_equal_single_rays() {
                 // Composite, MIP and MinIP with 16 lanes, then with 8.
                 const Mode modes[3] = {Mode::composite, Mode::mip, Mode::minip};
                 p.mode = modes[m % 3];
-                const int before = set_packet_lanes(m < 3 ? 16 : 8);
+                const LanesGuard lanes(m < 3 ? 16 : 8);
                 const auto image = render(rc, view, p);
-                set_packet_lanes(before);
                 for (int y = 0; y < size; ++y) {
                     for (int x = 0; x < size; ++x) {
                         float px[4];
@@ -745,6 +755,16 @@ void test_packets_equal_single_rays() {
         }
     }
     CHECK(visible > checked / 10 && visible < checked);
+    // Which packet widths this CPU (and build) marched: the test is only as wide as they are.
+    bool eight = false, sixteen = false;
+#if defined(SHEARCAST_PACKET_DISPATCH)
+    eight = cpu_has_avx2();
+#if defined(SHEARCAST_AVX512_DISPATCH)
+    sixteen = cpu_has_avx512();
+#endif
+#endif
+    std::printf("packets compared with render_pixel: 8 lanes %s, 16 lanes %s\n", eight ? "yes" : "no",
+                sixteen ? "yes" : "no");
 }
 
 int main() {

@@ -126,7 +126,8 @@
 
 namespace shearcast {
 
-// The packet width of composite, MIP and MinIP frames: 0 (the default) chooses per frame
+// The packet width of composite, MIP and MinIP frames (packets are built with GCC; other
+// compilers march one ray at a time, simd.hpp): 0 (the default) chooses per frame
 // (raycast.cpp, packet_lanes: 16 lanes where the CPU has AVX-512, 8 for composite frames
 // whose rays lie far apart in a volume larger than the caches, 8 with AVX2 alone); 1 (one
 // ray at a time, as render_pixel), 8 or 16 (16 falls back to 8 without AVX-512) fix it.
