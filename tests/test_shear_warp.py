@@ -625,8 +625,8 @@ def test_uniform_colour_agrees_with_general_path(phantom: Volume, projection: st
         r.render_float(cam, size=SIZE, threads=before)
         r.transfer_function = green
         again = r.render_float(cam, size=SIZE, threads=after)
-        fresh = Renderer(phantom, green, algorithm="shear-warp").render_float(cam, size=SIZE, threads=1)
-        assert np.array_equal(again, fresh)
+        fresh = Renderer(phantom, green, algorithm="shear-warp")
+        assert np.array_equal(again, fresh.render_float(cam, size=SIZE, threads=1))
     # And against the ray caster over the sweep, as test_agrees_with_ray_caster does.
     sw = Renderer(phantom, UNIFORM_TF, algorithm="shear-warp")
     rc = Renderer(phantom, UNIFORM_TF, algorithm="ray-cast")
