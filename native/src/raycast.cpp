@@ -1336,7 +1336,7 @@ bool packet_marching(const VolumeGrid& g) {
 // set_packet_lanes' setting (0: automatic).
 std::atomic<int> g_packet_lanes{0};
 
-// The packet width of a packet-marching frame: 16 where the CPU has AVX-512 (half the
+// The packet width of a frame (0: one ray at a time, where packet_marching says no): 16 where the CPU has AVX-512 (half the
 // instructions per sample of 8 lanes), unless set_packet_lanes sets it. But a 4 x 4 packet's step
 // reads the cache lines of four rows of rays, and where successive pixels' rays lie 2 voxels
 // or more apart across the volume's x lines (y and z) and the voxels a composite sample reads
@@ -1347,7 +1347,7 @@ std::atomic<int> g_packet_lanes{0};
 // 1.10x; the 512x512x28 CT (29 MB) 1.19x and 1.24x; MIP 1.36-1.41x on both.
 int packet_lanes(const Frame& f, const RenderParams& params, const VolumeGrid& g) {
     const int set = g_packet_lanes.load(std::memory_order_relaxed);
-    if (set == 1) return 0;
+    if (set == 1 || !packet_marching(g)) return 0;
 #if defined(SHEARCAST_AVX512_DISPATCH)
     if (set == 8 || !cpu_has_avx512()) return 8;
     if (set == 16) return 16;
@@ -1976,7 +1976,7 @@ void RayCaster::draw(const ViewSpec& view, const RenderParams& params, float* ou
     const Kernels k = select_kernels(params.mode, params.empty_space_skipping,
                                      params.lighting.enabled, table_.has_gradient_opacity(),
                                      wide_interpolation(grid_),
-                                     packet_marching(grid_) ? packet_lanes(f, params, grid_) : 0,
+                                     packet_lanes(f, params, grid_),
                                      f.vp != nullptr);
     if (params.empty_space_skipping && f.projection == Projection::parallel &&
         (params.mode == Mode::composite || params.mode == Mode::isosurface)) {
